@@ -1,0 +1,53 @@
+"""lidar-pitch: a 2D lidar (SICK LMS111) and camera on a pitching head, simulated in PyBullet.
+
+``import lidar_pitch_env`` registers ``LidarPitch-v0``::
+
+    import gymnasium as gym
+    import lidar_pitch_env
+
+    env = gym.make("LidarPitch-v0", scenario="paper-3ms")
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from lidar_pitch_env.config import (
+    CameraConfig,
+    DeviceConfig,
+    EncoderConfig,
+    EnvConfig,
+    HeadConfig,
+    LidarConfig,
+    MotorConfig,
+    PersonConfig,
+    RewardConfig,
+    ScenarioConfig,
+    SweepLimits,
+)
+from lidar_pitch_env.scenarios import get_scenario, scenario_names
+
+__version__ = "0.1.0"
+
+ENV_IDS = ["LidarPitch-v0"]
+
+for _env_id in ENV_IDS:
+    if _env_id not in registry:
+        register(id=_env_id, entry_point="lidar_pitch_env.env:LidarPitchEnv", max_episode_steps=None)
+
+__all__ = [
+    "ENV_IDS",
+    "CameraConfig",
+    "DeviceConfig",
+    "EncoderConfig",
+    "EnvConfig",
+    "HeadConfig",
+    "LidarConfig",
+    "MotorConfig",
+    "PersonConfig",
+    "RewardConfig",
+    "ScenarioConfig",
+    "SweepLimits",
+    "get_scenario",
+    "scenario_names",
+]

@@ -1,0 +1,111 @@
+"""The RGB camera on the head: pinhole model, PyBullet CPU rendering, and the lidar-to-pixel matrix.
+
+Camera frame (OpenCV): x right, y down, z forward. Head frame: x forward, y left, z up. The
+camera and the lidar ride the same head, so the 3x4 matrix ``M = K [R | t]`` that maps a scan
+point ``(x_L, y_L, 0)`` of the lidar frame to pixels (paper Eq. 5, models.md §7) is constant:
+``z_c [u, v, 1]^T = M [x_L, y_L, 0, 1]^T``. Pixel ``(u, v)`` is continuous: pixel column ``j``
+covers ``j <= u < j + 1``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+
+from lidar_pitch_env.config import CameraConfig, HeadConfig
+
+# head axes (x forward, y left, z up) -> OpenCV camera axes (x right, y down, z forward)
+_HEAD_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+class HeadCamera:
+    """Pinhole camera rigidly on the head.
+
+    :param config: image size, field of view and clipping planes.
+    :param head: the head (pivot height, camera and lidar mounting).
+    """
+
+    def __init__(self, config: CameraConfig, head: HeadConfig) -> None:
+        self.config = config
+        self.head = head
+        w, h = config.width_px, config.height_px
+        half_h = math.radians(config.horizontal_fov_deg) / 2.0
+        self.vertical_fov_deg = math.degrees(2.0 * math.atan(math.tan(half_h) * h / w))
+        self.focal_px = (w / 2.0) / math.tan(half_h)
+        self.intrinsics = np.array([[self.focal_px, 0.0, w / 2.0], [0.0, self.focal_px, h / 2.0], [0.0, 0.0, 1.0]])
+        self._projection = pb.computeProjectionMatrixFOV(self.vertical_fov_deg, w / h, config.near_m, config.far_m)
+        offset = np.asarray(head.lidar_offset_m) - np.asarray(head.camera_offset_m)
+        extrinsic = np.hstack([_HEAD_TO_CV, (_HEAD_TO_CV @ offset)[:, None]])
+        self.lidar_to_pixel = self.intrinsics @ extrinsic  # M (3 x 4)
+
+    def pose(self, pitch_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eye position, forward and up vectors in the world at a pitch."""
+        c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+        fwd = np.array([c, 0.0, s])
+        up = np.array([-s, 0.0, c])
+        ox, oy, oz = self.head.camera_offset_m
+        eye = np.array([0.0, oy, self.head.pivot_height_m]) + ox * fwd + oz * up
+        return eye, fwd, up
+
+    def project_world(self, points: np.ndarray, pitch_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (K, 2) and depths (K,) of world points seen at a pitch."""
+        eye, fwd, up = self.pose(pitch_rad)
+        left = np.cross(up, fwd)
+        rel = points - eye
+        cam = np.stack([-(rel @ left), -(rel @ up), rel @ fwd], axis=1)
+        uvw = cam @ self.intrinsics.T
+        return uvw[:, :2] / uvw[:, 2:3], cam[:, 2]
+
+    def render(self, client, pitch_rad: float, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
+        """RGB image (H, W, 3) uint8 and segmentation mask (H, W) of body ids at a pitch."""
+        eye, fwd, up = self.pose(pitch_rad)
+        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), up.tolist())
+        w, h = self.config.width_px, self.config.height_px
+        _, _, rgba, _, seg = client.getCameraImage(
+            w, h, view, self._projection, renderer=pb.ER_TINY_RENDERER, shadow=0, **lighting
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+        return rgb, np.asarray(seg, dtype=np.int64).reshape(h, w)
+
+    def boxes_from_mask(self, seg: np.ndarray, owner_of_body: np.ndarray, count: int) -> list[list[float] | None]:
+        """Ground-truth box ``[x1, y1, x2, y2]`` of each of ``count`` owners, ``None`` when unseen.
+
+        ``owner_of_body[body_id]`` gives the owner (person index) of each body id, -1 for none.
+        """
+        valid = (seg >= 0) & (seg < len(owner_of_body))
+        owner = np.full(seg.shape, -1, dtype=np.int64)
+        owner[valid] = owner_of_body[seg[valid]]
+        boxes: list[list[float] | None] = []
+        for k in range(count):
+            rows, cols = np.nonzero(owner == k)
+            if len(rows) < self.config.min_box_pixels:
+                boxes.append(None)
+            else:
+                boxes.append([float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1)])
+        return boxes
+
+
+def random_lighting(rng: np.random.Generator) -> dict:
+    """Randomised light for TinyRenderer (direction, colour, ambient/diffuse/specular)."""
+    az = rng.uniform(0.0, 2.0 * math.pi)
+    el = rng.uniform(math.radians(20.0), math.radians(80.0))
+    direction = [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+    colour = np.clip(1.0 - rng.uniform(0.0, 0.25, 3), 0.0, 1.0)
+    return {
+        "lightDirection": direction,
+        "lightColor": colour.tolist(),
+        "lightAmbientCoeff": float(rng.uniform(0.3, 0.7)),
+        "lightDiffuseCoeff": float(rng.uniform(0.3, 0.8)),
+        "lightSpecularCoeff": float(rng.uniform(0.0, 0.2)),
+    }
+
+
+DEFAULT_LIGHTING = {
+    "lightDirection": [0.5, 0.3, 0.8],
+    "lightColor": [1.0, 1.0, 1.0],
+    "lightAmbientCoeff": 0.5,
+    "lightDiffuseCoeff": 0.6,
+    "lightSpecularCoeff": 0.05,
+}

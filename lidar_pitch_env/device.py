@@ -1,0 +1,143 @@
+"""The pitching head: a PyBullet multibody on a revolute joint, driven by a geared DC motor.
+
+The head's rigid-body dynamics (its inertia, its centre of mass off the axis, gravity) run in a
+PyBullet client of their own that holds only the device: people and scenery never touch the
+head, so keeping them out of this world makes each 1 kHz physics step cost a few microseconds
+instead of a broadphase over the whole scene. The sensing world (scene, people, ray casts,
+camera) lives in :mod:`lidar_pitch_env.world`.
+
+Joint convention: the axis is ``-y`` so that a positive joint angle pitches the front up
+(models.md, frames and signs).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils import bullet_client
+
+from lidar_pitch_env.config import DeviceConfig
+from lidar_pitch_env.motor import GearedMotor
+
+GRAVITY_M_S2 = 9.81
+
+
+class PitchDevice:
+    """Head, motor, gear backlash, end stops and encoder, stepped at the physics rate.
+
+    :param config: the device's configuration.
+    :param dt_s: physics step (1 ms or finer).
+    """
+
+    def __init__(self, config: DeviceConfig, dt_s: float) -> None:
+        self.config = config
+        self.dt_s = dt_s
+        self.motor = GearedMotor(config.motor, dt_s)
+        head = config.head
+        self._limits_rad = tuple(math.radians(a) for a in head.pitch_limits_deg)
+        self._stop_k = head.end_stop_stiffness_nm_rad
+        self._bearing = config.motor.output_viscous_friction_nm_s
+        self._quantum_rad = 2.0 * math.pi / config.encoder.counts_per_turn
+        self._encoder_offset_rad = 0.0
+        self._client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        self._build()
+        self.time_s = 0.0
+        self.pitch_rad = 0.0
+        self.pitch_rate_rad_s = 0.0
+
+    # -- construction -----------------------------------------------------------------------
+    def _build(self) -> None:
+        c = self._client
+        head = self.config.head
+        c.setGravity(0.0, 0.0, -GRAVITY_M_S2)
+        c.setTimeStep(self.dt_s)
+        half = [0.5 * s for s in head.size_m]
+        box = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
+        self.body_id = c.createMultiBody(
+            baseMass=0.0,
+            basePosition=[0.0, 0.0, head.pivot_height_m],
+            linkMasses=[head.mass_kg],
+            linkCollisionShapeIndices=[box],
+            linkVisualShapeIndices=[-1],
+            linkPositions=[[0.0, 0.0, 0.0]],
+            linkOrientations=[[0.0, 0.0, 0.0, 1.0]],
+            linkInertialFramePositions=[list(head.com_offset_m)],
+            linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]],
+            linkParentIndices=[0],
+            linkJointTypes=[pb.JOINT_REVOLUTE],
+            linkJointAxis=[[0.0, -1.0, 0.0]],
+        )
+        # The collision box sits at the COM, so PyBullet's inertia is the box's about its centre;
+        # the offset from the axis adds m r^2 through the multibody's kinematics.
+        c.changeDynamics(self.body_id, 0, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        c.setCollisionFilterGroupMask(self.body_id, -1, 0, 0)
+        c.setCollisionFilterGroupMask(self.body_id, 0, 0, 0)
+        c.setJointMotorControl2(self.body_id, 0, pb.VELOCITY_CONTROL, force=0.0)
+
+    @property
+    def inertia_kg_m2(self) -> float:
+        """The head's inertia about the pitch axis, as PyBullet integrates it."""
+        mass_matrix = self._client.calculateMassMatrix(self.body_id, [self.pitch_rad])
+        return float(mass_matrix[0][0])
+
+    def gravity_torque_nm(self, pitch_rad: float) -> float:
+        """Gravity's torque about the axis at a pitch (positive lifts the front)."""
+        x, _, z = self.config.head.com_offset_m
+        # COM in the world (x-z plane) at pitch theta: (x cos - z sin... ) -> torque = -m g x_w
+        x_world = x * math.cos(pitch_rad) - z * math.sin(pitch_rad)
+        return -self.config.head.mass_kg * GRAVITY_M_S2 * x_world
+
+    # -- episode ----------------------------------------------------------------------------
+    def reset(self, rng: np.random.Generator, pitch_rad: float = 0.0) -> None:
+        """Start at rest at ``pitch_rad`` with this unit's drawn parameters and assembly error."""
+        self.motor.randomize(rng)
+        off = math.radians(self.config.encoder.zero_offset_max_deg)
+        self._encoder_offset_rad = float(rng.uniform(-off, off))
+        # Gravity pulls the front down or up: the rotor starts against the flank that holds it.
+        preload = 1.0 if self.gravity_torque_nm(pitch_rad) < 0 else -1.0
+        self.motor.reset(pitch_rad, preload_sign=preload)
+        self._client.resetJointState(self.body_id, 0, pitch_rad, 0.0)
+        self.time_s = 0.0
+        self.pitch_rad = pitch_rad
+        self.pitch_rate_rad_s = 0.0
+
+    def step(self, command_v: float) -> None:
+        """Advance one physics step with the motor driver commanded to ``command_v``."""
+        theta = self.pitch_rad
+        omega = self.pitch_rate_rad_s
+        tau = self.motor.step(command_v, theta, omega) - self._bearing * omega
+        lo, hi = self._limits_rad
+        if theta < lo:
+            tau += self._stop_k * (lo - theta) - 0.5 * omega
+        elif theta > hi:
+            tau += self._stop_k * (hi - theta) - 0.5 * omega
+        c = self._client
+        c.setJointMotorControl2(self.body_id, 0, pb.TORQUE_CONTROL, force=tau)
+        c.stepSimulation()
+        self.pitch_rad, self.pitch_rate_rad_s = c.getJointState(self.body_id, 0)[:2]
+        self.time_s += self.dt_s
+
+    # -- measurement ------------------------------------------------------------------------
+    def encode(self, pitch_rad: float | np.ndarray) -> float | np.ndarray:
+        """What the encoder reads at a true pitch: zero offset, then quantised to a count's centre."""
+        q = self._quantum_rad
+        return (np.floor((pitch_rad + self._encoder_offset_rad) / q) + 0.5) * q
+
+    @property
+    def encoder_rad(self) -> float:
+        return float(self.encode(self.pitch_rad))
+
+    @property
+    def encoder_quantum_rad(self) -> float:
+        return self._quantum_rad
+
+    def close(self) -> None:
+        """Release the PyBullet client (safe to call twice)."""
+        if self._client is not None:
+            try:
+                self._client.disconnect()
+            except pb.error:
+                pass
+            self._client = None

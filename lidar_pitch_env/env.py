@@ -1,0 +1,366 @@
+"""``LidarPitch-v0``: the environment, the junction of the device, the sensing world and the scores."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lidar_pitch_env.cloud import PointCloud
+from lidar_pitch_env.config import DeviceConfig, EnvConfig, ScenarioConfig
+from lidar_pitch_env.control import ControlConfig, OnboardController
+from lidar_pitch_env.device import PitchDevice
+from lidar_pitch_env.lidar import LidarModel
+from lidar_pitch_env.render import side_view
+from lidar_pitch_env.scenarios import get_scenario
+from lidar_pitch_env.scores import ScanScorer
+from lidar_pitch_env.world import GROUND, SensingWorld
+
+_PITCH_NORM_RAD = math.pi / 2  # observation pitch = angle / (pi / 2)
+_REVERSAL_COUNTS = 3  # encoder counts of retreat that make a reversal (scores)
+
+
+class LidarPitchEnv(gym.Env):
+    """A SICK LMS111 2D lidar and an RGB camera on a DC-servo pitching head, scanning moving people.
+
+    The paper (Xu et al., 2022, "3D laser scanning strategy based on cascaded deep neural
+    network") turns a 2D lidar into a 3D scanner by pitching it; how the head moves (range and
+    speed) decides whether a moving person is caught, how completely and how densely. Physics run
+    at 1 kHz (motor, gear backlash, gravity on the head), every lidar ray is cast at its own
+    firing time, and people walk and run from motion capture.
+
+    ## Action Space
+    ``action_type="sweep"`` (default): ``Box(-1, 1, (3,), float32)``, run by the onboard
+    controller (the MCU of the paper's Fig. 1: ESO speed observer + integral-separation PID):
+
+    | index | meaning | maps -1..1 onto |
+    |---|---|---|
+    | 0 | one end of the pitch range | ``sweep.pitch_range_deg`` (default -20..30 deg) |
+    | 1 | the other end | same |
+    | 2 | pitch speed | ``sweep.speed_deg_s`` (default 2..60 deg/s) |
+
+    The ends are sorted, so a low end above the high end is legal; equal ends hold the head
+    there. ``action_type="voltage"``: ``Box(-1, 1, (1,), float32)``, the motor voltage as a
+    fraction of the supply (24 V). Finite actions outside ``[-1, 1]`` are clipped; a NaN or
+    infinite action raises ``ValueError``. The command holds for one step (``dt`` = 0.05 s).
+
+    ## Observation Space
+    ``Dict``:
+
+    | key | shape | dtype | meaning |
+    |---|---|---|---|
+    | ``scan`` | (541,) or (1081,) | float32 | the latest complete scan's ranges / 20 m; 1.0 = no return |
+    | ``pitch`` | (2,) | float32 | encoder angle now, and at the scan's mid time, each / (pi/2) |
+    | ``image`` | (240, 320, 3) | uint8 | the head camera (only with ``camera=True``) |
+
+    Only what the real device measures: no target positions, no true pitch.
+
+    ## Rewards
+    Per step ``density_weight * returns_on_people / density_norm_points``; at each sweep's end,
+    for every person in reach, ``+acquired_bonus`` if the sweep caught it else ``-missed_penalty``,
+    and ``+complete_bonus`` if the catch spanned 90 % of its height. Weights in
+    :class:`~lidar_pitch_env.config.RewardConfig`.
+
+    ## Starting State
+    The head at rest at ``initial_pitch_deg`` (0) with the rotor against the gear flank that
+    gravity loads; motor parameters, encoder zero offset and range bias drawn for the episode;
+    scene layout, colours, light and people (height, start, heading) drawn from the seed.
+
+    ## Episode End
+    No termination. Truncation after ``episode_s`` (20 s, 400 steps).
+
+    ## Info
+    Running scores ``tap``, ``integrity``, ``density`` (points/m^2 per sweep), ``density_per_s``,
+    ``useful_ratio``, ``deformation`` (m) (NaN until defined), ``sweeps`` (finished so far),
+    ``sweeps_finished`` (this step), and ``ground_truth``: one dict per person with
+    ``position_m``, ``velocity_m_s``, ``height_m`` and, with the camera, ``bbox_px``
+    ([x1, y1, x2, y2] or None). Ground truth is for training data and oracle policies only.
+
+    ## Arguments
+    ``gym.make("LidarPitch-v0", scenario="paper-3ms", camera=False, action_type="sweep",
+    render_mode=None, device=DeviceConfig(), config=EnvConfig(), control=ControlConfig())``;
+    ``scenario`` is a name (see :func:`lidar_pitch_env.scenarios.scenario_names`) or a
+    :class:`~lidar_pitch_env.config.ScenarioConfig`. ``action_type`` and ``controller``
+    override the fields of ``config``.
+
+    ## Version History
+    * v0: initial release.
+
+    >>> import gymnasium as gym, lidar_pitch_env
+    >>> env = gym.make("LidarPitch-v0", scenario="paper-3ms")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs["scan"].shape
+    (541,)
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(
+        self,
+        scenario: str | ScenarioConfig = "paper-3ms",
+        camera: bool = False,
+        action_type: str | None = None,
+        controller: str | None = None,
+        render_mode: str | None = None,
+        device: DeviceConfig | None = None,
+        config: EnvConfig | None = None,
+        control: ControlConfig | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
+        if not isinstance(self.scenario, ScenarioConfig):
+            raise ValueError(f"scenario: must be a name or a ScenarioConfig, got {type(scenario).__name__}")
+        cfg = config or EnvConfig()
+        if action_type is not None:
+            cfg = replace(cfg, action_type=action_type)
+        if controller is not None:
+            cfg = replace(cfg, controller=controller)
+        self.config = cfg
+        self.device_config = device or DeviceConfig()
+        self.control_config = control or ControlConfig()
+        self.camera_enabled = bool(camera)
+        self.render_mode = render_mode
+        self.dt = cfg.control_period_s  # seconds per step
+        self._h = 1.0 / cfg.physics_hz
+        self._n_sub = cfg.substeps
+        self._max_steps = int(round(cfg.episode_s / self.dt))
+        dev = self.device_config
+        self.device = PitchDevice(dev, self._h)
+        self.lidar = LidarModel(dev.lidar, dev.head)
+        self.world = SensingWorld(dev, cfg.pose_period_s, render_gui=(render_mode == "human"))
+        self.controller = OnboardController(self.control_config, cfg.controller)
+        n = self.lidar.num_beams
+        obs = {
+            "scan": spaces.Box(0.0, 1.0, (n,), np.float32),
+            "pitch": spaces.Box(-1.0, 1.0, (2,), np.float32),
+        }
+        if self.camera_enabled:
+            c = dev.camera
+            obs["image"] = spaces.Box(0, 255, (c.height_px, c.width_px, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs)
+        dim = 3 if cfg.action_type == "sweep" else 1
+        self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        self._sub_times = np.arange(self._n_sub + 1) * self._h
+        self._pitch_hist = np.zeros(self._n_sub + 1)
+        self._enc_hist = np.zeros(self._n_sub + 1)
+        self.cloud = PointCloud()
+        self.scorer: ScanScorer | None = None
+        self._closed = False
+
+    # -- gym API ----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        device_rng, world_rng, noise_rng = rng.spawn(3)
+        self._noise_rng = noise_rng
+        dev = self.device_config
+        self.device.reset(device_rng, math.radians(self.config.initial_pitch_deg))
+        bias = dev.lidar.systematic_error_max_m
+        self._range_bias_m = float(device_rng.uniform(-bias, bias))
+        self.world.reset(self.scenario, world_rng)
+        self.controller.reset(self.device.encoder_rad)
+        self._steps = 0
+        self._time_s = 0.0
+        self.cloud = PointCloud()
+        n = self.lidar.num_beams
+        self._partial_scan = np.ones(n, dtype=np.float32)
+        self._partial_index = 0
+        self._scan = np.ones(n, dtype=np.float32)
+        self._scan_pitch = self.device.encoder_rad
+        self._image = None
+        head = dev.head
+        self.scorer = ScanScorer(
+            self.world.people,
+            pivot_m=np.array([0.0, 0.0, head.pivot_height_m]),
+            range_m=(dev.lidar.range_min_m, dev.lidar.range_max_m),
+            half_field_rad=math.radians(dev.lidar.field_of_view_deg) / 2,
+            pitch_limits_rad=tuple(math.radians(a) for a in head.pitch_limits_deg),
+            hysteresis_rad=_REVERSAL_COUNTS * self.device.encoder_quantum_rad,
+            max_sweep_s=self.config.max_sweep_s,
+        )
+        self._last_boxes = None
+        if self.camera_enabled:
+            self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, 0.0)
+        return self._observation(), self._info([])
+
+    def step(self, action):
+        if self.scorer is None:
+            raise RuntimeError("step() called before reset()")
+        act = np.asarray(action, dtype=np.float64).reshape(-1)
+        if act.shape != self.action_space.shape:
+            raise ValueError(f"action: expected shape {self.action_space.shape}, got {np.shape(action)}")
+        if not np.all(np.isfinite(act)):
+            raise ValueError(f"action: must be finite, got {act.tolist()}")
+        act = np.clip(act, -1.0, 1.0)
+        t0 = self._time_s
+        self._run_motor(act, t0)
+        t1 = t0 + self.dt
+        returns_on_people, finished = self._scan_step(t0, t1)
+        self._steps += 1
+        self._time_s = self._steps * self.dt  # no drift from summing dt
+        if self.camera_enabled:
+            self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, self._time_s)
+        reward = self._reward(returns_on_people, finished)
+        truncated = self._steps >= self._max_steps
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), reward, False, truncated, self._info(finished)
+
+    # -- the step's parts -------------------------------------------------------------------
+    def _run_motor(self, act: np.ndarray, t0: float) -> None:
+        """Run the physics substeps of one control period, recording pitch and encoder."""
+        dev, ctrl = self.device, self.controller
+        sweep = self.config.action_type == "sweep"
+        if sweep:
+            lo, hi, speed = self._sweep_command(act)
+            ctrl.set_command(lo, hi, speed)
+        else:
+            volts = float(act[0]) * self.device_config.motor.supply_v
+        pitch, enc = self._pitch_hist, self._enc_hist
+        pitch[0] = dev.pitch_rad
+        enc[0] = dev.encoder_rad
+        h = self._h
+        for j in range(self._n_sub):
+            if sweep:
+                volts = ctrl.update(enc[j], t0 + j * h)
+            dev.step(volts)
+            pitch[j + 1] = dev.pitch_rad
+            enc[j + 1] = dev.encode(dev.pitch_rad)
+
+    def _sweep_command(self, act: np.ndarray) -> tuple[float, float, float]:
+        s = self.config.sweep
+        lo_deg, hi_deg = s.pitch_range_deg
+        ends = lo_deg + (act[:2] + 1.0) * 0.5 * (hi_deg - lo_deg)
+        v_lo, v_hi = s.speed_deg_s
+        speed = v_lo + (act[2] + 1.0) * 0.5 * (v_hi - v_lo)
+        return math.radians(min(ends)), math.radians(max(ends)), math.radians(speed)
+
+    def _scan_step(self, t0: float, t1: float):
+        """Cast the rays fired in ``[t0, t1)``, record the cloud, fill scans, update scores."""
+        lidar, lcfg = self.lidar, self.device_config.lidar
+        scans, beams, times = lidar.rays_between(t0, t1)
+        rel_t = times - t0
+        pitch = np.interp(rel_t, self._sub_times, self._pitch_hist)
+        hits = self.world.cast(times, lidar.origins(pitch), lidar.directions(beams, pitch), t0, t1)
+        noise = self._noise_rng.normal(0.0, lcfg.noise_sigma_m, len(times))
+        measured = hits.distance_m + noise + self._range_bias_m
+        valid = np.isfinite(hits.distance_m) & (measured >= lcfg.range_min_m) & (measured <= lcfg.range_max_m)
+        self._fill_scans(scans, beams, np.where(valid, measured, np.inf), t0)
+        enc_pitch = self.device.encode(pitch[valid])
+        owner = hits.owner[valid]
+        assembled = lidar.assemble(beams[valid], measured[valid], enc_pitch)
+        self.cloud.append(
+            xyz=assembled, true_xyz=hits.position_m[valid], time_s=times[valid], pitch_rad=pitch[valid],
+            encoder_rad=enc_pitch, beam=beams[valid], range_m=measured[valid], owner=owner,
+        )
+        self.scorer.add_returns(times[valid], owner, hits.segment[valid], hits.position_m[valid, 2],
+                                hits.local_m[valid], assembled)
+        finished = self.scorer.add_pitch(t0 + self._sub_times[1:], self._enc_hist[1:])
+        return int((owner >= 0).sum()), finished
+
+    def _fill_scans(self, scans: np.ndarray, beams: np.ndarray, ranges: np.ndarray, t0: float) -> None:
+        """Write ray ranges into the scan being assembled; publish each scan as it completes."""
+        r_max = self.device_config.lidar.range_max_m
+        values = np.where(np.isfinite(ranges), ranges / r_max, 1.0).astype(np.float32)
+        last = self.lidar.num_beams - 1
+        for k in np.unique(scans):
+            sel = scans == k
+            if k != self._partial_index:
+                self._partial_scan[:] = 1.0
+                self._partial_index = int(k)
+            self._partial_scan[beams[sel]] = values[sel]
+            if beams[sel][-1] == last:
+                self._scan = self._partial_scan.copy()
+                mid = k * self.lidar.scan_period_s + 0.5 * self.lidar.fire_offsets_s[-1]
+                self._scan_pitch = float(np.interp(mid - t0, self._sub_times, self._enc_hist))
+
+    def _reward(self, returns_on_people: int, finished) -> float:
+        w = self.config.reward
+        r = w.density_weight * returns_on_people / w.density_norm_points
+        for sweep in finished:
+            for reach, acq, comp in zip(sweep.in_reach, sweep.acquired, sweep.complete):
+                if reach:
+                    r += w.acquired_bonus if acq else -w.missed_penalty
+                    r += w.complete_bonus if comp else 0.0
+        return float(r)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        pitch = np.array([self.device.encoder_rad, self._scan_pitch], dtype=np.float32) / _PITCH_NORM_RAD
+        obs = {"scan": self._scan.copy(), "pitch": np.clip(pitch, -1.0, 1.0)}
+        if self.camera_enabled:
+            obs["image"] = self._image
+        return obs
+
+    def _info(self, finished) -> dict[str, Any]:
+        info: dict[str, Any] = dict(self.scorer.scores())
+        info["sweeps_finished"] = len(finished)
+        truth = []
+        for k, person in enumerate(self.world.people):
+            pose = person.pose(self._time_s)
+            item = {
+                "position_m": pose.root_position.copy(),
+                "velocity_m_s": pose.velocity.copy(),
+                "height_m": float(person.height_m),
+            }
+            if self.camera_enabled:
+                item["bbox_px"] = self._last_boxes[k] if self._last_boxes is not None else None
+            truth.append(item)
+        info["ground_truth"] = truth
+        return info
+
+    # -- extras -----------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self._time_s
+
+    @property
+    def lidar_to_pixel(self) -> np.ndarray:
+        """The exact 3x4 matrix M mapping lidar-frame points (x_L, y_L, 0, 1) to pixels (Eq. 5)."""
+        return self.world.camera.lidar_to_pixel.copy()
+
+    def save_cloud(self, path, deskew_velocity_m_s=None, reference_time_s: float | None = None,
+                   person: int | None = None):
+        """Write the episode's assembled cloud as PLY (see :meth:`PointCloud.save_ply`).
+
+        With ``deskew_velocity_m_s`` (a 3-vector, e.g. a tracker's estimate), the points on
+        people (or on ``person`` only) are moved to where they would be at ``reference_time_s``
+        (default: the cloud's mid time) under that constant velocity.
+        """
+        points = None
+        if deskew_velocity_m_s is not None:
+            times = self.cloud.time_s
+            t_ref = reference_time_s if reference_time_s is not None else 0.5 * (times.min() + times.max())
+            mask = self.cloud.owner >= 0 if person is None else self.cloud.owner == person
+            points = self.cloud.deskewed(np.asarray(deskew_velocity_m_s, dtype=float), t_ref, mask)
+        return self.cloud.save_ply(path, points=points)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "human":
+            return None
+        people = []
+        for person in self.world.people:
+            p = person.pose(self._time_s).root_position
+            people.append((float(p[0]), float(p[1]), float(person.height_m)))
+        cloud = self.cloud
+        xyz = cloud.xyz if len(cloud) else np.zeros((0, 3))
+        owner = cloud.owner if len(cloud) else np.zeros(0, dtype=np.int64)
+        return side_view(xyz, owner, self.device_config.head.pivot_height_m, self.device.pitch_rad, people,
+                         self.device_config.lidar.range_max_m)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.device.close()
+        self.world.close()
+
+
+__all__ = ["LidarPitchEnv", "GROUND"]

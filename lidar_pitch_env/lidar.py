@@ -1,0 +1,78 @@
+"""The SICK LMS111 model: beam layout, per-ray firing times and the scan geometry (Eq. 1).
+
+Ray ``i`` of scan ``k`` fires at ``t = k T + sweep_fraction T i / (N - 1)`` (models.md §1): the
+mirror sweeps the 270 deg field in 0.75 of the period ``T`` and is dark for the rest. Each ray is
+cast at the head's pitch at its own firing time, so a scan taken while pitching is a slanted fan,
+not a flat one.
+
+Geometry (paper Eq. 1), beam angle ``alpha`` in the scan plane, pitch ``theta`` (front up > 0)::
+
+    direction = (cos(alpha) cos(theta), sin(alpha), cos(alpha) sin(theta))
+    origin    = pivot + R_y(theta) r          (r: the lever arm, pivot to optical centre)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lidar_pitch_env.config import HeadConfig, LidarConfig
+
+
+class LidarModel:
+    """Beam angles, firing times and ray geometry of one LMS111.
+
+    :param config: the lidar's configuration.
+    :param head: the head it rides on (pivot height, lever arm).
+    """
+
+    def __init__(self, config: LidarConfig, head: HeadConfig) -> None:
+        self.config = config
+        n = config.num_beams
+        half = math.radians(config.field_of_view_deg) / 2.0
+        self.num_beams = n
+        self.beam_angles_rad = np.linspace(-half, half, n)
+        self.scan_period_s = config.scan_period_s
+        self.fire_offsets_s = config.sweep_fraction * self.scan_period_s * np.arange(n) / (n - 1)
+        self.pivot_m = np.array([0.0, 0.0, head.pivot_height_m])
+        self.lever_arm_m = np.asarray(head.lidar_offset_m, dtype=float)
+        self._cos_a = np.cos(self.beam_angles_rad)
+        self._sin_a = np.sin(self.beam_angles_rad)
+
+    def rays_between(self, t0_s: float, t1_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All rays that fire in ``[t0, t1)``: (scan index, beam index, firing time), time-ordered."""
+        period = self.scan_period_s
+        k_lo = max(0, math.floor((t0_s - self.fire_offsets_s[-1]) / period) - 1)
+        k_hi = math.floor(t1_s / period) + 1
+        scans = np.arange(k_lo, k_hi + 1)
+        times = scans[:, None] * period + self.fire_offsets_s[None, :]
+        # Compare in integer nanoseconds so that a ray on a step boundary belongs to one step only.
+        t_ns = np.round(times * 1e9).astype(np.int64)
+        mask = (t_ns >= round(t0_s * 1e9)) & (t_ns < round(t1_s * 1e9))
+        scan_idx, beam_idx = np.nonzero(mask)
+        return scans[scan_idx], beam_idx, times[scan_idx, beam_idx]
+
+    def directions(self, beams: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
+        """World directions (K, 3) of beams fired at pitches ``pitch_rad`` (Eq. 1)."""
+        ca = self._cos_a[beams]
+        ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
+        return np.stack([ca * ct, self._sin_a[beams], ca * st], axis=1)
+
+    def origins(self, pitch_rad: np.ndarray) -> np.ndarray:
+        """World optical centres (K, 3) at pitches ``pitch_rad`` (pivot plus the rotated lever arm)."""
+        rx, ry, rz = self.lever_arm_m
+        ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
+        out = np.empty((len(pitch_rad), 3))
+        out[:, 0] = rx * ct - rz * st
+        out[:, 1] = ry
+        out[:, 2] = rx * st + rz * ct + self.pivot_m[2]
+        return out
+
+    def assemble(self, beams: np.ndarray, ranges_m: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
+        """Points (K, 3) as an assembler places them from ranges and (measured) pitches: Eq. 1."""
+        return self.origins(pitch_rad) + self.directions(beams, pitch_rad) * ranges_m[:, None]
+
+    def lidar_frame_points(self, beams: np.ndarray, ranges_m: np.ndarray) -> np.ndarray:
+        """Points (K, 3) in the lidar's own frame (scan plane z = 0)."""
+        return np.stack([ranges_m * self._cos_a[beams], ranges_m * self._sin_a[beams], np.zeros(len(beams))], axis=1)

@@ -1,0 +1,156 @@
+"""Batched ray casting with exact culling.
+
+``rayTestBatch`` costs about half a microsecond a ray, mostly marshalling. Most of a pitching
+lidar's rays meet only the ground or nothing, and both can be answered exactly without Bullet:
+the ground's top face is the plane ``z = 0``, and a ray whose direction lies outside every other
+body's angular bounds, as seen from the lidar, cannot hit that body. So each batch is split:
+
+* rays whose direction falls in a cell of the *static mask* (a conservative azimuth-elevation
+  bitmap of every static obstacle, built once per reset) or inside a person's angular bounds
+  (recomputed each step from a bounding box that covers the person over the step) go to
+  ``rayTestBatch``;
+* the others hit the ground at ``t = -o_z / d_z`` if that lies within range, else nothing.
+
+The split is exact, not approximate: bounds are conservative, so a culled ray provably misses
+every culled body. ``tests/test_raycast.py`` checks the result against casting every ray.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+NO_HIT = -1
+_AZ_BINS = 1440  # 0.25 deg cells
+_EL_BINS = 720
+
+
+def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def angular_bounds(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray) -> tuple[float, float, float, float] | None:
+    """Conservative (az_lo, az_hi, el_lo, el_hi) of an axis-aligned box seen from ``origin``.
+
+    ``az_hi`` may exceed pi (the interval wraps); ``None`` means "in every direction" (the
+    origin's vertical line crosses the box footprint).
+    """
+    ox, oy, oz = origin
+    x0, y0, z0 = lo[0] - ox, lo[1] - oy, lo[2] - oz
+    x1, y1, z1 = hi[0] - ox, hi[1] - oy, hi[2] - oz
+    if x0 <= 0.0 <= x1 and y0 <= 0.0 <= y1:
+        return None
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    centre = math.atan2(cy, cx)
+    corners = ((x0, y0), (x0, y1), (x1, y0), (x1, y1))
+    deltas = [_wrap(math.atan2(y, x) - centre) for x, y in corners]
+    # nearest and farthest horizontal distance from the origin's vertical line to the footprint
+    dx = max(x0, 0.0, -x1)
+    dy = max(y0, 0.0, -y1)
+    d_min = math.hypot(dx, dy)
+    d_max = max(math.hypot(x, y) for x, y in corners)
+    el_hi = math.atan2(z1, d_min if z1 >= 0.0 else d_max)
+    el_lo = math.atan2(z0, d_max if z0 >= 0.0 else d_min)
+    return centre + min(deltas), centre + max(deltas), el_lo, el_hi
+
+
+def direction_angles(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth and elevation (radians) of unit direction vectors (K, 3)."""
+    az = np.arctan2(directions[:, 1], directions[:, 0])
+    el = np.arcsin(np.clip(directions[:, 2], -1.0, 1.0))
+    return az, el
+
+
+class AngularMask:
+    """A conservative azimuth-elevation bitmap of boxes, as seen from one origin.
+
+    :param origin: the viewpoint (the lidar's pivot).
+    :param margin_rad: widens every box's bounds (the lever arm moves the real origin).
+    """
+
+    def __init__(self, origin: np.ndarray, margin_rad: float = 0.0) -> None:
+        self.origin = np.asarray(origin, dtype=float)
+        self.margin_rad = margin_rad
+        self.cells = np.zeros((_AZ_BINS, _EL_BINS), dtype=bool)
+
+    def add_box(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        bounds = angular_bounds(np.asarray(lo), np.asarray(hi), self.origin)
+        m = self.margin_rad
+        el_cell = math.pi / _EL_BINS
+        az_cell = 2.0 * math.pi / _AZ_BINS
+        if bounds is None:
+            self.cells[:, :] = True
+            return
+        az_lo, az_hi, el_lo, el_hi = bounds
+        e0 = max(0, int(math.floor((el_lo - m + math.pi / 2) / el_cell)) - 1)
+        e1 = min(_EL_BINS, int(math.floor((el_hi + m + math.pi / 2) / el_cell)) + 2)
+        a0 = int(math.floor((az_lo - m + math.pi) / az_cell)) - 1
+        a1 = int(math.floor((az_hi + m + math.pi) / az_cell)) + 2
+        cols = np.arange(a0, a1) % _AZ_BINS
+        self.cells[cols, e0:e1] = True
+
+    def contains(self, az: np.ndarray, el: np.ndarray) -> np.ndarray:
+        ai = ((az + math.pi) * (_AZ_BINS / (2.0 * math.pi))).astype(np.int64) % _AZ_BINS
+        ei = np.clip(((el + math.pi / 2) * (_EL_BINS / math.pi)).astype(np.int64), 0, _EL_BINS - 1)
+        return self.cells[ai, ei]
+
+
+def inside_bounds(az: np.ndarray, el: np.ndarray, bounds, margin_rad: float = 0.0) -> np.ndarray:
+    """Which directions fall inside one box's angular bounds (see :func:`angular_bounds`)."""
+    if bounds is None:
+        return np.ones(len(az), dtype=bool)
+    az_lo, az_hi, el_lo, el_hi = bounds
+    width = az_hi - az_lo
+    rel = (az - az_lo + margin_rad) % (2.0 * math.pi)
+    return (rel <= width + 2 * margin_rad) & (el >= el_lo - margin_rad) & (el <= el_hi + margin_rad)
+
+
+class RayCaster:
+    """Casts rays in a PyBullet client, answering ground-only rays analytically.
+
+    :param client: the sensing world's ``BulletClient``.
+    :param max_range_m: ray length.
+    """
+
+    def __init__(self, client, max_range_m: float) -> None:
+        self.client = client
+        self.max_range_m = max_range_m
+        self.ground_id = NO_HIT
+        self.rays_cast = 0  # rays sent to Bullet (for the benchmark)
+        self.rays_total = 0
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, need_bullet: np.ndarray):
+        """Cast rays; ``need_bullet`` marks those that may meet something besides the ground.
+
+        Returns ``(distance_m, body_id, link_index, position_m)``; ``body_id`` is ``NO_HIT`` and
+        the distance ``inf`` where nothing is within range.
+        """
+        k = len(origins)
+        dist = np.full(k, np.inf)
+        body = np.full(k, NO_HIT, dtype=np.int64)
+        link = np.full(k, NO_HIT, dtype=np.int64)
+        # ground plane z = 0: t = -o_z / d_z for rays that point down
+        dz = directions[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_ground = np.where(dz < 0.0, -origins[:, 2] / dz, np.inf)
+        ground = (~need_bullet) & (t_ground <= self.max_range_m)
+        dist[ground] = t_ground[ground]
+        body[ground] = self.ground_id
+        idx = np.flatnonzero(need_bullet)
+        if len(idx):
+            o = origins[idx]
+            to = o + directions[idx] * self.max_range_m
+            results = self.client.rayTestBatch(o, to)
+            hit_body = np.fromiter((r[0] for r in results), dtype=np.int64, count=len(idx))
+            hit_link = np.fromiter((r[1] for r in results), dtype=np.int64, count=len(idx))
+            frac = np.fromiter((r[2] for r in results), dtype=float, count=len(idx))
+            hit = hit_body >= 0
+            sel = idx[hit]
+            dist[sel] = frac[hit] * self.max_range_m
+            body[sel] = hit_body[hit]
+            link[sel] = hit_link[hit]
+        self.rays_cast += len(idx)
+        self.rays_total += k
+        position = origins + directions * np.where(np.isfinite(dist), dist, 0.0)[:, None]
+        return dist, body, link, position

@@ -1,0 +1,164 @@
+"""The sensing world: scenery and people in a PyBullet client, the lidar's rays and the camera.
+
+One class owns the client (panda-gym's pattern); the environment asks it for ray casts and
+images by time. People are kinematic: their poses are a function of time, refreshed while rays
+are cast so that each ray meets poses at most ``pose_period_s / 2`` old.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils import bullet_client
+
+from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
+from lidar_pitch_env.config import DeviceConfig, ScenarioConfig
+from lidar_pitch_env.people import Person
+from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
+from lidar_pitch_env.scene import build_scene
+
+GROUND = -2  # owner code of ground returns
+STATIC = -1  # owner code of other static returns
+_PERSON_MARGIN_M = 0.25  # limbs swing beyond the box spanned by the step's end poses
+
+
+@dataclass
+class RayHits:
+    """Result of casting a step's rays (one entry per ray)."""
+
+    distance_m: np.ndarray  # true distance, inf for no hit within the lidar's reach
+    position_m: np.ndarray  # true hit point (world)
+    owner: np.ndarray  # person index, STATIC or GROUND; meaningless where distance is inf
+    segment: np.ndarray  # the person's body segment hit, -1 otherwise
+    local_m: np.ndarray  # the hit point in that segment's frame (zeros for non-person hits)
+
+
+class SensingWorld:
+    """Scene, people, ray casting and camera rendering in one PyBullet client.
+
+    :param device: the scanner's configuration (lidar range, head, camera).
+    :param pose_period_s: how often people's poses are refreshed while casting.
+    :param render_gui: open PyBullet's GUI (``render_mode="human"``).
+    """
+
+    def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False) -> None:
+        self.device = device
+        self.pose_period_s = pose_period_s
+        mode = pb.GUI if render_gui else pb.DIRECT
+        self.client = bullet_client.BulletClient(connection_mode=mode)
+        self.caster = RayCaster(self.client, device.lidar.range_max_m)
+        self.camera = HeadCamera(device.camera, device.head)
+        self.people: list[Person] = []
+        self.lighting = DEFAULT_LIGHTING
+        self._owner_of_body = np.full(1, STATIC, dtype=np.int64)
+        self._segment_lookup: list[tuple[Person, int]] = []
+        self._static_mask: AngularMask | None = None
+        self.pivot_m = np.array([0.0, 0.0, device.head.pivot_height_m])
+
+    # -- episode ----------------------------------------------------------------------------
+    def reset(self, scenario: ScenarioConfig, rng: np.random.Generator) -> None:
+        """Rebuild the world for an episode (a fresh simulation: nothing carries over)."""
+        c = self.client
+        c.resetSimulation()
+        c.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0) if c.getConnectionInfo()["connectionMethod"] == pb.GUI else None
+        scene_rng, people_rng, look_rng = rng.spawn(3)
+        scenery = build_scene(scenario.scene, c, scene_rng)
+        self.caster.ground_id = scenery.ground_id
+        self.people = [Person(cfg, np.random.default_rng(people_rng.integers(2**63))) for cfg in scenario.people]
+        for person in self.people:
+            person.spawn(c)
+        self.lighting = random_lighting(look_rng) if scenario.randomize_appearance else DEFAULT_LIGHTING
+        # body id -> owner (person index / STATIC / GROUND)
+        n_bodies = max([c.getBodyUniqueId(i) for i in range(c.getNumBodies())] + [0]) + 1
+        owner = np.full(n_bodies, STATIC, dtype=np.int64)
+        owner[scenery.ground_id] = GROUND
+        for k, person in enumerate(self.people):
+            owner[list(person.body_ids)] = k
+        self._owner_of_body = owner
+        # the static mask: every obstacle's angular bounds, widened for the lidar's lever arm
+        lever = float(np.linalg.norm(self.device.head.lidar_offset_m))
+        mask = AngularMask(self.pivot_m, margin_rad=math.asin(min(1.0, lever / 1.0)) if lever > 0 else 0.0)
+        for body in scenery.obstacle_ids:
+            lo, hi = c.getAABB(body)
+            if self._nearest_distance(np.asarray(lo), np.asarray(hi)) <= self.device.lidar.range_max_m:
+                mask.add_box(np.asarray(lo), np.asarray(hi))
+        self._static_mask = mask
+
+    def _nearest_distance(self, lo: np.ndarray, hi: np.ndarray) -> float:
+        d = np.maximum(np.maximum(lo - self.pivot_m, 0.0), self.pivot_m - hi)
+        return float(np.linalg.norm(d))
+
+    # -- rays -------------------------------------------------------------------------------
+    def cast(self, times_s: np.ndarray, origins: np.ndarray, directions: np.ndarray, t0_s: float, t1_s: float) -> RayHits:
+        """Cast rays fired at ``times_s`` (within ``[t0, t1)``), meeting people as they are then."""
+        k = len(times_s)
+        az, el = direction_angles(directions)
+        need_static = self._static_mask.contains(az, el)
+        person_rays = np.zeros(k, dtype=bool)
+        poses0 = [p.pose(t0_s) for p in self.people]
+        poses1 = [p.pose(t1_s) for p in self.people]
+        for p0, p1 in zip(poses0, poses1):
+            lo = np.minimum(p0.aabb[0], p1.aabb[0]) - _PERSON_MARGIN_M
+            hi = np.maximum(p0.aabb[1], p1.aabb[1]) + _PERSON_MARGIN_M
+            person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self.pivot_m), margin_rad=0.01)
+        hits = RayHits(np.full(k, np.inf), np.zeros((k, 3)), np.full(k, STATIC, dtype=np.int64),
+                       np.full(k, -1, dtype=np.int64), np.zeros((k, 3)))
+        applied = list(poses0)
+        # rays that may meet a person: one batch per pose slot, people posed at the slot's centre
+        if person_rays.any():
+            slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
+            for s in np.unique(slot[person_rays]):
+                sel = person_rays & (slot == s)
+                t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
+                applied = [person.pose(t_pose) for person in self.people]
+                for person, pose in zip(self.people, applied):
+                    person.apply(pose)
+                self._cast_into(hits, np.flatnonzero(sel), origins, directions, None, applied)
+        # rays that cannot meet a person during the step: one batch, with the people posed at
+        # some time inside the step (so a stale pose from an earlier step cannot block a ray)
+        plain = ~person_rays
+        if plain.any():
+            if self.people and not person_rays.any() and need_static[plain].any():
+                for person, pose in zip(self.people, applied):
+                    person.apply(pose)
+            self._cast_into(hits, np.flatnonzero(plain), origins, directions, need_static[plain], applied)
+        return hits
+
+    def _cast_into(self, hits: RayHits, idx: np.ndarray, origins, directions, need_bullet, poses) -> None:
+        """Cast rays ``idx`` and attribute their hits (owner, segment, segment-frame point)."""
+        if need_bullet is None:
+            need_bullet = np.ones(len(idx), dtype=bool)
+        dist, body, link, pos = self.caster.cast(origins[idx], directions[idx], need_bullet)
+        owner = np.full(len(idx), STATIC, dtype=np.int64)
+        known = (body >= 0) & (body < len(self._owner_of_body))
+        owner[known] = self._owner_of_body[body[known]]
+        hits.distance_m[idx] = dist
+        hits.position_m[idx] = pos
+        hits.owner[idx] = owner
+        for k, (person, pose) in enumerate(zip(self.people, poses)):
+            mine = owner == k
+            if mine.any():
+                seg = person.segment_of(body[mine], link[mine])
+                sub = idx[mine]
+                hits.segment[sub] = seg
+                hits.local_m[sub] = person.to_local(pose, seg, pos[mine])
+
+    # -- camera -----------------------------------------------------------------------------
+    def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
+        """The head camera's image at a pitch and time, and each person's ground-truth box."""
+        for person in self.people:
+            person.apply(person.pose(t_s))
+        rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+        return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))
+
+    def close(self) -> None:
+        """Disconnect (safe to call twice)."""
+        if self.client is not None:
+            try:
+                self.client.disconnect()
+            except pb.error:
+                pass
+            self.client = None
