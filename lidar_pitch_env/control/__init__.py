@@ -1,0 +1,45 @@
+"""The onboard controller of the pitching head (paper section 4.3, Eqs. 19-21).
+
+- :mod:`.eso`: Han's ``fal`` and the extended state observer (Eqs. 19-20);
+- :mod:`.observers`: the Kalman and finite-difference speed observers, same interface;
+- :mod:`.pid`: the integral-separation speed PID (Eq. 21);
+- :mod:`.trajectory`: the sweep's speed reference;
+- :mod:`.config`: every gain and rate (:class:`ControlConfig`);
+- :mod:`.onboard`: the MCU that runs them (:class:`OnboardController`).
+"""
+
+from lidar_pitch_env.control.config import ControlConfig
+from lidar_pitch_env.control.eso import (
+    ExtendedStateObserver,
+    bandwidth_gains,
+    check_eso_stable,
+    eso_spectral_radius,
+    fal,
+)
+from lidar_pitch_env.control.observers import (
+    FiniteDifferenceObserver,
+    KalmanSpeedObserver,
+    SpeedObserver,
+    encoder_quantum_rad,
+)
+from lidar_pitch_env.control.onboard import CONTROLLER_KINDS, OnboardController
+from lidar_pitch_env.control.pid import SpeedPID
+from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "ControlConfig",
+    "ExtendedStateObserver",
+    "FiniteDifferenceObserver",
+    "KalmanSpeedObserver",
+    "OnboardController",
+    "SpeedObserver",
+    "SpeedPID",
+    "SweepEvent",
+    "SweepTrajectory",
+    "bandwidth_gains",
+    "check_eso_stable",
+    "encoder_quantum_rad",
+    "eso_spectral_radius",
+    "fal",
+]

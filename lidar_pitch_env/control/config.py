@@ -1,0 +1,127 @@
+"""Every gain and rate of the onboard controller, in one frozen dataclass.
+
+Radians and seconds throughout; units are in the field names (``_rad_s`` is rad/s, ``_v_s_rad``
+is V per rad/s). Degrees appear only in the comments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lidar_pitch_env import _validate as v
+from lidar_pitch_env.control.eso import bandwidth_gains, check_eso_stable
+from lidar_pitch_env.control.observers import KALMAN_MODELS
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Gains and rates of the onboard controller (:class:`~lidar_pitch_env.control.OnboardController`).
+
+    Tuning method: not yet tuned on the simulated plant (to be filled in: procedure, plant and
+    scores). The PID gains below are computed for a first-order-plus-delay model of the nominal
+    drive with the PID at 20 Hz; the observer values were chosen on a quantised ramp (4096
+    counts/turn) and checked in closed loop on a rough plant sketch (dead zone, Coulomb friction,
+    gravity; no backlash).
+
+    The model (nominal). 24 V DC motor, ``R`` = 2 ohm, ``L`` = 1 mH, ``k_t = k_e`` = 0.03 N m/A,
+    gear ``N`` = 100: output speed gain ``K = 1 / (k_e N)`` = 0.33 rad/s per V (19 deg/s per V);
+    inertia at the output ``J`` = 0.01 + ``J_m N^2`` = 0.04 kg m^2; electrical damping
+    ``k_t k_e N^2 / R`` = 4.5 N m s/rad; mechanical time constant ``tau = R J / (k_t k_e N^2)``
+    = 8.9 ms (electrical ``L/R`` = 0.5 ms); dead time ``theta`` = 25 ms (half the 50 ms hold).
+    The plant settles within one PID period: the loop is nearly static.
+
+    The PID (Eq. 21), SIMC rules for ``K e^(-theta s) / (tau s + 1)`` with ``tau_c = 2 theta``:
+    ``kp = tau / (K (tau_c + theta))`` = 0.35 and ``ki = kp / tau = 1 / (K (tau_c + theta))`` = 40;
+    the discrete loop pole at 20 Hz is then ``1 - K ki h`` = 0.33. ``kd = 0``: the plant is first
+    order at this rate and ``z3`` from a quantised encoder is noisy. ``kf = 1 / K`` = 3 feeds the
+    back-EMF voltage forward (Eq. 21 has none; without it the integral must carry the whole
+    voltage and the separation cannot work, see ``separation_threshold_rad_s``). The plain PID
+    and the integral-separation PID share ``kp, ki, kd, kf`` (the paper's comparison) and differ
+    only in the separation.
+
+    :param pid_rate_hz: rate of the speed PID and the sweep reference (the paper's 0.05 s).
+    :param observer_rate_hz: rate at which the MCU samples the encoder and steps the observer.
+    :param kp_v_s_rad: ``k_p`` (V per rad/s).
+    :param ki_v_rad: ``k_i`` (V per rad).
+    :param kd_v_s2_rad: ``k_d`` (V per rad/s^2), on ``dw_ref - z3``.
+    :param kf_v_s_rad: speed feed-forward ``kf w_ref`` (V per rad/s); 0 is Eq. 21 as printed.
+    :param separation_threshold_rad_s: ``epsilon`` of the integral separation (rad/s; 20 deg/s).
+        Proportional action alone must bring the error inside it after the voltage the plant needs
+        jumps by ``du`` (at a reversal the driver dead zone and the Coulomb friction flip: about
+        1.1 V), so ``epsilon > K du / (1 + K kp)`` = 0.33 rad/s at the defaults. Below that the
+        integral-separation PID can stay separated with a steady error.
+    :param voltage_limit_v: the output is clamped to +/- this (the motor supply).
+    :param eso_bandwidth_rad_s: ``omega_o`` of the ESO (:func:`~.eso.bandwidth_gains`). At 30 rad/s
+        a quantised ramp's speed carries 0.40 deg/s RMS noise at 2 deg/s, 0.14 at 10 deg/s; the
+        spectral radius at the 2 ms step is 0.94. ``omega_o dt`` must stay well below 1: stepped
+        at the PID's 50 ms the ESO is stable but lags, and the loop limit-cycles.
+    :param eso_delta_rad: ``delta`` of fal (0.57 deg, 6.5 counts: quantisation stays linear).
+    :param eso_b0_rad_s2_v: ``b0`` of the ESO; 0 makes a tracking differentiator whose ``z3`` is
+        the acceleration.
+    :param eso_max_step_s: the ESO's longest Euler step; longer observer periods are split.
+    :param kalman_model: ``"cv"`` or ``"ca"`` for the Kalman observer.
+    :param kalman_process_noise_psd: its white acceleration (cv, rad^2/s^3) or jerk (ca, rad^2/s^5)
+        density. The default gives the cv filter the ESO's speed noise on a quantised ramp
+        (bandwidth about 53 rad/s at 500 Hz); being second order, it lags more in acceleration.
+    :param encoder_counts_per_turn: the encoder's resolution as the MCU knows it (the Kalman
+        ``R = q^2 / 12``); keep it equal to the device's ``EncoderConfig.counts_per_turn``.
+    :param sweep_accel_rad_s2: the sweep reference's largest acceleration at the turn-arounds and
+        speed changes (229 deg/s^2: a 60 deg/s sweep turns in 0.52 s over 7.9 deg).
+    :param sweep_anchor_time_constant_s: ``T_a`` anchoring the reference angle to the encoder.
+    """
+
+    pid_rate_hz: float = 20.0
+    observer_rate_hz: float = 500.0
+    kp_v_s_rad: float = 0.35
+    ki_v_rad: float = 40.0
+    kd_v_s2_rad: float = 0.0
+    kf_v_s_rad: float = 3.0
+    separation_threshold_rad_s: float = 0.35
+    voltage_limit_v: float = 24.0
+    eso_bandwidth_rad_s: float = 30.0
+    eso_delta_rad: float = 0.01
+    eso_b0_rad_s2_v: float = 0.0
+    eso_max_step_s: float = 0.002
+    kalman_model: str = "cv"
+    kalman_process_noise_psd: float = 3.0e-3
+    encoder_counts_per_turn: int = 4096
+    sweep_accel_rad_s2: float = 4.0
+    sweep_anchor_time_constant_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        v.positive(self.pid_rate_hz, "pid_rate_hz")
+        v.positive(self.observer_rate_hz, "observer_rate_hz")
+        v.require(self.observer_rate_hz >= self.pid_rate_hz, "observer_rate_hz", "must be at least pid_rate_hz")
+        for name in ("kp_v_s_rad", "ki_v_rad", "kd_v_s2_rad", "kf_v_s_rad", "eso_b0_rad_s2_v"):
+            v.non_negative(getattr(self, name), name)
+        for name in (
+            "separation_threshold_rad_s",
+            "voltage_limit_v",
+            "eso_bandwidth_rad_s",
+            "eso_delta_rad",
+            "eso_max_step_s",
+            "kalman_process_noise_psd",
+            "sweep_accel_rad_s2",
+            "sweep_anchor_time_constant_s",
+        ):
+            v.positive(getattr(self, name), name)
+        check_eso_stable(self.eso_betas, self.eso_delta_rad, self.eso_max_step_s, "eso_bandwidth_rad_s")
+        v.one_of(self.kalman_model, KALMAN_MODELS, "kalman_model")
+        v.require(
+            isinstance(self.encoder_counts_per_turn, int) and self.encoder_counts_per_turn >= 16,
+            "encoder_counts_per_turn",
+            f"must be an integer >= 16, got {self.encoder_counts_per_turn!r}",
+        )
+
+    @property
+    def eso_betas(self) -> tuple[float, float, float]:
+        """The ESO gains ``(beta1, beta2, beta3)`` from ``eso_bandwidth_rad_s`` and ``eso_delta_rad``."""
+        return bandwidth_gains(self.eso_bandwidth_rad_s, self.eso_delta_rad)
+
+    @property
+    def pid_period_s(self) -> float:
+        return 1.0 / self.pid_rate_hz
+
+    @property
+    def observer_period_s(self) -> float:
+        return 1.0 / self.observer_rate_hz

@@ -1,0 +1,168 @@
+"""The MCU of the pitching head: sweep reference, speed observer and speed PID on two clocks."""
+
+from __future__ import annotations
+
+import math
+
+from lidar_pitch_env import _validate as v
+from lidar_pitch_env.control.config import ControlConfig
+from lidar_pitch_env.control.eso import ExtendedStateObserver
+from lidar_pitch_env.control.observers import KalmanSpeedObserver, SpeedObserver
+from lidar_pitch_env.control.pid import SpeedPID
+from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
+
+#: The controller kinds: (observer, integral separation). The env's ``EnvConfig.controller``.
+CONTROLLER_KINDS: dict[str, tuple[str, bool]] = {
+    "eso_is_pid": ("eso", True),  # the paper's: ESO + integral-separation PID
+    "pid": ("eso", False),  # plain PID on the ESO's estimate
+    "kalman_is_pid": ("kalman", True),  # integral-separation PID on a Kalman estimate
+}
+
+_TICK_TOL = 1e-6  # a call within this fraction of a period before a tick counts as the tick
+
+
+class OnboardController:
+    """The head's microcontroller: it runs the sweep, the observer and the PID on its own clock.
+
+    One entry point, ``update(encoder_angle_rad, t_s) -> voltage``, called at every step of the
+    simulation with the encoder reading and the time. The MCU schedules two rates from ``t_s``:
+
+    - every observer period (``ControlConfig.observer_rate_hz``) it steps the speed observer with
+      the encoder angle and the voltage applied since the last sample;
+    - every PID period (``pid_rate_hz``, the paper's 0.05 s) it advances the sweep reference
+      (:class:`SweepTrajectory`, anchored to the encoder angle), runs the PID (Eq. 21) on the
+      observer's ``z2`` and ``z3``, and holds the new voltage until the next PID tick.
+
+    Ticks fall on a grid from the ``reset`` time, and each step uses the grid spacing as ``dt``, so
+    a caller whose period divides the observer period (the 1 kHz physics) samples without jitter.
+    A call between ticks only returns the held voltage. Called more slowly than the observer rate,
+    the observer steps at the call rate (the ESO splits long steps). The first PID tick comes one
+    PID period after ``reset``; until then the output is 0 V.
+
+    ``kind`` picks the observer and the separation from :data:`CONTROLLER_KINDS`; the gains are
+    the same for all kinds (``config``).
+
+    >>> import math
+    >>> mcu = OnboardController(ControlConfig(), "eso_is_pid")
+    >>> mcu.reset(0.0)
+    >>> mcu.set_command(math.radians(-10), math.radians(10), math.radians(20))
+    >>> mcu.update(0.0, 0.01)  # between ticks: the held voltage
+    0.0
+    >>> round(mcu.update(0.0, 0.05), 3)  # w_ref = 4 rad/s^2 * 0.05 s = 0.2: kf 0.6 + kp 0.07 + I 0.4
+    1.07
+
+    :param config: gains and rates.
+    :param kind: ``"eso_is_pid"``, ``"pid"`` or ``"kalman_is_pid"``.
+    """
+
+    def __init__(self, config: ControlConfig | None = None, kind: str = "eso_is_pid") -> None:
+        v.one_of(kind, CONTROLLER_KINDS, "kind")
+        self._config = ControlConfig() if config is None else config
+        self._kind = kind
+        c = self._config
+        observer_kind, separated = CONTROLLER_KINDS[kind]
+        self.observer: SpeedObserver
+        if observer_kind == "eso":
+            self.observer = ExtendedStateObserver(
+                betas=c.eso_betas, delta_rad=c.eso_delta_rad, b0=c.eso_b0_rad_s2_v, max_step_s=c.eso_max_step_s
+            )
+        else:
+            self.observer = KalmanSpeedObserver(
+                c.kalman_process_noise_psd, c.kalman_model, counts_per_turn=c.encoder_counts_per_turn
+            )
+        self.pid = SpeedPID(
+            c.kp_v_s_rad,
+            c.ki_v_rad,
+            c.kd_v_s2_rad,
+            kf=c.kf_v_s_rad,
+            output_limits=(-c.voltage_limit_v, c.voltage_limit_v),
+            separation_threshold=c.separation_threshold_rad_s if separated else None,
+        )
+        self.trajectory = SweepTrajectory(c.sweep_accel_rad_s2, c.sweep_anchor_time_constant_s)
+        self._observer_rate = c.observer_rate_hz
+        self._pid_rate = c.pid_rate_hz
+        self.reset(0.0)
+
+    @property
+    def config(self) -> ControlConfig:
+        return self._config
+
+    @property
+    def kind(self) -> str:
+        return self._kind
+
+    # --- outputs ------------------------------------------------------------------------
+
+    @property
+    def voltage(self) -> float:
+        """The voltage held since the last PID tick (V)."""
+        return self._voltage
+
+    @property
+    def speed_estimate(self) -> float:
+        """The observer's pitch speed ``z2`` (rad/s)."""
+        return self.observer.speed
+
+    @property
+    def angle_estimate(self) -> float:
+        """The observer's pitch angle ``z1`` (rad)."""
+        return self.observer.angle
+
+    @property
+    def reference_speed(self) -> float:
+        """``w_ref`` of the last PID tick (rad/s)."""
+        return self.trajectory.speed_rad_s
+
+    @property
+    def reference_angle(self) -> float:
+        """The sweep's reference angle at the last PID tick (rad)."""
+        return self.trajectory.angle_rad
+
+    @property
+    def direction(self) -> int:
+        """The sweep direction: ``+1`` up, ``-1`` down."""
+        return self.trajectory.direction
+
+    def sweep_events(self) -> list[SweepEvent]:
+        """The sweep reversals since the last call (times on the ``t_s`` clock); clears them."""
+        events, self._events = self._events, []
+        return events
+
+    # --- commands -----------------------------------------------------------------------
+
+    def reset(self, encoder_angle_rad: float, t_s: float = 0.0) -> None:
+        """Power-up at rest at the encoder angle, clock at ``t_s``; the sweep command is kept."""
+        v.finite(t_s, "t_s")
+        self.observer.reset(encoder_angle_rad, 0.0)
+        self.pid.reset()
+        self.trajectory.reset(encoder_angle_rad, time_s=t_s)
+        self._t0 = float(t_s)
+        self._t_last = float(t_s)
+        self._k_observer = 0
+        self._k_pid = 0
+        self._voltage = 0.0
+        self._events: list[SweepEvent] = []
+
+    def set_command(self, low_rad: float, high_rad: float, speed_rad_s: float) -> None:
+        """Sweep between the two angles (either order) at ``speed_rad_s`` (see :class:`SweepTrajectory`)."""
+        self.trajectory.set_command(low_rad, high_rad, speed_rad_s)
+
+    def update(self, encoder_angle_rad: float, t_s: float) -> float:
+        """The encoder angle (rad) at time ``t_s`` (s); return the motor voltage (V)."""
+        if t_s < self._t_last:
+            raise ValueError(f"t_s: time went backwards, {t_s!r} after {self._t_last!r}")
+        self._t_last = t_s
+        elapsed = t_s - self._t0
+        k = math.floor(elapsed * self._observer_rate + _TICK_TOL)
+        if k > self._k_observer:  # observer tick
+            self.observer.update(encoder_angle_rad, (k - self._k_observer) / self._observer_rate, self._voltage)
+            self._k_observer = k
+        k = math.floor(elapsed * self._pid_rate + _TICK_TOL)
+        if k > self._k_pid:  # PID tick
+            dt = (k - self._k_pid) / self._pid_rate
+            speed_ref, accel_ref = self.trajectory.update(encoder_angle_rad, dt)
+            self._events.extend(self.trajectory.events)
+            obs = self.observer
+            self._voltage = self.pid.update(speed_ref, obs.speed, dt, accel_ref, obs.acceleration)
+            self._k_pid = k
+        return self._voltage
