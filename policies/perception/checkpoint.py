@@ -1,0 +1,115 @@
+"""Self-contained checkpoints: weights plus the architecture as plain data, loaded with
+``torch.load(weights_only=True)`` (no pickled objects).
+
+A checkpoint is a dict ``{"format", "version", "config", "state_dict", "meta"}``; ``config``
+and ``meta`` hold only JSON-able values (checked on save), and the state dict carries every
+buffer the model needs, the SDSN's feature normalisation included.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from lidar_pitch_env import _validate as v
+from policies.perception.sdsn import SDSN, SdsnConfig
+from policies.perception.yolo import YoloConfig, YoloV3Tiny
+
+DETECTOR_FORMAT = "lidar-pitch/yolov3-tiny"
+SDSN_FORMAT = "lidar-pitch/sdsn"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class DetectorCheckpoint:
+    """A loaded detector: the model (eval mode), its architecture and the saved ``meta``."""
+
+    model: YoloV3Tiny
+    config: YoloConfig
+    meta: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class SdsnCheckpoint:
+    """A loaded SDSN: the model (eval mode), its configuration and the saved ``meta``."""
+
+    model: SDSN
+    config: SdsnConfig
+    meta: dict[str, Any]
+
+
+def _json_roundtrip(value: dict[str, Any], field: str) -> dict[str, Any]:
+    try:
+        return json.loads(json.dumps(value))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{field}: must be JSON-able ({err})") from err
+
+
+def _save(
+    path: str | Path, fmt: str, config: dict[str, Any], model: torch.nn.Module, meta: dict[str, Any] | None
+) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": fmt,
+        "version": VERSION,
+        "config": _json_roundtrip(config, "config"),
+        "state_dict": {k: t.detach().cpu().clone() for k, t in model.state_dict().items()},
+        "meta": _json_roundtrip(meta or {}, "meta"),
+    }
+    torch.save(payload, path)
+    return path
+
+
+def _load(path: str | Path, fmt: str) -> dict[str, Any]:
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    v.require(isinstance(payload, dict) and payload.get("format") == fmt, "path", f"{path} is not a {fmt} checkpoint")
+    v.require(
+        payload.get("version") == VERSION,
+        "path",
+        f"{path}: checkpoint version {payload.get('version')!r}, expected {VERSION}",
+    )
+    return payload
+
+
+def save_detector(
+    path: str | Path, model: YoloV3Tiny, config: YoloConfig | None = None, meta: dict[str, Any] | None = None
+) -> Path:
+    """Save a detector's weights and architecture (and JSON-able ``meta``: run, metrics, seed...).
+
+    :param path: the file to write (folders are made).
+    :param model: the detector; its BN must not be fused (a fused model has another layout).
+    :param config: its architecture; ``None`` takes ``model.config``.
+    :param meta: JSON-able extras.
+    """
+    config = config if config is not None else model.config
+    v.require(config == model.config, "config", "differs from the model's own config")
+    v.require(not model.is_fused, "model", "has fused BN layers: save the unfused model")
+    return _save(path, DETECTOR_FORMAT, config.to_dict(), model, meta)
+
+
+def load_detector_checkpoint(path: str | Path) -> DetectorCheckpoint:
+    """Load :func:`save_detector`'s file with ``weights_only=True``; the model is in eval mode."""
+    payload = _load(path, DETECTOR_FORMAT)
+    config = YoloConfig.from_dict(payload["config"])
+    model = YoloV3Tiny(config)
+    model.load_state_dict(payload["state_dict"])
+    return DetectorCheckpoint(model=model.eval(), config=config, meta=payload["meta"])
+
+
+def save_sdsn(path: str | Path, model: SDSN, meta: dict[str, Any] | None = None) -> Path:
+    """Save an SDSN's weights, feature normalisation and configuration (class edges included)."""
+    return _save(path, SDSN_FORMAT, model.config.to_dict(), model, meta)
+
+
+def load_sdsn_checkpoint(path: str | Path) -> SdsnCheckpoint:
+    """Load :func:`save_sdsn`'s file with ``weights_only=True``; the model is in eval mode."""
+    payload = _load(path, SDSN_FORMAT)
+    config = SdsnConfig.from_dict(payload["config"])
+    model = SDSN(config)
+    model.load_state_dict(payload["state_dict"])
+    return SdsnCheckpoint(model=model.eval(), config=config, meta=payload["meta"])

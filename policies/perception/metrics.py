@@ -1,0 +1,85 @@
+"""Detection metrics: VOC-style all-point average precision."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from lidar_pitch_env import _validate as v
+from policies.perception.boxes import box_iou_np
+
+
+def average_precision(
+    detections_per_image: Sequence[np.ndarray],
+    gt_boxes_per_image: Sequence[np.ndarray],
+    iou: float = 0.5,
+) -> float:
+    """VOC all-point AP (the area under the interpolated precision–recall curve, VOC 2010+).
+
+    Detections of all images are ranked by score. Each one is matched, as in the VOC devkit,
+    to the ground-truth box it overlaps most in its image: a true positive if that IoU is at
+    least ``iou`` and the box is not yet taken, else a false positive (a second detection of
+    a taken box is a false positive). Precision is made monotone from the right and integrated
+    over recall.
+
+    :param detections_per_image: per image, ``(K_i, 5)`` rows ``[x1, y1, x2, y2, score]``.
+    :param gt_boxes_per_image: per image, ``(G_i, 4+)`` corner boxes (extra columns ignored).
+    :param iou: the match threshold.
+    :returns: AP in ``[0, 1]``; ``nan`` when there is no ground truth at all.
+    """
+    v.require(
+        len(detections_per_image) == len(gt_boxes_per_image),
+        "detections_per_image",
+        f"{len(detections_per_image)} images of detections but {len(gt_boxes_per_image)} of ground truth",
+    )
+    v.require(0.0 < iou <= 1.0, "iou", f"must lie in (0, 1], got {iou!r}")
+    gts = [_as_boxes(g) for g in gt_boxes_per_image]
+    n_gt = sum(len(g) for g in gts)
+    if n_gt == 0:
+        return float("nan")
+    scores, tp = _match(detections_per_image, gts, iou)
+    if len(scores) == 0:
+        return 0.0
+    order = np.argsort(-scores, kind="stable")
+    tp = tp[order]
+    ctp, cfp = np.cumsum(tp), np.cumsum(~tp)
+    recall = ctp / n_gt
+    precision = ctp / (ctp + cfp)
+    # all-point interpolation: p_interp(r) = max_{r' >= r} p(r'), summed over recall steps
+    r = np.concatenate([[0.0], recall, [1.0]])
+    p = np.concatenate([[0.0], precision, [0.0]])
+    p = np.maximum.accumulate(p[::-1])[::-1]
+    steps = np.nonzero(r[1:] != r[:-1])[0]
+    return float(np.sum((r[steps + 1] - r[steps]) * p[steps + 1]))
+
+
+def _as_boxes(g: np.ndarray) -> np.ndarray:
+    a = np.asarray(g, dtype=np.float64)
+    if a.size == 0:
+        return np.zeros((0, 4))
+    return a.reshape(-1, a.shape[-1])[:, :4]
+
+
+def _match(
+    detections_per_image: Sequence[np.ndarray], gts: list[np.ndarray], iou: float
+) -> tuple[np.ndarray, np.ndarray]:
+    all_scores, all_tp = [], []
+    for dets, gt in zip(detections_per_image, gts, strict=True):
+        d = np.asarray(dets, dtype=np.float64).reshape(-1, 5)
+        if len(d) == 0:
+            continue
+        d = d[np.argsort(-d[:, 4], kind="stable")]
+        tp = np.zeros(len(d), dtype=bool)
+        if len(gt):
+            overlaps = box_iou_np(d[:, :4], gt)
+            best, best_iou = overlaps.argmax(axis=1), overlaps.max(axis=1)
+            taken = np.zeros(len(gt), dtype=bool)
+            for i in range(len(d)):
+                if best_iou[i] >= iou and not taken[best[i]]:
+                    tp[i] = taken[best[i]] = True
+        all_scores.append(d[:, 4])
+        all_tp.append(tp)
+    if not all_scores:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    return np.concatenate(all_scores), np.concatenate(all_tp)

@@ -1,0 +1,462 @@
+"""The speed–distance softmax network, SDSN (paper §3.2; models.md §6–7).
+
+From one step's box-selected scan points (their scan angles ``α`` and ranges ``d``) and the
+pitch angle ``θ`` it classifies the target's distance (a fully connected net with dropout on
+the step's features) and, from the last ``t`` steps accumulated by the ACL layer, its speed (a
+bidirectional LSTM, dropout and a fully connected layer). Both end in a softmax over classes
+and are trained with FCE (:func:`policies.perception.losses.fce_loss`).
+
+## Step features (fixed length ``F = 2K + 12``)
+
+The kept points, sorted by scan angle, are resampled by linear interpolation over their rank to
+``K`` points (``num_points``): ``K`` angles (rad) then ``K`` ranges (m). Then the summary:
+
+==  =====================  ====================================================================
+ #  name                   meaning
+==  =====================  ====================================================================
+ 0  ``valid``              1 if the box kept at least one point, else 0 (all other entries 0)
+ 1  ``log_count``          ``log(1 + n)``, ``n`` points kept
+ 2  ``range_min_m``        smallest ``d``
+ 3  ``range_median_m``     median ``d``
+ 4  ``range_max_m``        largest ``d``
+ 5  ``range_std_m``        standard deviation of ``d``
+ 6  ``angle_min_rad``      smallest ``α``
+ 7  ``angle_max_rad``      largest ``α``
+ 8  ``angle_median_rad``   median ``α``
+ 9  ``x_median_m``         median ground-frame ``x = d cos α cos θ`` (Eq. 1, lever arm left out)
+10  ``y_median_m``         median ground-frame ``y = d sin α``
+11  ``pitch_rad``          ``θ``
+==  =====================  ====================================================================
+
+The SDSN normalises features with a mean and a standard deviation fitted on the training set
+(:meth:`SDSN.fit_normalizer`); they are buffers, saved in the checkpoint with the weights.
+
+## Motion channels of the speed net
+
+Normalised absolute positions hide a walker's motion: 1 m/s moves the target 5 cm a step, a
+hundredth of the spread of ranges over 0.5–20 m. So the speed net also reads, for each step,
+its ``x_median_m``, ``y_median_m`` and ``range_median_m`` minus their mean over the window's
+valid steps (zero on invalid steps), scaled by their fitted standard deviation: the centred
+trajectory, whose slope is the speed. The steps must be equally spaced in time (one per
+control step, as in the training data).
+
+## Classes
+
+A :class:`ClassEdges` ``e₀ < e₁ < … < e_n`` makes ``n`` classes ``[e_k, e_{k+1})``; values below
+``e₀`` fall in class 0 and values from ``e_n`` up in class ``n − 1`` (they are clamped).
+Distance (default, m): 0.5, 3, 6, 10, 15, 20, the lidar's 0.5–20 m reach in five bands. Speed
+(default, m/s): 0, 0.5, 2, 4, 6: standing (< 0.5), walking (about 1), running (about 3), fast
+(about 5); the paper's test speeds 0, 1, 3 and 5 m/s each sit inside one class, away from its
+edges. The planners use a class's bounds (the lower distance bound and the upper speed bound),
+see models.md §2–3; speeds above 6 m/s (the simulator allows up to 8) share the last class,
+whose upper bound 6 m/s then understates them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from lidar_pitch_env import _validate as v
+from policies.perception.boxsel import box_select
+
+DEFAULT_DISTANCE_EDGES_M: tuple[float, ...] = (0.5, 3.0, 6.0, 10.0, 15.0, 20.0)
+DEFAULT_SPEED_EDGES_M_S: tuple[float, ...] = (0.0, 0.5, 2.0, 4.0, 6.0)
+
+SUMMARY_FEATURES: tuple[str, ...] = (
+    "valid",
+    "log_count",
+    "range_min_m",
+    "range_median_m",
+    "range_max_m",
+    "range_std_m",
+    "angle_min_rad",
+    "angle_max_rad",
+    "angle_median_rad",
+    "x_median_m",
+    "y_median_m",
+    "pitch_rad",
+)
+
+#: Summary features whose centred trajectory the speed net also reads (module docstring).
+MOTION_FEATURES: tuple[str, ...] = ("x_median_m", "y_median_m", "range_median_m")
+
+
+@dataclass(frozen=True)
+class ClassEdges:
+    """Class edges ``e₀ < … < e_n`` of a quantity: ``n`` classes ``[e_k, e_{k+1})`` (module docstring).
+
+    :param edges: at least three (two classes) strictly increasing, finite, non-negative values.
+    """
+
+    edges: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        edges = tuple(float(e) for e in self.edges)
+        v.require(len(edges) >= 3, "edges", f"needs at least 3 edges (2 classes), got {len(edges)}")
+        for e in edges:
+            v.non_negative(e, "edges")
+        v.require(
+            all(a < b for a, b in zip(edges, edges[1:], strict=False)), "edges", f"must increase strictly, got {edges}"
+        )
+        object.__setattr__(self, "edges", edges)
+
+    @property
+    def num_classes(self) -> int:
+        """``n``."""
+        return len(self.edges) - 1
+
+    def classes_of(self, values: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Class indices ``int64`` of an array of values (clamped to ``[0, n − 1]``)."""
+        x = np.asarray(values, dtype=np.float64)
+        v.require(bool(np.all(np.isfinite(x))), "values", "must be finite")
+        k = np.searchsorted(np.asarray(self.edges), x, side="right") - 1
+        return np.clip(k, 0, self.num_classes - 1).astype(np.int64)
+
+    def class_of(self, value: float) -> int:
+        """The class of one value (clamped to ``[0, n − 1]``)."""
+        return int(self.classes_of(np.asarray([value]))[0])
+
+    def bounds(self, k: int) -> tuple[float, float]:
+        """``(e_k, e_{k+1})`` of class ``k``."""
+        v.require(
+            isinstance(k, (int, np.integer)) and 0 <= k < self.num_classes,
+            "k",
+            f"must lie in [0, {self.num_classes}), got {k!r}",
+        )
+        return self.edges[k], self.edges[k + 1]
+
+
+@dataclass(frozen=True)
+class SdsnConfig:
+    """The SDSN's classes, feature encoding and layers; stored as plain JSON with its weights.
+
+    The paper's Table 4 (its training parameters) was lost: the sizes here are ours.
+
+    :param distance_classes: distance class edges (m).
+    :param speed_classes: speed class edges (m/s).
+    :param num_points: ``K``, points a step is resampled to.
+    :param sequence_steps: ``t``, steps the ACL layer keeps for the LSTM (one per control step,
+        0.05 s by default: 10 steps span 0.5 s).
+    :param distance_hidden: widths of the distance net's hidden layers.
+    :param lstm_hidden: hidden size of each direction of the bidirectional LSTM.
+    :param lstm_layers: stacked LSTM layers.
+    :param dropout: dropout probability after every hidden layer (and between LSTM layers).
+    """
+
+    distance_classes: ClassEdges = field(default_factory=lambda: ClassEdges(DEFAULT_DISTANCE_EDGES_M))
+    speed_classes: ClassEdges = field(default_factory=lambda: ClassEdges(DEFAULT_SPEED_EDGES_M_S))
+    num_points: int = 16
+    sequence_steps: int = 10
+    distance_hidden: tuple[int, ...] = (128, 64)
+    lstm_hidden: int = 64
+    lstm_layers: int = 1
+    dropout: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("distance_classes", "speed_classes"):
+            v.require(isinstance(getattr(self, name), ClassEdges), name, "must be ClassEdges")
+        for name in ("num_points", "sequence_steps", "lstm_hidden", "lstm_layers"):
+            val = getattr(self, name)
+            v.require(isinstance(val, int) and val >= 1, name, f"must be a positive integer, got {val!r}")
+        object.__setattr__(self, "distance_hidden", tuple(self.distance_hidden))
+        for w in self.distance_hidden:
+            v.require(isinstance(w, int) and w >= 1, "distance_hidden", f"widths must be positive integers, got {w!r}")
+        v.require(0.0 <= self.dropout < 1.0, "dropout", f"must lie in [0, 1), got {self.dropout!r}")
+
+    @property
+    def feature_dim(self) -> int:
+        """``F = 2K + 12``."""
+        return 2 * self.num_points + len(SUMMARY_FEATURES)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict for checkpoints."""
+        d = asdict(self)
+        d["distance_classes"] = list(self.distance_classes.edges)
+        d["speed_classes"] = list(self.speed_classes.edges)
+        d["distance_hidden"] = list(self.distance_hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SdsnConfig:
+        """Inverse of :meth:`to_dict`."""
+        d = dict(d)
+        d["distance_classes"] = ClassEdges(tuple(d["distance_classes"]))
+        d["speed_classes"] = ClassEdges(tuple(d["speed_classes"]))
+        d["distance_hidden"] = tuple(d["distance_hidden"])
+        return cls(**d)
+
+
+# --- features ---------------------------------------------------------------------------------
+
+
+def encode_step(angles_rad: np.ndarray, ranges_m: np.ndarray, pitch_rad: float, num_points: int = 16) -> np.ndarray:
+    """One step's fixed-length features ``float32 (2K + 12,)`` from a box's kept points.
+
+    :param angles_rad: ``(n,)`` scan angles ``α`` of the kept points (any order, ``n >= 0``).
+    :param ranges_m: ``(n,)`` their ranges ``d``.
+    :param pitch_rad: the pitch ``θ`` at this step.
+    :param num_points: ``K``.
+    """
+    a = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+    d = np.asarray(ranges_m, dtype=np.float64).reshape(-1)
+    v.require(a.shape == d.shape, "angles_rad/ranges_m", f"lengths differ: {a.shape} and {d.shape}")
+    v.finite(float(pitch_rad), "pitch_rad")
+    out = np.zeros(2 * num_points + len(SUMMARY_FEATURES), dtype=np.float32)
+    n = len(a)
+    if n == 0:
+        return out
+    order = np.argsort(a, kind="stable")
+    a, d = a[order], d[order]
+    rank = np.linspace(0.0, n - 1.0, num_points)
+    out[:num_points] = np.interp(rank, np.arange(n), a)
+    out[num_points : 2 * num_points] = np.interp(rank, np.arange(n), d)
+    # x = d cos α cos θ,  y = d sin α   (Eq. 1)
+    x = d * np.cos(a) * math.cos(pitch_rad)
+    y = d * np.sin(a)
+    out[2 * num_points :] = (
+        1.0,
+        math.log1p(n),
+        d.min(),
+        np.median(d),
+        d.max(),
+        d.std(),
+        a.min(),
+        a.max(),
+        np.median(a),
+        np.median(x),
+        np.median(y),
+        pitch_rad,
+    )
+    return out
+
+
+def box_step_features(
+    matrix: np.ndarray,
+    ranges_m: np.ndarray,
+    angles_rad: np.ndarray,
+    pitch_rad: float,
+    boxes: np.ndarray,
+    deflation_px: float = 0.0,
+    num_points: int = 16,
+) -> np.ndarray:
+    """The box-selected layer followed by :func:`encode_step`: ``float32 (B, F)``, one row per box."""
+    kept = box_select(matrix, ranges_m, angles_rad, boxes, deflation_px)
+    a, d = np.asarray(angles_rad).reshape(-1), np.asarray(ranges_m).reshape(-1)
+    rows = [encode_step(a[i], d[i], pitch_rad, num_points) for i in kept]
+    return np.stack(rows) if rows else np.zeros((0, 2 * num_points + len(SUMMARY_FEATURES)), dtype=np.float32)
+
+
+class AccumulationLayer:
+    """The ACL layer (§3.2.1, Fig. 5): keeps the last ``t`` steps' features of one target.
+
+    Before ``t`` steps have been pushed, :meth:`sequence` pads the front with zero rows
+    (``valid = 0``), as does a step whose box kept no point.
+
+    :param steps: ``t``.
+    :param feature_dim: ``F``.
+    """
+
+    def __init__(self, steps: int, feature_dim: int) -> None:
+        v.require(steps >= 1 and feature_dim >= 1, "steps", "steps and feature_dim must be >= 1")
+        self.steps = steps
+        self.feature_dim = feature_dim
+        self._buffer = np.zeros((steps, feature_dim), dtype=np.float32)
+        self._count = 0
+
+    def reset(self) -> None:
+        """Forget every step."""
+        self._buffer[:] = 0.0
+        self._count = 0
+
+    def push(self, features: np.ndarray) -> None:
+        """Append one step's ``(F,)`` features, dropping the oldest."""
+        f = np.asarray(features, dtype=np.float32).reshape(-1)
+        v.require(f.shape == (self.feature_dim,), "features", f"must be ({self.feature_dim},), got {f.shape}")
+        self._buffer = np.roll(self._buffer, -1, axis=0)
+        self._buffer[-1] = f
+        self._count += 1
+
+    @property
+    def ready(self) -> bool:
+        """Whether ``t`` steps have been pushed since the last reset."""
+        return self._count >= self.steps
+
+    def sequence(self) -> np.ndarray:
+        """``float32 (t, F)``, oldest step first."""
+        return self._buffer.copy()
+
+
+# --- the networks -----------------------------------------------------------------------------
+
+
+class DistanceNet(nn.Module):
+    """Fully connected layers with ReLU and dropout on one step's features → distance logits."""
+
+    def __init__(self, feature_dim: int, hidden: Sequence[int], num_classes: int, dropout: float) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = feature_dim
+        for w in hidden:
+            layers += [nn.Linear(c, w), nn.ReLU(inplace=True), nn.Dropout(dropout)]
+            c = w
+        layers.append(nn.Linear(c, num_classes))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class SpeedNet(nn.Module):
+    """Bidirectional LSTM, dropout, fully connected → speed logits, on ``(B, t, F)`` sequences.
+
+    The logits read the last hidden state of both directions (forward: after the newest step,
+    backward: after the oldest).
+    """
+
+    def __init__(self, feature_dim: int, hidden: int, layers: int, num_classes: int, dropout: float) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(
+            feature_dim,
+            hidden,
+            num_layers=layers,
+            batch_first=True,
+            bidirectional=True,
+            dropout=dropout if layers > 1 else 0.0,
+        )
+        self.dropout = nn.Dropout(dropout)
+        self.fc = nn.Linear(2 * hidden, num_classes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        _, (h, _) = self.lstm(x)
+        last = torch.cat([h[-2], h[-1]], dim=1)  # the top layer's forward and backward states
+        return self.fc(self.dropout(last))
+
+
+@dataclass(frozen=True)
+class SdsnPrediction:
+    """The SDSN's classes and softmax probabilities, one row per sequence.
+
+    :param distance_class: ``int64 (B,)``.
+    :param speed_class: ``int64 (B,)``.
+    :param distance_prob: ``float32 (B, n_d)``.
+    :param speed_prob: ``float32 (B, n_s)``.
+    """
+
+    distance_class: np.ndarray
+    speed_class: np.ndarray
+    distance_prob: np.ndarray
+    speed_prob: np.ndarray
+
+
+class SDSN(nn.Module):
+    """The speed–distance softmax network (paper §3.2): a distance net and a speed net.
+
+    :param config: classes, encoding and layer sizes (default :class:`SdsnConfig`).
+
+    ``forward(seq)`` takes raw (unnormalised) step features ``(B, t, F)``, oldest step first,
+    normalises them inside and returns ``(distance_logits (B, n_d), speed_logits (B, n_s))``;
+    the distance net reads the newest step ``seq[:, -1]`` (meaningless when that step kept no
+    point: check its ``valid`` feature first).
+    """
+
+    def __init__(self, config: SdsnConfig | None = None) -> None:
+        super().__init__()
+        self.config = config if config is not None else SdsnConfig()
+        c = self.config
+        self.register_buffer("feature_mean", torch.zeros(c.feature_dim))
+        self.register_buffer("feature_std", torch.ones(c.feature_dim))
+        self.register_buffer("motion_std", torch.ones(len(MOTION_FEATURES)))
+        base = 2 * c.num_points
+        self._valid_index = base + SUMMARY_FEATURES.index("valid")
+        self._motion_index = [base + SUMMARY_FEATURES.index(n) for n in MOTION_FEATURES]
+        self.distance_net = DistanceNet(c.feature_dim, c.distance_hidden, c.distance_classes.num_classes, c.dropout)
+        self.speed_net = SpeedNet(
+            c.feature_dim + len(MOTION_FEATURES), c.lstm_hidden, c.lstm_layers, c.speed_classes.num_classes, c.dropout
+        )
+
+    @torch.no_grad()
+    def fit_normalizer(self, sequences: torch.Tensor | np.ndarray) -> None:
+        """Fit the feature and motion-channel statistics on training sequences ``(N, t, F)``.
+
+        Only valid steps (``valid = 1``) count; a quantity that does not vary gets a standard
+        deviation of 1.
+        """
+        seq = torch.as_tensor(np.asarray(sequences), dtype=torch.float32)
+        v.require(
+            seq.ndim == 3 and seq.shape[2] == self.config.feature_dim,
+            "sequences",
+            f"must be (N, t, {self.config.feature_dim}), got {tuple(seq.shape)}",
+        )
+        valid = seq[..., self._valid_index] > 0.5
+        v.require(bool(valid.any()), "sequences", "hold no valid step")
+        self.feature_mean.copy_(seq[valid].mean(dim=0))
+        self.feature_std.copy_(_std_or_one(seq[valid]))
+        self.motion_std.fill_(1.0)
+        self.motion_std.copy_(_std_or_one(self.motion_channels(seq)[valid]))
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """``(x − mean) / std`` with the fitted statistics."""
+        return (x - self.feature_mean) / self.feature_std
+
+    def motion_channels(self, seq: torch.Tensor) -> torch.Tensor:
+        """``(B, t, 3)`` centred trajectory of the raw sequence (module docstring), scaled."""
+        valid = (seq[..., self._valid_index] > 0.5).to(seq.dtype)[..., None]
+        p = seq[..., self._motion_index]
+        mean = (p * valid).sum(dim=1, keepdim=True) / valid.sum(dim=1, keepdim=True).clamp(min=1.0)
+        return (p - mean) * valid / self.motion_std
+
+    def forward(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        v.require(
+            seq.ndim == 3 and seq.shape[2] == self.config.feature_dim,
+            "seq",
+            f"must be (B, t, {self.config.feature_dim}), got {tuple(seq.shape)}",
+        )
+        x = self.normalize(seq)
+        return self.distance_net(x[:, -1]), self.speed_net(torch.cat([x, self.motion_channels(seq)], dim=2))
+
+    def predict(self, sequences: np.ndarray) -> SdsnPrediction:
+        """Classes and probabilities for ``(t, F)`` or ``(B, t, F)`` feature sequences (eval mode).
+
+        Runs under ``torch.inference_mode`` with dropout off; the result always has a batch
+        axis (``B = 1`` for a single sequence).
+        """
+        seq = torch.as_tensor(np.asarray(sequences, dtype=np.float32))
+        if seq.ndim == 2:
+            seq = seq[None]
+        was_training = self.training
+        self.eval()
+        try:
+            with torch.inference_mode():
+                dl, sl = self(seq)
+                dp, sp = torch.softmax(dl, dim=1), torch.softmax(sl, dim=1)
+        finally:
+            self.train(was_training)
+        return SdsnPrediction(
+            distance_class=dp.argmax(1).numpy(),
+            speed_class=sp.argmax(1).numpy(),
+            distance_prob=dp.numpy(),
+            speed_prob=sp.numpy(),
+        )
+
+
+def _std_or_one(x: torch.Tensor) -> torch.Tensor:
+    std = x.std(dim=0, unbiased=False)
+    return torch.where(std > 1e-6, std, torch.ones_like(std))
+
+
+def combine_targets(distance_classes: Sequence[int], speed_classes: Sequence[int]) -> tuple[int, int] | None:
+    """Several targets (§3.2.1): act on the minimum distance class and the maximum speed class.
+
+    :returns: ``(min distance class, max speed class)``, or ``None`` without targets.
+    """
+    v.require(len(distance_classes) == len(speed_classes), "speed_classes", "needs one class per target")
+    if len(distance_classes) == 0:
+        return None
+    return int(min(distance_classes)), int(max(speed_classes))
