@@ -42,6 +42,7 @@ class PitchDevice:
         self._quantum_rad = 2.0 * math.pi / config.encoder.counts_per_turn
         self._encoder_offset_rad = 0.0
         self._client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        self._cid = self._client._client
         self._build()
         self.time_s = 0.0
         self.pitch_rad = 0.0
@@ -113,10 +114,11 @@ class PitchDevice:
             tau += self._stop_k * (lo - theta) - 0.5 * omega
         elif theta > hi:
             tau += self._stop_k * (hi - theta) - 0.5 * omega
-        c = self._client
-        c.setJointMotorControl2(self.body_id, 0, pb.TORQUE_CONTROL, force=tau)
-        c.stepSimulation()
-        self.pitch_rad, self.pitch_rate_rad_s = c.getJointState(self.body_id, 0)[:2]
+        # raw pybullet calls with the client id: BulletClient's wrapper costs more than the physics
+        cid = self._cid
+        pb.setJointMotorControl2(self.body_id, 0, pb.TORQUE_CONTROL, force=tau, physicsClientId=cid)
+        pb.stepSimulation(physicsClientId=cid)
+        self.pitch_rad, self.pitch_rate_rad_s = pb.getJointState(self.body_id, 0, physicsClientId=cid)[:2]
         self.time_s += self.dt_s
 
     # -- measurement ------------------------------------------------------------------------
@@ -127,7 +129,9 @@ class PitchDevice:
 
     @property
     def encoder_rad(self) -> float:
-        return float(self.encode(self.pitch_rad))
+        """The encoder's reading now (scalar fast path of :meth:`encode`)."""
+        q = self._quantum_rad
+        return (math.floor((self.pitch_rad + self._encoder_offset_rad) / q) + 0.5) * q
 
     @property
     def encoder_quantum_rad(self) -> float:

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lidar_pitch_env.actions import decode_sweep
 from lidar_pitch_env.cloud import PointCloud
 from lidar_pitch_env.config import DeviceConfig, EnvConfig, ScenarioConfig
 from lidar_pitch_env.control import ControlConfig, OnboardController
@@ -55,6 +56,7 @@ class LidarPitchEnv(gym.Env):
     |---|---|---|---|
     | ``scan`` | (541,) or (1081,) | float32 | the latest complete scan's ranges / 20 m; 1.0 = no return |
     | ``pitch`` | (2,) | float32 | encoder angle now, and at the scan's mid time, each / (pi/2) |
+    | ``encoder`` | (50,) | float32 | the encoder's counts at each 1 ms sample of the last step (what the MCU reads) |
     | ``image`` | (240, 320, 3) | uint8 | the head camera (only with ``camera=True``) |
 
     Only what the real device measures: no target positions, no true pitch.
@@ -135,9 +137,11 @@ class LidarPitchEnv(gym.Env):
         self.world = SensingWorld(dev, cfg.pose_period_s, render_gui=(render_mode == "human"))
         self.controller = OnboardController(self.control_config, cfg.controller)
         n = self.lidar.num_beams
+        half_turn = dev.encoder.counts_per_turn // 2
         obs = {
             "scan": spaces.Box(0.0, 1.0, (n,), np.float32),
             "pitch": spaces.Box(-1.0, 1.0, (2,), np.float32),
+            "encoder": spaces.Box(-half_turn, half_turn, (self._n_sub,), np.float32),
         }
         if self.camera_enabled:
             c = dev.camera
@@ -164,6 +168,8 @@ class LidarPitchEnv(gym.Env):
         self._range_bias_m = float(device_rng.uniform(-bias, bias))
         self.world.reset(self.scenario, world_rng)
         self.controller.reset(self.device.encoder_rad)
+        self._enc_hist[:] = self.device.encoder_rad
+        self._pitch_hist[:] = self.device.pitch_rad
         self._steps = 0
         self._time_s = 0.0
         self.cloud = PointCloud()
@@ -217,7 +223,7 @@ class LidarPitchEnv(gym.Env):
         dev, ctrl = self.device, self.controller
         sweep = self.config.action_type == "sweep"
         if sweep:
-            lo, hi, speed = self._sweep_command(act)
+            lo, hi, speed = decode_sweep(act, self.config.sweep)
             ctrl.set_command(lo, hi, speed)
         else:
             volts = float(act[0]) * self.device_config.motor.supply_v
@@ -230,15 +236,7 @@ class LidarPitchEnv(gym.Env):
                 volts = ctrl.update(enc[j], t0 + j * h)
             dev.step(volts)
             pitch[j + 1] = dev.pitch_rad
-            enc[j + 1] = dev.encode(dev.pitch_rad)
-
-    def _sweep_command(self, act: np.ndarray) -> tuple[float, float, float]:
-        s = self.config.sweep
-        lo_deg, hi_deg = s.pitch_range_deg
-        ends = lo_deg + (act[:2] + 1.0) * 0.5 * (hi_deg - lo_deg)
-        v_lo, v_hi = s.speed_deg_s
-        speed = v_lo + (act[2] + 1.0) * 0.5 * (v_hi - v_lo)
-        return math.radians(min(ends)), math.radians(max(ends)), math.radians(speed)
+            enc[j + 1] = dev.encoder_rad
 
     def _scan_step(self, t0: float, t1: float):
         """Cast the rays fired in ``[t0, t1)``, record the cloud, fill scans, update scores."""
@@ -291,7 +289,8 @@ class LidarPitchEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         pitch = np.array([self.device.encoder_rad, self._scan_pitch], dtype=np.float32) / _PITCH_NORM_RAD
-        obs = {"scan": self._scan.copy(), "pitch": np.clip(pitch, -1.0, 1.0)}
+        counts = np.round(self._enc_hist[1:] / self.device.encoder_quantum_rad - 0.5).astype(np.float32)
+        obs = {"scan": self._scan.copy(), "pitch": np.clip(pitch, -1.0, 1.0), "encoder": counts}
         if self.camera_enabled:
             obs["image"] = self._image
         return obs

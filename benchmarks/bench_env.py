@@ -1,0 +1,153 @@
+"""Speed of LidarPitch-v0, in one run on one scene, against references measured in the same run.
+
+Prints:
+* env steps per second and real-time factor (simulated seconds per wall second), without and
+  with the camera;
+* the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
+  each step cast in one batch, no culling, no attribution, no scoring);
+* panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed;
+* what the default pose period costs in accuracy: the RMS difference of the true ranges of rays
+  that hit a person, default pose period against a 0.5 ms one, same seed and same rays.
+
+    python benchmarks/bench_env.py [--steps 400] [--scenario paper-3ms]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+
+import lidar_pitch_env  # noqa: F401
+from lidar_pitch_env.config import EnvConfig
+from policies import load_policy
+
+
+def make(scenario: str, camera: bool = False, config: EnvConfig | None = None):
+    return gym.make("LidarPitch-v0", scenario=scenario, camera=camera, config=config or EnvConfig(),
+                    disable_env_checker=True)
+
+
+def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False):
+    """Wall time per step of a fixed 12 deg/s sweep; optionally record each step's rays."""
+    env = make(scenario, camera)
+    world = env.unwrapped.world
+    rays: list[tuple[np.ndarray, np.ndarray]] = []
+    if record:
+        inner = world.cast
+
+        def recording(times, origins, directions, t0, t1):
+            rays.append((origins.copy(), directions.copy()))
+            return inner(times, origins, directions, t0, t1)
+
+        world.cast = recording
+    policy = load_policy("fixed-12")
+    obs, _ = env.reset(seed=seed)
+    done_steps = 0
+    start = time.perf_counter()
+    while done_steps < steps:
+        action, _ = policy.predict(obs)
+        obs, _, _, truncated, _ = env.step(action)
+        done_steps += 1
+        if truncated:
+            obs, _ = env.reset(seed=seed + done_steps)
+    elapsed = time.perf_counter() - start
+    dt = env.unwrapped.dt
+    return env, elapsed / steps, dt, rays
+
+
+def bare_ray_time(env, rays) -> float:
+    """Per step: cast that step's rays in one rayTestBatch, nothing else."""
+    client = env.unwrapped.world.client
+    r_max = env.unwrapped.device_config.lidar.range_max_m
+    batches = [(o, o + d * r_max) for o, d in rays]
+    start = time.perf_counter()
+    for frm, to in batches:
+        client.rayTestBatch(frm, to)
+    return (time.perf_counter() - start) / len(batches)
+
+
+def panda_rtf(steps: int = 1000) -> float | None:
+    try:
+        import panda_gym  # noqa: F401
+    except ImportError:
+        return None
+    env = gym.make("PandaReach-v3")
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    dt = env.unwrapped.sim.dt
+    env.close()
+    return steps * dt / elapsed
+
+
+def pose_accuracy(scenario: str, steps: int, fine_s: float = 0.0005) -> tuple[float, float, int]:
+    """RMS and max difference (m) of true ranges on person rays: default vs fine pose period."""
+    out = []
+    for period in (EnvConfig().pose_period_s, fine_s):
+        env = make(scenario, config=replace(EnvConfig(), pose_period_s=period))
+        world = env.unwrapped.world
+        inner = world.cast
+        log = []
+
+        def recording(times, origins, directions, t0, t1, inner=inner, log=log):
+            hits = inner(times, origins, directions, t0, t1)
+            log.append((hits.distance_m.copy(), hits.owner.copy()))
+            return hits
+
+        world.cast = recording
+        policy = load_policy("fixed-24")
+        obs, _ = env.reset(seed=7)
+        for _ in range(steps):
+            obs, *_ = env.step(policy.predict(obs)[0])
+        env.close()
+        out.append(log)
+    diffs = []
+    for (d0, o0), (d1, o1) in zip(*out):
+        both = (o0 >= 0) & (o1 >= 0) & np.isfinite(d0) & np.isfinite(d1)
+        diffs.append(d0[both] - d1[both])
+    diff = np.concatenate(diffs) if diffs else np.zeros(0)
+    if not len(diff):
+        return float("nan"), float("nan"), 0
+    return float(np.sqrt(np.mean(diff**2))), float(np.max(np.abs(diff))), len(diff)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--camera-steps", type=int, default=100)
+    parser.add_argument("--scenario", default="paper-3ms")
+    args = parser.parse_args()
+
+    env, step_s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True)
+    bare_s = bare_ray_time(env, rays)
+    env.close()
+    cam_env, cam_step_s, _, _ = time_env(args.scenario, args.camera_steps, camera=True)
+    cam_env.close()
+    panda = panda_rtf()
+    rms, worst, n = pose_accuracy(args.scenario, 200)
+    n_rays = np.mean([len(o) for o, _ in rays])
+
+    print(f"scene: {args.scenario}, policy fixed-12, {args.steps} steps ({n_rays:.0f} rays a step), pybullet {pb.getAPIVersion()}")
+    print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
+    print(f"{'LidarPitch-v0, no camera':34s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
+    print(f"{'LidarPitch-v0, camera 320x240':34s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
+    if panda is not None:
+        print(f"{'panda-gym PandaReach-v3':34s}{'':10s}{panda:14.1f}")
+        print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f}")
+    print(f"bare rayTestBatch of the same rays: {bare_s * 1e6:.0f} us a step; "
+          f"our step / bare ray casting: {step_s / bare_s:.2f}")
+    print(f"pose period {EnvConfig().pose_period_s * 1e3:g} ms vs 0.5 ms: person-ray range difference "
+          f"RMS {rms * 1e3:.1f} mm, max {worst * 1e3:.1f} mm over {n} rays")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""The studies behind ``evaluate.py``: each module has ``add_arguments(parser)`` and ``run(args)``."""

@@ -1,0 +1,62 @@
+"""Running one policy for one episode, the unit every study is made of."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
+from lidar_pitch_env.config import EnvConfig
+from policies.base import Policy
+
+SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
+
+
+@dataclass
+class EpisodeResult:
+    """Scores of one episode, and the env (left open) when asked to keep it."""
+
+    scores: dict[str, float]
+    total_reward: float
+    steps: int
+    pitch_deg: np.ndarray = field(repr=False)
+    env: Any = field(default=None, repr=False)
+
+
+def make_env(scenario, episode_s: float | None = None, camera: bool = False, action_type: str = "sweep",
+             config: EnvConfig | None = None, **kwargs) -> gym.Env:
+    cfg = config or EnvConfig()
+    if episode_s is not None:
+        cfg = replace(cfg, episode_s=float(episode_s))
+    return gym.make("LidarPitch-v0", scenario=scenario, camera=camera, action_type=action_type, config=cfg,
+                    disable_env_checker=True, **kwargs)
+
+
+def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = None, camera: bool = False,
+                keep_env: bool = False, **env_kwargs) -> EpisodeResult:
+    """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores."""
+    env = make_env(scenario, episode_s, camera=camera, action_type=policy.action_type, **env_kwargs)
+    try:
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        policy.observe_info(info)
+        total, steps, pitch = 0.0, 0, []
+        done = False
+        while not done:
+            action, _ = policy.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            policy.observe_info(info)
+            total += reward
+            steps += 1
+            pitch.append(float(obs["pitch"][0]) * 90.0)
+            done = terminated or truncated
+        scores = {k: float(info[k]) for k in SCORE_KEYS}
+        scores.update(density_per_s=float(info["density_per_s"]), sweeps=float(info["sweeps"]),
+                      in_reach=float(info["in_reach"]))
+        return EpisodeResult(scores, total, steps, np.asarray(pitch), env if keep_env else None)
+    finally:
+        if not keep_env:
+            env.close()
