@@ -23,9 +23,11 @@ def main(argv: list[str] | None = None) -> int:
         argv.insert(0, DEFAULT_COMMAND)
     parser = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    chosen = argv[0] if argv[0] in COMMANDS else None
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text)
-        importlib.import_module(module).add_arguments(p)
+        if name == chosen:  # import only the module that runs (some pull in torch)
+            importlib.import_module(module).add_arguments(p)
     args = parser.parse_args(argv)
     importlib.import_module(COMMANDS[args.command][0]).run(args)
     return 0

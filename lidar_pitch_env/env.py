@@ -124,7 +124,9 @@ class LidarPitchEnv(gym.Env):
             cfg = replace(cfg, controller=controller)
         self.config = cfg
         self.device_config = device or DeviceConfig()
-        self.control_config = control or ControlConfig()
+        # the MCU's Kalman noise model uses the device's encoder resolution
+        self.control_config = replace(control or ControlConfig(),
+                                      encoder_counts_per_turn=self.device_config.encoder.counts_per_turn)
         self.camera_enabled = bool(camera)
         self.render_mode = render_mode
         self.dt = cfg.control_period_s  # seconds per step
