@@ -26,6 +26,11 @@ class EpisodeResult:
     env: Any = field(default=None, repr=False)
 
 
+def _number(value) -> float:
+    """An info score as a float; undefined (None) becomes NaN."""
+    return float("nan") if value is None else float(value)
+
+
 def make_env(scenario, episode_s: float | None = None, camera: bool = False, action_type: str = "sweep",
              config: EnvConfig | None = None, **kwargs) -> gym.Env:
     cfg = config or EnvConfig()
@@ -53,9 +58,7 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
             steps += 1
             pitch.append(float(obs["pitch"][0]) * 90.0)
             done = terminated or truncated
-        scores = {k: float(info[k]) for k in SCORE_KEYS}
-        scores.update(density_per_s=float(info["density_per_s"]), sweeps=float(info["sweeps"]),
-                      in_reach=float(info["in_reach"]))
+        scores = {k: _number(info[k]) for k in (*SCORE_KEYS, "density_per_s", "sweeps", "in_reach")}
         return EpisodeResult(scores, total, steps, np.asarray(pitch), env if keep_env else None)
     finally:
         if not keep_env:

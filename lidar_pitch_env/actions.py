@@ -12,15 +12,25 @@ import numpy as np
 
 from lidar_pitch_env.config import SweepLimits
 
+MIN_SPAN_DEG = 0.5  # ends closer than this are widened about their middle: the head dithers there
+
 
 def decode_sweep(action: np.ndarray, limits: SweepLimits) -> tuple[float, float, float]:
-    """(low_rad, high_rad, speed_rad_s) of a clipped action; the two ends are sorted."""
+    """(low_rad, high_rad, speed_rad_s) of a clipped action.
+
+    The two ends are sorted; ends closer than ``MIN_SPAN_DEG`` are widened to it about their
+    middle, so "hold at this angle" is a tiny sweep there.
+    """
     lo_deg, hi_deg = limits.pitch_range_deg
     a0 = lo_deg + (float(action[0]) + 1.0) * 0.5 * (hi_deg - lo_deg)
     a1 = lo_deg + (float(action[1]) + 1.0) * 0.5 * (hi_deg - lo_deg)
+    low, high = min(a0, a1), max(a0, a1)
+    if high - low < MIN_SPAN_DEG:
+        mid = 0.5 * (low + high)
+        low, high = mid - 0.5 * MIN_SPAN_DEG, mid + 0.5 * MIN_SPAN_DEG
     v_lo, v_hi = limits.speed_deg_s
     speed = v_lo + (float(action[2]) + 1.0) * 0.5 * (v_hi - v_lo)
-    return math.radians(min(a0, a1)), math.radians(max(a0, a1)), math.radians(speed)
+    return math.radians(low), math.radians(high), math.radians(speed)
 
 
 def encode_sweep(low_deg: float, high_deg: float, speed_deg_s: float, limits: SweepLimits) -> np.ndarray:

@@ -44,8 +44,9 @@ class LidarPitchEnv(gym.Env):
     | 1 | the other end | same |
     | 2 | pitch speed | ``sweep.speed_deg_s`` (default 2..60 deg/s) |
 
-    The ends are sorted, so a low end above the high end is legal; equal ends hold the head
-    there. ``action_type="voltage"``: ``Box(-1, 1, (1,), float32)``, the motor voltage as a
+    The ends are sorted, so a low end above the high end is legal; ends closer than 0.5 deg
+    are widened to 0.5 deg about their middle (the head dithers there).
+    ``action_type="voltage"``: ``Box(-1, 1, (1,), float32)``, the motor voltage as a
     fraction of the supply (24 V). Finite actions outside ``[-1, 1]`` are clipped; a NaN or
     infinite action raises ``ValueError``. The command holds for one step (``dt`` = 0.05 s).
 
@@ -77,7 +78,7 @@ class LidarPitchEnv(gym.Env):
 
     ## Info
     Running scores ``tap``, ``integrity``, ``density`` (points/m^2 per sweep), ``density_per_s``,
-    ``useful_ratio``, ``deformation`` (m) (NaN until defined), ``sweeps`` (finished so far),
+    ``useful_ratio``, ``deformation`` (m) (None until defined), ``sweeps`` (finished so far),
     ``sweeps_finished`` (this step), and ``ground_truth``: one dict per person with
     ``position_m``, ``velocity_m_s``, ``height_m`` and, with the camera, ``bbox_px``
     ([x1, y1, x2, y2] or None). Ground truth is for training data and oracle policies only.
@@ -85,8 +86,9 @@ class LidarPitchEnv(gym.Env):
     ## Arguments
     ``gym.make("LidarPitch-v0", scenario="paper-3ms", camera=False, action_type="sweep",
     render_mode=None, device=DeviceConfig(), config=EnvConfig(), control=ControlConfig())``;
-    ``scenario`` is a name (see :func:`lidar_pitch_env.scenarios.scenario_names`) or a
-    :class:`~lidar_pitch_env.config.ScenarioConfig`. ``action_type`` and ``controller``
+    ``scenario`` is a name (see :func:`lidar_pitch_env.scenarios.scenario_names`), a
+    :class:`~lidar_pitch_env.config.ScenarioConfig`, or a list of either: a mix, each episode
+    drawing one from its seed (``env.unwrapped.scenario`` is the episode's). ``action_type`` and ``controller``
     override the fields of ``config``.
 
     ## Version History
@@ -114,9 +116,14 @@ class LidarPitchEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
-        if not isinstance(self.scenario, ScenarioConfig):
-            raise ValueError(f"scenario: must be a name or a ScenarioConfig, got {type(scenario).__name__}")
+        choices = scenario if isinstance(scenario, (list, tuple)) else [scenario]
+        if not choices:
+            raise ValueError("scenario: an empty list of scenarios")
+        self.scenarios = [get_scenario(s) if isinstance(s, str) else s for s in choices]
+        for s in self.scenarios:
+            if not isinstance(s, ScenarioConfig):
+                raise ValueError(f"scenario: must be a name or a ScenarioConfig, got {type(s).__name__}")
+        self.scenario = self.scenarios[0]
         cfg = config or EnvConfig()
         if action_type is not None:
             cfg = replace(cfg, action_type=action_type)
@@ -168,6 +175,8 @@ class LidarPitchEnv(gym.Env):
         self.device.reset(device_rng, math.radians(self.config.initial_pitch_deg))
         bias = dev.lidar.systematic_error_max_m
         self._range_bias_m = float(device_rng.uniform(-bias, bias))
+        if len(self.scenarios) > 1:  # a mix: each episode draws its scenario from the seed
+            self.scenario = self.scenarios[int(rng.integers(len(self.scenarios)))]
         self.world.reset(self.scenario, world_rng)
         self.controller.reset(self.device.encoder_rad)
         self._enc_hist[:] = self.device.encoder_rad
@@ -298,7 +307,9 @@ class LidarPitchEnv(gym.Env):
         return obs
 
     def _info(self, finished) -> dict[str, Any]:
-        info: dict[str, Any] = dict(self.scorer.scores())
+        # undefined scores (no sweep or no target in reach yet) are None, not NaN: NaN != NaN
+        # would make two identical episodes compare unequal
+        info: dict[str, Any] = {k: (None if math.isnan(x) else x) for k, x in self.scorer.scores().items()}
         info["sweeps_finished"] = len(finished)
         truth = []
         for k, person in enumerate(self.world.people):

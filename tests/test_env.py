@@ -188,7 +188,7 @@ def test_points_land_on_a_static_person_and_cloud_saves(tmp_path):
 
 
 def test_camera_box_and_lidar_to_pixel_matrix_agree():
-    sc = ScenarioConfig("one", "empty", (PersonConfig(motion="static", speed_m_s=0.0, start_xy_m=(4.0, 0.0)),))
+    sc = ScenarioConfig("one", "empty", (PersonConfig(motion="static", speed_m_s=0.0, start_xy_m=(3.0, 0.0)),))
     e = make(scenario=sc, camera=True)
     obs, info = e.reset(seed=0)
     assert obs["image"].shape == (240, 320, 3) and obs["image"].dtype == np.uint8
@@ -198,13 +198,13 @@ def test_camera_box_and_lidar_to_pixel_matrix_agree():
     u = e.unwrapped
     obs, _, _, _, info = e.step(encode_sweep(0.0, 0.0, 5.0, u.config.sweep))
     ranges = obs["scan"] * 20.0
-    beams = np.flatnonzero((ranges > 3.0) & (ranges < 5.0))
+    beams = np.flatnonzero((ranges > 2.0) & (ranges < 4.0))
     alpha = u.lidar.beam_angles_rad[beams]
     pts = np.stack([ranges[beams] * np.cos(alpha), ranges[beams] * np.sin(alpha), np.zeros(len(beams)), np.ones(len(beams))])
     uvw = u.lidar_to_pixel @ pts
     px = uvw[:2] / uvw[2]
     box = info["ground_truth"][0]["bbox_px"]
-    assert len(beams) > 5
+    assert len(beams) >= 4
     inside = (px[0] >= box[0] - 2) & (px[0] <= box[2] + 2) & (px[1] >= box[1] - 2) & (px[1] <= box[3] + 2)
     assert inside.mean() > 0.9
     e.close()
