@@ -1,0 +1,174 @@
+"""The Lidar motion control strategy's models (paper §4.1–4.2, models.md §2–3).
+
+* :func:`bionic_range`: the pitch range that covers a person (paper Eq. 8).
+* :func:`matching_speed`: the minimum matching pitch speed (paper Eqs. 9–19, **reconstructed**
+  in models.md §3: the paper's own formula was lost with its equations).
+* :func:`brute_force_speed`: the same need found by marching the target and the swept plane in
+  time, the check that the closed form is conservative (never slower than needed).
+
+Angles in radians, distances in metres, speeds in m/s and rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from lidar_pitch_env import _validate as v
+
+EYE_FIELD_RAD = math.radians(124.0)  # the human eye's field (paper §4.1): the widest range
+
+
+@dataclass(frozen=True)
+class RangeModel:
+    """Constants of the bionic range model (models.md §2).
+
+    :param person_height_max_m: ``H_max``, the tallest person to cover.
+    :param margin_rad: ``m``, added at both ends to absorb tracking error.
+    :param max_width_rad: never wider than the eye-like 124 deg.
+    """
+
+    person_height_max_m: float = 1.9
+    margin_rad: float = math.radians(1.0)
+    max_width_rad: float = EYE_FIELD_RAD
+
+    def __post_init__(self) -> None:
+        v.positive(self.person_height_max_m, "person_height_max_m")
+        v.non_negative(self.margin_rad, "margin_rad")
+        v.positive(self.max_width_rad, "max_width_rad")
+
+
+@dataclass(frozen=True)
+class SpeedModel:
+    """Constants of the minimum matching speed model (models.md §3).
+
+    ``k`` and ``delta_max_m`` are chosen from the simulator's pitch-speed study
+    (``python evaluate.py sweep-speed``); see its report for how.
+
+    :param k: sweeps of the target's band wanted before it can leave reach.
+    :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
+    :param range_min_m: ``R_min`` of the lidar.
+    :param range_max_m: ``R_max`` of the lidar.
+    :param speed_min_rad_s: ``omega_min``.
+    :param speed_max_rad_s: ``omega_max``.
+    """
+
+    k: float = 2.0
+    delta_max_m: float = 1.0
+    range_min_m: float = 0.5
+    range_max_m: float = 20.0
+    speed_min_rad_s: float = math.radians(2.0)
+    speed_max_rad_s: float = math.radians(60.0)
+
+    def __post_init__(self) -> None:
+        v.positive(self.k, "k")
+        v.positive(self.delta_max_m, "delta_max_m")
+        v.ordered(self.range_min_m, self.range_max_m, "range_min_m/range_max_m")
+        v.ordered(self.speed_min_rad_s, self.speed_max_rad_s, "speed_min_rad_s/speed_max_rad_s")
+        v.require(self.speed_min_rad_s > 0, "speed_min_rad_s", "must be > 0")
+
+
+def target_band(distance_m: float, lidar_height_m: float, person_height_m: float) -> tuple[float, float]:
+    """``(theta_1, theta_2)``: the elevations of a person's feet and head seen from the lidar.
+
+    ``theta_1 = -atan(l_1 / d)``, ``theta_2 = atan(l_2 / d)`` with ``l_1 = h_lidar`` (feet on the
+    ground) and ``l_2 = H - h_lidar`` (paper Eq. 8).
+    """
+    v.positive(distance_m, "distance_m")
+    l1 = lidar_height_m
+    l2 = person_height_m - lidar_height_m
+    return -math.atan(l1 / distance_m), math.atan(l2 / distance_m)
+
+
+def bionic_range(distance_lo_m: float | None, lidar_height_m: float, limits_rad: tuple[float, float],
+                 full_range_rad: tuple[float, float], model: RangeModel = RangeModel()) -> tuple[float, float]:
+    """The commanded pitch range ``[theta_1 - m, theta_2 + m]`` (paper Eq. 8, models.md §2).
+
+    ``distance_lo_m`` is the lower bound ``d_lo`` of the distance class (the widest band); ``None``
+    (no target) gives ``full_range_rad``. The range is clamped to the mechanism's ``limits_rad``
+    and never wider than ``model.max_width_rad`` (the eye's 124 deg), trimmed about its middle.
+    """
+    if distance_lo_m is None:
+        return full_range_rad
+    theta1, theta2 = target_band(max(distance_lo_m, 1e-3), lidar_height_m, model.person_height_max_m)
+    lo, hi = theta1 - model.margin_rad, theta2 + model.margin_rad
+    if hi - lo > model.max_width_rad:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - 0.5 * model.max_width_rad, mid + 0.5 * model.max_width_rad
+    return max(lo, limits_rad[0]), min(hi, limits_rad[1])
+
+
+def exit_length(distance_m: float, model: SpeedModel) -> float:
+    """``L_exit = min(R_max - d, d - R_min)``: the shortest way out of reach (floored at 1 cm)."""
+    return max(min(model.range_max_m - distance_m, distance_m - model.range_min_m), 0.01)
+
+
+def matching_speed(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
+                   lidar_height_m: float, person_height_m: float, model: SpeedModel = SpeedModel()) -> float:
+    """The minimum matching pitch speed ``omega*`` (models.md §3, reconstructed).
+
+    (a) capture before the target leaves: ``omega_a = k (theta_2 - theta_1) v / L_exit``;
+    (b) bounded deformation: ``omega_b = v dphi / delta_max``, ``dphi`` the band the plane must
+    cross on the target. models.md takes the target's own band ``atan(l_2/d) + atan(l_1/d)``;
+    a target walking *towards* the scanner grows its band during the sweep, so here ``dphi`` is
+    the commanded range ``theta_2 - theta_1`` (the target's band plus margins, which holds the
+    target while the range covers it): conservative, as the brute-force check requires;
+    ``omega* = clamp(max(omega_a, omega_b), omega_min, omega_max)``: the slowest sweep, hence the
+    densest cloud, that still captures the target and keeps its smear under ``delta_max``.
+    Perception gives classes: pass the speed class's upper bound for ``v`` and ``d_lo`` for ``d``.
+    """
+    v.non_negative(target_speed_m_s, "target_speed_m_s")
+    width = range_rad[1] - range_rad[0]
+    omega_a = model.k * width * target_speed_m_s / exit_length(distance_m, model)
+    omega_b = target_speed_m_s * width / model.delta_max_m
+    return min(max(omega_a, omega_b, model.speed_min_rad_s), model.speed_max_rad_s)
+
+
+def brute_force_speed(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
+                      lidar_height_m: float, person_height_m: float, model: SpeedModel = SpeedModel(),
+                      heading_rad: float | None = None, dt_s: float = 1e-3) -> float:
+    """The slowest pitch speed that meets both needs, found by marching time (no closed form).
+
+    The target starts at ``distance_m`` straight ahead and walks at ``heading_rad`` relative to
+    the line of sight (default: straight out of reach by the shortest way); the plane sweeps
+    ``range_rad`` back and forth from its low end. A speed is enough when (a) ``k`` full passes
+    over the range finish while the target is in reach, and (b) every crossing of the target's
+    own band (as it is at that time) takes at most ``delta_max / v``. Bisection on the speed.
+    """
+    if target_speed_m_s == 0:
+        return model.speed_min_rad_s
+    if heading_rad is None:
+        heading_rad = 0.0 if model.range_max_m - distance_m < distance_m - model.range_min_m else math.pi
+    vx = target_speed_m_s * math.cos(heading_rad)
+    vy = target_speed_m_s * math.sin(heading_rad)
+    lo_r, hi_r = range_rad
+    width = hi_r - lo_r
+
+    def enough(omega: float) -> bool:
+        t, passes = 0.0, 0
+        sweep_s = width / omega
+        while True:
+            x, y = distance_m + vx * t, vy * t
+            d = math.hypot(x, y)
+            if not (model.range_min_m <= d <= model.range_max_m):
+                return False
+            t_pass_end = (passes + 1) * sweep_s
+            theta1, theta2 = target_band(d, lidar_height_m, person_height_m)
+            crossing_s = (min(theta2, hi_r) - max(theta1, lo_r)) / omega
+            if crossing_s * target_speed_m_s > model.delta_max_m * (1 + 1e-9):
+                return False
+            if t >= t_pass_end:
+                passes += 1
+                if passes >= model.k:
+                    return True
+            t += dt_s
+
+    lo, hi = model.speed_min_rad_s, model.speed_max_rad_s
+    if enough(lo):
+        return lo
+    if not enough(hi):
+        return hi
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if enough(mid) else (mid, hi)
+    return hi

@@ -1,0 +1,77 @@
+"""The bionic range model and the minimum matching speed, by hand and against brute force."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from policies.lmcs import RangeModel, SpeedModel, bionic_range, brute_force_speed, matching_speed, target_band
+
+LIMITS = (math.radians(-45), math.radians(60))
+FULL = (math.radians(-20), math.radians(30))
+
+
+def test_target_band_by_hand():
+    # lidar 0.6 m up, person 1.8 m tall at 4 m: feet 0.6 m below, head 1.2 m above
+    t1, t2 = target_band(4.0, 0.6, 1.8)
+    assert t1 == pytest.approx(-math.atan(0.15))
+    assert t2 == pytest.approx(math.atan(0.3))
+
+
+def test_bionic_range_by_hand():
+    lo, hi = bionic_range(3.0, 0.6, LIMITS, FULL, RangeModel(person_height_max_m=1.9, margin_rad=math.radians(1)))
+    assert math.degrees(lo) == pytest.approx(-math.degrees(math.atan(0.6 / 3.0)) - 1.0)
+    assert math.degrees(hi) == pytest.approx(math.degrees(math.atan(1.3 / 3.0)) + 1.0)
+
+
+def test_no_target_gives_the_full_range():
+    assert bionic_range(None, 0.6, LIMITS, FULL) == FULL
+
+
+def test_range_is_clamped_and_never_wider_than_the_eye():
+    lo, hi = bionic_range(0.5, 0.6, LIMITS, FULL)  # very close: the band is huge
+    assert lo >= LIMITS[0] and hi <= LIMITS[1]
+    assert hi - lo <= math.radians(124) + 1e-12
+    model = RangeModel(max_width_rad=math.radians(20))
+    lo, hi = bionic_range(1.0, 0.6, LIMITS, FULL, model)
+    assert hi - lo == pytest.approx(math.radians(20))
+
+
+def test_matching_speed_by_hand():
+    model = SpeedModel(k=2.0, delta_max_m=1.0)
+    rng = (math.radians(-10), math.radians(20))
+    width = math.radians(30)
+    # d = 6 m, v = 1 m/s: L_exit = min(14, 5.5) = 5.5; omega_a = 2 * width * 1 / 5.5
+    # omega_b = 1 * width / 1.0 = 30 deg/s (larger), within the clamp
+    w = matching_speed(rng, 1.0, 6.0, 0.6, 1.9, model)
+    assert w == pytest.approx(max(2 * width * 1 / 5.5, 1 * width))
+    assert math.degrees(w) == pytest.approx(30.0)
+    # near the far edge of reach the dwell bounds it: d = 19 m, L_exit = 1 m
+    w = matching_speed(rng, 1.0, 19.0, 0.6, 1.9, SpeedModel(k=2.0, delta_max_m=10.0))
+    assert w == pytest.approx(2 * width * 1 / 1.0)
+
+
+def test_matching_speed_clamps():
+    model = SpeedModel()
+    rng = (math.radians(-10), math.radians(20))
+    assert matching_speed(rng, 0.0, 6.0, 0.6, 1.9, model) == model.speed_min_rad_s
+    assert matching_speed(rng, 50.0 / 3.6 * 3, 19.9, 0.6, 1.9, model) == model.speed_max_rad_s
+
+
+def test_faster_targets_need_faster_sweeps():
+    rng = (math.radians(-10), math.radians(20))
+    speeds = [matching_speed(rng, v, 6.0, 0.6, 1.9) for v in (0.5, 1.0, 3.0, 5.0)]
+    assert speeds == sorted(speeds) and speeds[0] < speeds[-1]
+
+
+@pytest.mark.parametrize("v", [1.0, 3.0, 5.0])
+@pytest.mark.parametrize("d", [3.0, 8.0, 16.0])
+@pytest.mark.parametrize("heading_deg", [None, 90.0, 180.0, 45.0])
+def test_closed_form_is_never_slower_than_brute_force(v, d, heading_deg):
+    model = SpeedModel(k=2.0, delta_max_m=1.0, speed_max_rad_s=math.radians(200))
+    rng = bionic_range(d, 0.6, LIMITS, FULL)
+    closed = matching_speed(rng, v, d, 0.6, 1.9, model)
+    heading = None if heading_deg is None else math.radians(heading_deg)
+    brute = brute_force_speed(rng, v, d, 0.6, 1.9, model, heading_rad=heading, dt_s=2e-3)
+    assert closed >= brute * (1 - 2e-3)
