@@ -1,0 +1,451 @@
+"""A person: a motion pattern, a gait from motion capture, and a solid body in PyBullet.
+
+Frames: the ground frame has the scanner at the origin, x forward, y left, z up; headings are
+measured from +x, counter-clockwise. A person's *person frame* sits on the ground under its
+path point, x along its heading. Poses are pure functions of time (numpy only); only
+:meth:`Person.spawn`, :meth:`Person.apply` and :meth:`Person.remove` touch PyBullet.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import weakref
+
+import numpy as np
+import pybullet as pb
+
+from lidar_pitch_env.config import PersonConfig
+from lidar_pitch_env.people import _quat as quat
+from lidar_pitch_env.people import poses
+from lidar_pitch_env.people.body import (
+    SEGMENT,
+    SEGMENT_NAMES,
+    SKELETON_HEIGHT_M,
+    Shape,
+    build_shapes,
+    draw_colours,
+    person_skeleton,
+    shoulder_width_m,
+)
+from lidar_pitch_env.people.clips import load_clip
+from lidar_pitch_env.people.motion import Path
+from lidar_pitch_env.people.skeleton import LINK
+
+NUM_SEGMENTS = poses.NUM_SEGMENTS
+STAND_BELOW_M_S = 0.4  # below this speed the pose blends into standing (smoothstep)
+AABB_MARGIN_M = 0.03  # added around the collision shapes' bounds
+SHAPE_QUANTUM_M = 0.01  # people whose heights round to the same cm share PyBullet shapes
+_USER_DATA_KEY = "lidar_pitch_person"
+
+#: Named body points: (segment, offset in the segment frame in skeleton metres).
+KEYPOINT_NAMES: tuple[str, ...] = (
+    "pelvis",
+    "chest",
+    "neck",
+    "head_top",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "right_toe",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "left_toe",
+)
+
+
+def _keypoint_table() -> tuple[np.ndarray, np.ndarray]:
+    shapes = build_shapes(person_skeleton())
+    head = shapes[SEGMENT["head"]]
+    foot = shapes[SEGMENT["right_foot"]]
+    head_top = head.frame_position + np.array([0.0, 0.0, head.vertices[:, 2].max()])
+    toe = foot.frame_position + np.array([foot.half_extents[0], 0.0, -foot.half_extents[2]])
+    special = {"pelvis": ("pelvis", np.zeros(3)), "chest": ("torso", np.zeros(3)), "head_top": ("head", head_top)}
+    seg, off = [], []
+    for name in KEYPOINT_NAMES:
+        if name in special:
+            s, o = special[name]
+        elif name.endswith("_toe"):
+            s, o = name.replace("_toe", "_foot"), toe
+        else:
+            s, o = SEGMENT_NAMES[LINK[name]], np.zeros(3)
+        seg.append(SEGMENT[s])
+        off.append(o)
+    return np.array(seg), np.array(off)
+
+
+def _bound_points(shapes: tuple[Shape, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (segment, position in the segment frame, radius) whose balls cover every shape.
+
+    Capsules: their two cap centres with the radius. Boxes: their corners. Hulls: the corners
+    of their box, or their bounding sphere where that is the smaller (the head).
+    """
+    seg, pts, rad = [], [], []
+    for s, shape in enumerate(shapes):
+        c = shape.frame_position
+        if shape.kind == "capsule":
+            for dz in (-0.5 * shape.length, 0.5 * shape.length):
+                seg.append(s), pts.append(c + [0.0, 0.0, dz]), rad.append(shape.radius)
+            continue
+        half = shape.half_extents if shape.kind == "box" else np.abs(shape.vertices).max(axis=0)
+        if shape.kind == "hull" and 4.0 / 3.0 * math.pi * shape.bounding_radius**3 < 8.0 * np.prod(half):
+            seg.append(s), pts.append(c), rad.append(shape.bounding_radius)
+            continue
+        for corner in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T:
+            seg.append(s), pts.append(c + corner * half), rad.append(0.0)
+    return np.array(seg), np.array(pts), np.array(rad)
+
+
+_SHAPES = build_shapes(person_skeleton())
+_KEYPOINT_SEGMENT, _KEYPOINT_OFFSET = _keypoint_table()
+_BOUND_SEGMENT, _BOUND_POINT, _BOUND_RADIUS = _bound_points(_SHAPES)
+_SHOULDER_WIDTH_M = shoulder_width_m(person_skeleton())
+
+
+class PersonPose:
+    """A person's pose at one time, in the ground frame.
+
+    :ivar time_s: the time of the pose.
+    :ivar positions: ``(S, 3)`` segment frame origins (m), segment order of
+        :data:`~lidar_pitch_env.people.body.SEGMENT_NAMES`.
+    :ivar orientations: ``(S, 4)`` segment frame orientations (xyzw).
+    :ivar root_position: ``(3,)`` the pelvis (root) origin (m): ``positions[0]``.
+    :ivar velocity: ``(3,)`` velocity of the person's path point (m/s, horizontal): the walking
+        velocity, without the gait's bob and sway.
+    """
+
+    __slots__ = (
+        "time_s",
+        "positions",
+        "orientations",
+        "root_position",
+        "velocity",
+        "_scale",
+        "_matrices",
+        "_aabb",
+    )
+
+    def __init__(self, time_s, positions, orientations, velocity, scale) -> None:
+        self.time_s = time_s
+        self.positions = positions
+        self.orientations = orientations
+        self.root_position = positions[0]
+        self.velocity = velocity
+        self._scale = scale
+        self._matrices = None
+        self._aabb = None
+
+    @property
+    def matrices(self) -> np.ndarray:
+        """``(S, 3, 3)`` segment rotation matrices (columns: the segment axes in the ground frame)."""
+        if self._matrices is None:
+            self._matrices = quat.matrices(self.orientations)
+        return self._matrices
+
+    def _transform(self, segments: np.ndarray, local: np.ndarray) -> np.ndarray:
+        """``x_s + R_s p`` per point."""
+        return self.positions[segments] + (self.matrices[segments] @ local[:, :, None])[:, :, 0]
+
+    @property
+    def aabb(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo (3,), hi (3,))``: bounds of all collision shapes plus ``AABB_MARGIN_M`` (m)."""
+        if self._aabb is None:
+            centres = self._transform(_BOUND_SEGMENT, self._scale * _BOUND_POINT)
+            r = (self._scale * _BOUND_RADIUS + AABB_MARGIN_M)[:, None]
+            self._aabb = ((centres - r).min(axis=0), (centres + r).max(axis=0))
+        return self._aabb
+
+    @property
+    def keypoints(self) -> np.ndarray:
+        """``(K, 3)`` body points named by :data:`KEYPOINT_NAMES` (m, ground frame)."""
+        return self._transform(_KEYPOINT_SEGMENT, self._scale * _KEYPOINT_OFFSET)
+
+
+# PyBullet cannot free a shape (removeCollisionShape refuses a shape a body ever used, and
+# there is no call for visual shapes): every spawn making its own would leak them.
+# Shapes are made once per client and centimetre of height and shared. A client reset makes
+# the cached ids stale; Person.spawn checks the new body's shapes and rebuilds on a mismatch.
+_SHAPE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+@functools.cache
+def _mesh_lists(key: int) -> tuple[tuple[list, list, list] | None, ...]:
+    """Per shape: the hull's vertices, triangle indices and normals as Python lists (or None).
+
+    PyBullet 3.2.7 keeps a reference to the lists it is given for meshes and never lets go, so
+    fresh lists for every shape leak (about 100 kB a person a client reset). These lists are
+    made once per centimetre of height and handed over again each time.
+    """
+    scale = key * SHAPE_QUANTUM_M / SKELETON_HEIGHT_M
+    return tuple(
+        ((scale * s.vertices).tolist(), list(s.indices), s.normals.tolist()) if s.kind == "hull" else None
+        for s in _SHAPES
+    )
+
+
+def _make_shapes(client, key: int) -> tuple[list[int], list[int]]:
+    """Collision and visual shape ids per segment, for heights that round to ``key`` cm."""
+    scale = key * SHAPE_QUANTUM_M / SKELETON_HEIGHT_M
+    collision, visual = [], []
+    for shape, mesh in zip(_SHAPES, _mesh_lists(key), strict=True):
+        frame = (scale * shape.frame_position).tolist()
+        if shape.kind == "capsule":
+            r, length = scale * shape.radius, scale * shape.length
+            collision.append(
+                client.createCollisionShape(pb.GEOM_CAPSULE, radius=r, height=length, collisionFramePosition=frame)
+            )
+            visual.append(client.createVisualShape(pb.GEOM_CAPSULE, radius=r, length=length, visualFramePosition=frame))
+        elif shape.kind == "box":
+            half = (scale * shape.half_extents).tolist()
+            collision.append(client.createCollisionShape(pb.GEOM_BOX, halfExtents=half, collisionFramePosition=frame))
+            visual.append(client.createVisualShape(pb.GEOM_BOX, halfExtents=half, visualFramePosition=frame))
+        else:
+            vertices, indices, normals = mesh
+            collision.append(client.createCollisionShape(pb.GEOM_MESH, vertices=vertices, collisionFramePosition=frame))
+            visual.append(
+                client.createVisualShape(
+                    pb.GEOM_MESH, vertices=vertices, indices=indices, normals=normals, visualFramePosition=frame
+                )
+            )
+    return collision, visual
+
+
+_GEOM = {"capsule": pb.GEOM_CAPSULE, "box": pb.GEOM_BOX, "hull": pb.GEOM_MESH}
+
+
+def _shapes_match(client, bodies: list[int], scale: float) -> bool:
+    """Whether ``bodies`` carry this module's shapes at ``scale`` (type and frame per segment)."""
+    for body, shape in zip(bodies, _SHAPES, strict=True):
+        data = client.getCollisionShapeData(body, -1)
+        if len(data) != 1 or data[0][2] != _GEOM[shape.kind]:
+            return False
+        if not np.allclose(data[0][5], scale * shape.frame_position, atol=1e-5):
+            return False
+    return True
+
+
+class Person:
+    """A person walking, running, stopping or standing in front of the scanner.
+
+    Motion capture (the DeepMimic walk and run clips) drives a skeleton kinematically; the
+    skeleton carries a solid body (:mod:`~lidar_pitch_env.people.body`) that rays hit like a
+    real one. See :mod:`~lidar_pitch_env.people.motion` for the motion patterns.
+
+    Construction draws, from ``rng`` and in this order: the height (unless ``height_m``), the
+    start (unless ``start_xy_m``: range, then azimuth), the heading (``heading_deg +/-
+    heading_spread_deg``), the clothing colours, the initial gait phase and a seed for the
+    ``random`` pattern's pieces. Nothing touches PyBullet before :meth:`spawn`.
+
+    In PyBullet a person is one static body (mass 0) per segment, moved by resets only:
+    stepping the physics leaves it alone, and static bodies make no collision pairs with the
+    ground or with each other, while rays hit them. (One multibody with a reset of all its
+    joints is 20 % cheaper to move, but a multibody of mass-0 links turns to NaN at the first
+    ``stepSimulation``; collision filter masks cannot help either: a body in group 0 or with
+    mask 0 is missed by ``rayTestBatch``.)
+
+    :param config: the person and how it moves.
+    :param rng: the only source of randomness (same seed, bit-identical poses).
+
+    :ivar height_m: standing height, sole to the top of the head (m).
+    :ivar start_xy_m: ground point at ``t = 0`` (m).
+    :ivar heading0_rad: heading at ``t = 0``.
+    :ivar colours: RGBA per segment.
+    """
+
+    def __init__(self, config: PersonConfig, rng: np.random.Generator) -> None:
+        if not isinstance(config, PersonConfig):
+            raise ValueError(f"config: must be a PersonConfig, got {type(config).__name__}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng: must be a numpy.random.Generator, got {type(rng).__name__}")
+        self.config = config
+        self.height_m = (
+            float(config.height_m) if config.height_m is not None else float(rng.uniform(*config.height_range_m))
+        )
+        if config.start_xy_m is not None:
+            self.start_xy_m = (float(config.start_xy_m[0]), float(config.start_xy_m[1]))
+        else:
+            r = rng.uniform(*config.start_range_m)
+            az = math.radians(rng.uniform(*config.start_azimuth_deg))
+            self.start_xy_m = (r * math.cos(az), r * math.sin(az))
+        spread = config.heading_spread_deg
+        self.heading0_rad = math.radians(config.heading_deg + (rng.uniform(-spread, spread) if spread > 0 else 0.0))
+        self.colours = draw_colours(rng)
+        phase0 = float(rng.uniform())
+        path_rng = np.random.default_rng(rng.integers(2**63))
+        self._scale = self.height_m / SKELETON_HEIGHT_M  # person metres per skeleton metre
+        strides = (load_clip("walk").distance_m * self._scale, load_clip("run").distance_m * self._scale)
+        self.path = Path(config, self.start_xy_m, self.heading0_rad, strides, phase0, path_rng)
+        self._client = None
+        self._bodies: tuple[int, ...] = ()
+        self._lookup_base = 0
+        self._lookup = np.zeros(0, dtype=np.int64)
+        self._reset = None
+
+    # -- appearance ---------------------------------------------------------------------------
+    @property
+    def silhouette_area_m2(self) -> float:
+        """Frontal area estimate (m^2): height times bideltoid breadth (arms hanging).
+
+        The bounding rectangle of the frontal silhouette, about 0.8 m^2 at 1.75 m; the body's
+        true frontal area is about 60 % of it. Use it to normalise point densities.
+        """
+        return self.height_m * self.shoulder_width_m
+
+    @property
+    def shoulder_width_m(self) -> float:
+        """Bideltoid breadth of the body, arms hanging (m): 0.26 of the height."""
+        return _SHOULDER_WIDTH_M * self._scale
+
+    # -- kinematics ---------------------------------------------------------------------------
+    def pose(self, t_s: float) -> PersonPose:
+        """The pose at time ``t_s`` (s; before 0 the initial motion is extrapolated)."""
+        if not math.isfinite(t_s):
+            raise ValueError(f"t_s: must be finite, got {t_s!r}")
+        x, y, heading, speed, phase, run = self.path.sample(t_s)
+        s = min(1.0, speed / STAND_BELOW_M_S)
+        moving = s * s * (3.0 - 2.0 * s)  # smoothstep: 0 standing, 1 on the gait
+        if moving <= 0.0:
+            row = poses.stand().rows[0]
+        elif moving >= 1.0 and run in (0.0, 1.0):
+            row = poses.gait("run" if run else "walk").row(phase)
+        else:  # a blend: standing (1 - moving), walk moving (1 - run), run moving run
+            rows, weights = (
+                [poses.gait("walk").row(phase), poses.gait("run").row(phase)],
+                [moving * (1.0 - run), moving * run],
+            )
+            if moving < 1.0:
+                rows.append(poses.stand().rows[0])
+                weights.append(1.0 - moving)
+            row = poses.blend_rows(rows, weights)
+        c, sn = math.cos(heading), math.sin(heading)
+        k = self._scale
+        to_world = np.array([[k * c, -k * sn, 0.0], [k * sn, k * c, 0.0], [0.0, 0.0, k]])
+        positions = row[poses.POS].reshape(NUM_SEGMENTS, 3) @ to_world.T
+        positions[:, 0] += x
+        positions[:, 1] += y
+        rot = row[poses.ROT].reshape(NUM_SEGMENTS, 4) @ quat.left_matrix(quat.yaw(heading)).T
+        orientations = rot / np.sqrt(np.einsum("ij,ij->i", rot, rot))[:, None]
+        velocity = np.array([speed * c, speed * sn, 0.0])
+        return PersonPose(t_s, positions, orientations, velocity, k)
+
+    @staticmethod
+    def _points(segments: np.ndarray, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+        seg = np.asarray(segments)
+        pts = np.asarray(points, dtype=float)
+        if seg.ndim != 1 or pts.shape != (len(seg), 3):
+            raise ValueError(f"{name}: need segments (K,) and points (K, 3), got {seg.shape} and {pts.shape}")
+        if len(seg) and (seg.min() < 0 or seg.max() >= NUM_SEGMENTS):
+            raise ValueError(f"segments: must lie in [0, {NUM_SEGMENTS - 1}], got {seg.min()}..{seg.max()}")
+        return seg, pts
+
+    def to_local(self, pose: PersonPose, segments: np.ndarray, points_world: np.ndarray) -> np.ndarray:
+        """Points ``(K, 3)`` (m, ground frame) into their segments' frames at ``pose``.
+
+        ``p_local = R_s^T (p - x_s)``, the segment frame's rotation ``R_s`` and origin ``x_s``.
+        """
+        seg, pts = self._points(segments, points_world, "points_world")
+        d = pts - pose.positions[seg]
+        return (d[:, None, :] @ pose.matrices[seg])[:, 0, :]
+
+    def to_world(self, pose: PersonPose, segments: np.ndarray, points_local: np.ndarray) -> np.ndarray:
+        """Segment-frame points ``(K, 3)`` (m) into the ground frame at ``pose``: ``x_s + R_s p``.
+
+        With :meth:`to_local` at another pose, this tells where a body point is at another time.
+        """
+        seg, pts = self._points(segments, points_local, "points_local")
+        return pose._transform(seg, pts)
+
+    # -- PyBullet -----------------------------------------------------------------------------
+    @property
+    def body_ids(self) -> tuple[int, ...]:
+        """PyBullet unique ids of this person's bodies, one per segment (empty before spawn)."""
+        return self._bodies
+
+    def segment_of(self, body_id: np.ndarray, link_index: np.ndarray) -> np.ndarray:
+        """Segment index per ray hit (``-1`` where the hit is not on this person), vectorised.
+
+        Each segment is a body of its own, so ``link_index`` (always -1, the base) is not needed.
+        """
+        body = np.asarray(body_id, dtype=np.int64)
+        out = np.full(np.broadcast(body, np.asarray(link_index)).shape, -1, dtype=np.int64)
+        if not self._bodies:
+            return out
+        offset = body - self._lookup_base
+        inside = (offset >= 0) & (offset < len(self._lookup))
+        out[inside] = self._lookup[offset[inside]]
+        return out
+
+    def spawn(self, client) -> None:
+        """Create the bodies in ``client`` (a ``BulletClient``), posed at ``t = 0``."""
+        if self._bodies:
+            self.remove()
+        key = round(self.height_m / SHAPE_QUANTUM_M)
+        cache = _SHAPE_CACHE.setdefault(client, {})
+        pose = self.pose(0.0)
+        bodies = None
+        if key in cache:
+            bodies = self._create(client, *cache[key], pose)
+            if not _shapes_match(client, bodies, key * SHAPE_QUANTUM_M / SKELETON_HEIGHT_M):  # client reset
+                for b in bodies:
+                    client.removeBody(b)
+                cache.clear()
+                bodies = None
+        if bodies is None:
+            cache[key] = _make_shapes(client, key)
+            bodies = self._create(client, *cache[key], pose)
+        tag = str(id(self))
+        for b, rgba in zip(bodies, self.colours, strict=True):
+            client.changeVisualShape(b, -1, rgbaColor=list(rgba))
+            client.addUserData(b, _USER_DATA_KEY, tag)
+        self._client = client
+        self._bodies = tuple(bodies)
+        self._lookup_base = min(bodies)
+        self._lookup = np.full(max(bodies) - self._lookup_base + 1, -1, dtype=np.int64)
+        self._lookup[np.array(bodies) - self._lookup_base] = np.arange(NUM_SEGMENTS)
+        self._reset = client.resetBasePositionAndOrientation
+
+    @staticmethod
+    def _create(client, collision: list[int], visual: list[int], pose: PersonPose) -> list[int]:
+        return [
+            client.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=col,
+                baseVisualShapeIndex=vis,
+                basePosition=pos,
+                baseOrientation=orn,
+            )
+            for col, vis, pos, orn in zip(
+                collision, visual, pose.positions.tolist(), pose.orientations.tolist(), strict=True
+            )
+        ]
+
+    def apply(self, pose: PersonPose) -> None:
+        """Move the PyBullet bodies to ``pose`` (one reset per segment)."""
+        if not self._bodies:
+            raise ValueError("apply: the person is not spawned (call spawn(client) first)")
+        reset = self._reset
+        for body, pos, orn in zip(self._bodies, pose.positions.tolist(), pose.orientations.tolist(), strict=True):
+            reset(body, pos, orn)
+
+    def remove(self) -> None:
+        """Remove the bodies from their client (safe to call twice, and after a client reset)."""
+        if not self._bodies:
+            return
+        client, bodies = self._client, self._bodies
+        self._bodies = ()
+        self._client = None
+        tag = str(id(self)).encode()
+        for body in bodies:
+            try:
+                uid = client.getUserDataId(body, _USER_DATA_KEY)
+                if uid >= 0 and client.getUserData(uid) == tag:
+                    client.removeBody(body)
+            except pb.error:
+                return  # the client is gone
