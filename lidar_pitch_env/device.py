@@ -22,6 +22,7 @@ from lidar_pitch_env.config import DeviceConfig
 from lidar_pitch_env.motor import GearedMotor
 
 GRAVITY_M_S2 = 9.81
+_TORQUE = pb.TORQUE_CONTROL
 
 
 class PitchDevice:
@@ -116,9 +117,10 @@ class PitchDevice:
             tau += self._stop_k * (hi - theta) - 0.5 * omega
         # raw pybullet calls with the client id: BulletClient's wrapper costs more than the physics
         cid = self._cid
-        pb.setJointMotorControl2(self.body_id, 0, pb.TORQUE_CONTROL, force=tau, physicsClientId=cid)
+        body = self.body_id
+        pb.setJointMotorControl2(body, 0, _TORQUE, force=tau, physicsClientId=cid)
         pb.stepSimulation(physicsClientId=cid)
-        self.pitch_rad, self.pitch_rate_rad_s = pb.getJointState(self.body_id, 0, physicsClientId=cid)[:2]
+        self.pitch_rad, self.pitch_rate_rad_s = pb.getJointState(body, 0, physicsClientId=cid)[:2]
         self.time_s += self.dt_s
 
     # -- measurement ------------------------------------------------------------------------

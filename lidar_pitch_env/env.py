@@ -273,17 +273,23 @@ class LidarPitchEnv(gym.Env):
         return int((owner >= 0).sum()), finished
 
     def _fill_scans(self, scans: np.ndarray, beams: np.ndarray, ranges: np.ndarray, t0: float) -> None:
-        """Write ray ranges into the scan being assembled; publish each scan as it completes."""
+        """Write ray ranges into the scan being assembled; publish each scan as it completes.
+
+        Rays come sorted by (scan, beam), so each scan's rays are one contiguous slice.
+        """
         r_max = self.device_config.lidar.range_max_m
         values = np.where(np.isfinite(ranges), ranges / r_max, 1.0).astype(np.float32)
         last = self.lidar.num_beams - 1
-        for k in np.unique(scans):
-            sel = scans == k
+        if not len(scans):
+            return
+        cuts = np.flatnonzero(np.diff(scans)) + 1
+        for a, b in zip(np.concatenate(([0], cuts)).tolist(), np.concatenate((cuts, [len(scans)])).tolist()):
+            k = int(scans[a])
             if k != self._partial_index:
                 self._partial_scan[:] = 1.0
-                self._partial_index = int(k)
-            self._partial_scan[beams[sel]] = values[sel]
-            if beams[sel][-1] == last:
+                self._partial_index = k
+            self._partial_scan[beams[a:b]] = values[a:b]
+            if beams[b - 1] == last:
                 self._scan = self._partial_scan.copy()
                 mid = k * self.lidar.scan_period_s + 0.5 * self.lidar.fire_offsets_s[-1]
                 self._scan_pitch = float(np.interp(mid - t0, self._sub_times, self._enc_hist))
@@ -312,8 +318,7 @@ class LidarPitchEnv(gym.Env):
         info: dict[str, Any] = {k: (None if math.isnan(x) else x) for k, x in self.scorer.scores().items()}
         info["sweeps_finished"] = len(finished)
         truth = []
-        for k, person in enumerate(self.world.people):
-            pose = person.pose(self._time_s)
+        for k, (person, pose) in enumerate(zip(self.world.people, self.world.poses(self._time_s))):
             item = {
                 "position_m": pose.root_position.copy(),
                 "velocity_m_s": pose.velocity.copy(),
@@ -358,8 +363,8 @@ class LidarPitchEnv(gym.Env):
         if self.render_mode == "human":
             return None
         people = []
-        for person in self.world.people:
-            p = person.pose(self._time_s).root_position
+        for person, pose in zip(self.world.people, self.world.poses(self._time_s)):
+            p = pose.root_position
             people.append((float(p[0]), float(p[1]), float(person.height_m)))
         cloud = self.cloud
         xyz = cloud.xyz if len(cloud) else np.zeros((0, 3))

@@ -37,11 +37,30 @@ class LidarModel:
         self.fire_offsets_s = config.sweep_fraction * self.scan_period_s * np.arange(n) / (n - 1)
         self.pivot_m = np.array([0.0, 0.0, head.pivot_height_m])
         self.lever_arm_m = np.asarray(head.lidar_offset_m, dtype=float)
+        self._pattern_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._cos_a = np.cos(self.beam_angles_rad)
         self._sin_a = np.sin(self.beam_angles_rad)
 
     def rays_between(self, t0_s: float, t1_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """All rays that fire in ``[t0, t1)``: (scan index, beam index, firing time), time-ordered."""
+        """All rays that fire in ``[t0, t1)``: (scan index, beam index, firing time), time-ordered.
+
+        The pattern repeats with the scan period: windows at the same phase and length share one
+        computation (a step's window recurs every ``lcm(dt, T)``).
+        """
+        t0_ns, t1_ns = round(t0_s * 1e9), round(t1_s * 1e9)
+        period_ns = round(self.scan_period_s * 1e9)
+        phase_ns = t0_ns % period_ns
+        key = (phase_ns, t1_ns - t0_ns)
+        hit = self._pattern_cache.get(key)
+        if hit is None:
+            scans, beams, times = self._rays_between(phase_ns * 1e-9, (phase_ns + t1_ns - t0_ns) * 1e-9)
+            hit = (scans, beams, times - phase_ns * 1e-9)
+            if len(self._pattern_cache) < 64:
+                self._pattern_cache[key] = hit
+        k0 = (t0_ns - phase_ns) // period_ns
+        return hit[0] + k0, hit[1], hit[2] + t0_s
+
+    def _rays_between(self, t0_s: float, t1_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         period = self.scan_period_s
         k_lo = max(0, math.floor((t0_s - self.fire_offsets_s[-1]) / period) - 1)
         k_hi = math.floor(t1_s / period) + 1

@@ -63,6 +63,10 @@ class GearedMotor:
         self._tau_c = c.coulomb_friction_nm * n * f_scale  # N tau_c
         self._half_gap = 0.5 * math.radians(c.backlash_deg)
         self._i_max = c.current_limit_a
+        self._supply = c.supply_v
+        self._dead_zone = c.dead_zone_v
+        self._k_g = c.gear_stiffness_nm_rad
+        self._c_g = c.gear_damping_nm_s_rad
         self._decay = math.exp(-self.dt_s * self.resistance_ohm / c.inductance_h)  # e^{-h R / L}
 
     # -- state ------------------------------------------------------------------------------
@@ -85,40 +89,46 @@ class GearedMotor:
         return 0.0
 
     def step(self, command_v: float, theta_rad: float, theta_rate_rad_s: float) -> float:
-        """Advance one physics step; return the torque the gear applies to the output."""
-        c = self.config
-        h = self.dt_s
-        u = self.effective_voltage(command_v)
+        """Advance one physics step; return the torque the gear applies to the output.
+
+        Scalar Python with the constants bound in :meth:`_derive`: this runs 1000 times a
+        simulated second.
+        """
+        # supply saturation, then the driver's dead zone
+        u = command_v if command_v < self._supply else self._supply
+        if u < -self._supply:
+            u = -self._supply
+        dz = self._dead_zone
+        u = u - dz if u > dz else (u + dz if u < -dz else 0.0)
         self.voltage_v = u
         # gear mesh: tau_g = k_g dz(phi - theta) + c_g (dphi - dtheta), push only
+        w = self.phi_rate_rad_s
         gap = self.phi_rad - theta_rad
-        if gap > self._half_gap:
-            deflection = gap - self._half_gap
-        elif gap < -self._half_gap:
-            deflection = gap + self._half_gap
-        else:
-            deflection = 0.0
+        half = self._half_gap
         tau_g = 0.0
-        if deflection != 0.0:
-            tau_g = c.gear_stiffness_nm_rad * deflection + c.gear_damping_nm_s_rad * (self.phi_rate_rad_s - theta_rate_rad_s)
+        if gap > half or gap < -half:
+            deflection = gap - half if gap > half else gap + half
+            tau_g = self._k_g * deflection + self._c_g * (w - theta_rate_rad_s)
             if tau_g * deflection < 0.0:
                 tau_g = 0.0
         self.gear_torque_nm = tau_g
-        # armature: i = i_ss + (i - i_ss) e^{-hR/L},  i_ss = (u - k_e N dphi) / R
-        i_ss = (u - self._n_ke * self.phi_rate_rad_s) / self.resistance_ohm
+        # armature: i = i_ss + (i - i_ss) e^{-hR/L},  i_ss = (u - k_e N dphi) / R, then the limit
+        i_ss = (u - self._n_ke * w) / self.resistance_ohm
         i = i_ss + (self.current_a - i_ss) * self._decay
-        self.current_a = min(max(i, -self._i_max), self._i_max)  # the driver's current limit
+        i_max = self._i_max
+        i = i_max if i > i_max else (-i_max if i < -i_max else i)
+        self.current_a = i
         # rotor: J_r ddphi = N k_t i - b_r dphi - tau_c sign(dphi) - tau_g  (semi-implicit Euler)
-        drive = self._n_kt * self.current_a - tau_g
-        w = self.phi_rate_rad_s
-        if abs(w) < _STICTION_SPEED_RAD_S and abs(drive) <= self._tau_c:
+        drive = self._n_kt * i - tau_g
+        tau_c = self._tau_c
+        if -_STICTION_SPEED_RAD_S < w < _STICTION_SPEED_RAD_S and -tau_c <= drive <= tau_c:
             w = 0.0  # stuck: static friction holds the rotor
         else:
-            friction = self._tau_c if (w > 0.0 or (w == 0.0 and drive > 0.0)) else -self._tau_c
-            w_new = w + h * self._inv_jr * (drive - self._b_r * w - friction)
+            friction = tau_c if (w > 0.0 or (w == 0.0 and drive > 0.0)) else -tau_c
+            w_new = w + self.dt_s * self._inv_jr * (drive - self._b_r * w - friction)
             if w != 0.0 and w_new * w < 0.0:
                 w_new = 0.0  # friction stops the rotor, it does not reverse it
             w = w_new
         self.phi_rate_rad_s = w
-        self.phi_rad += h * w
+        self.phi_rad += self.dt_s * w
         return tau_g

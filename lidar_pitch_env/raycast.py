@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet as pb
 
 NO_HIT = -1
 _AZ_BINS = 1440  # 0.25 deg cells
@@ -115,6 +116,7 @@ class RayCaster:
 
     def __init__(self, client, max_range_m: float) -> None:
         self.client = client
+        self._cid = client._client  # raw calls: BulletClient's wrapper adds microseconds a call
         self.max_range_m = max_range_m
         self.ground_id = NO_HIT
         self.rays_cast = 0  # rays sent to Bullet (for the benchmark)
@@ -141,10 +143,11 @@ class RayCaster:
         if len(idx):
             o = origins[idx]
             to = o + directions[idx] * self.max_range_m
-            results = self.client.rayTestBatch(o, to)
-            hit_body = np.fromiter((r[0] for r in results), dtype=np.int64, count=len(idx))
-            hit_link = np.fromiter((r[1] for r in results), dtype=np.int64, count=len(idx))
-            frac = np.fromiter((r[2] for r in results), dtype=float, count=len(idx))
+            results = pb.rayTestBatch(o, to, physicsClientId=self._cid)
+            columns = tuple(zip(*results))  # (body, link, fraction, position, normal) per ray
+            hit_body = np.array(columns[0], dtype=np.int64)
+            hit_link = np.array(columns[1], dtype=np.int64)
+            frac = np.array(columns[2], dtype=float)
             hit = hit_body >= 0
             sel = idx[hit]
             dist[sel] = frac[hit] * self.max_range_m

@@ -37,7 +37,9 @@ def _box(client, half_m, pos_m, rgba, yaw_rad: float = 0.0) -> int:
 
 
 def _cylinder(client, radius_m, height_m, pos_m, rgba) -> int:
-    col = client.createCollisionShape(pb.GEOM_CYLINDER, radius=radius_m, height=height_m)
+    # Collision as a capsule of the same radius and overall height (a rounded top): Bullet casts
+    # rays at a cylinder by a convex sweep, about 7 us a ray, against 1.5 us for a capsule.
+    col = client.createCollisionShape(pb.GEOM_CAPSULE, radius=radius_m, height=max(height_m - 2 * radius_m, 1e-3))
     vis = client.createVisualShape(pb.GEOM_CYLINDER, radius=radius_m, length=height_m, rgbaColor=rgba)
     return client.createMultiBody(0.0, col, vis, basePosition=list(pos_m))
 

@@ -56,6 +56,8 @@ class SensingWorld:
         self._owner_of_body = np.full(1, STATIC, dtype=np.int64)
         self._segment_lookup: list[tuple[Person, int]] = []
         self._static_mask: AngularMask | None = None
+        self._pose_cache: dict[float, list] = {}
+        self._applied: list = []
         self.pivot_m = np.array([0.0, 0.0, device.head.pivot_height_m])
 
     # -- episode ----------------------------------------------------------------------------
@@ -68,8 +70,12 @@ class SensingWorld:
         scenery = build_scene(scenario.scene, c, scene_rng)
         self.caster.ground_id = scenery.ground_id
         self.people = [Person(cfg, np.random.default_rng(people_rng.integers(2**63))) for cfg in scenario.people]
+        self._pose_cache: dict[float, list] = {}
         for person in self.people:
             person.spawn(c)
+        self._applied = [p.pose(0.0) for p in self.people]  # the pose each person's bodies hold
+        for person, pose in zip(self.people, self._applied):
+            person.apply(pose)
         self.lighting = random_lighting(look_rng) if scenario.randomize_appearance else DEFAULT_LIGHTING
         # body id -> owner (person index / STATIC / GROUND)
         n_bodies = max([c.getBodyUniqueId(i) for i in range(c.getNumBodies())] + [0]) + 1
@@ -91,40 +97,56 @@ class SensingWorld:
         d = np.maximum(np.maximum(lo - self.pivot_m, 0.0), self.pivot_m - hi)
         return float(np.linalg.norm(d))
 
+    def poses(self, t_s: float) -> list:
+        """Every person's pose at ``t_s``; the last few times are cached (a step's end pose is
+        the next step's start pose, and the info's ground truth)."""
+        cache = self._pose_cache
+        if t_s not in cache:
+            if len(cache) >= 4:
+                cache.pop(next(iter(cache)))
+            cache[t_s] = [p.pose(t_s) for p in self.people]
+        return cache[t_s]
+
     # -- rays -------------------------------------------------------------------------------
-    def cast(self, times_s: np.ndarray, origins: np.ndarray, directions: np.ndarray, t0_s: float, t1_s: float) -> RayHits:
-        """Cast rays fired at ``times_s`` (within ``[t0, t1)``), meeting people as they are then."""
+    def cast(self, times_s: np.ndarray, origins: np.ndarray, directions: np.ndarray, t0_s: float, t1_s: float,
+             cull: bool = True) -> RayHits:
+        """Cast rays fired at ``times_s`` (within ``[t0, t1)``), meeting people as they are then.
+
+        ``cull=False`` sends every ray to Bullet in its pose slot: the reference the culled
+        path must reproduce (tests and benchmarks only).
+        """
         k = len(times_s)
         az, el = direction_angles(directions)
         need_static = self._static_mask.contains(az, el)
         person_rays = np.zeros(k, dtype=bool)
-        poses0 = [p.pose(t0_s) for p in self.people]
-        poses1 = [p.pose(t1_s) for p in self.people]
-        for p0, p1 in zip(poses0, poses1):
-            lo = np.minimum(p0.aabb[0], p1.aabb[0]) - _PERSON_MARGIN_M
-            hi = np.maximum(p0.aabb[1], p1.aabb[1]) + _PERSON_MARGIN_M
+        poses0 = self.poses(t0_s)
+        poses1 = self.poses(t1_s)
+        # A ray may meet a person if it passes the box that holds the person over the step, or
+        # the box of the pose the person's bodies stand in now (left from an earlier batch):
+        # every other ray provably misses every person, whatever pose the bodies hold.
+        for p0, p1, now in zip(poses0, poses1, self._applied):
+            lo = np.minimum(np.minimum(p0.aabb[0], p1.aabb[0]) - _PERSON_MARGIN_M, now.aabb[0])
+            hi = np.maximum(np.maximum(p0.aabb[1], p1.aabb[1]) + _PERSON_MARGIN_M, now.aabb[1])
             person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self.pivot_m), margin_rad=0.01)
+        if not cull:
+            person_rays[:] = True
         hits = RayHits(np.full(k, np.inf), np.zeros((k, 3)), np.full(k, STATIC, dtype=np.int64),
                        np.full(k, -1, dtype=np.int64), np.zeros((k, 3)))
-        applied = list(poses0)
         # rays that may meet a person: one batch per pose slot, people posed at the slot's centre
         if person_rays.any():
             slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
-            for s in np.unique(slot[person_rays]):
+            for s in np.unique(slot[person_rays]).tolist():
                 sel = person_rays & (slot == s)
                 t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
                 applied = [person.pose(t_pose) for person in self.people]
                 for person, pose in zip(self.people, applied):
                     person.apply(pose)
+                self._applied = applied
                 self._cast_into(hits, np.flatnonzero(sel), origins, directions, None, applied)
-        # rays that cannot meet a person during the step: one batch, with the people posed at
-        # some time inside the step (so a stale pose from an earlier step cannot block a ray)
+        # the other rays: one batch (they cannot meet a person, so the people's poses don't matter)
         plain = ~person_rays
         if plain.any():
-            if self.people and not person_rays.any() and need_static[plain].any():
-                for person, pose in zip(self.people, applied):
-                    person.apply(pose)
-            self._cast_into(hits, np.flatnonzero(plain), origins, directions, need_static[plain], applied)
+            self._cast_into(hits, np.flatnonzero(plain), origins, directions, need_static[plain], self._applied)
         return hits
 
     def _cast_into(self, hits: RayHits, idx: np.ndarray, origins, directions, need_bullet, poses) -> None:
@@ -149,8 +171,10 @@ class SensingWorld:
     # -- camera -----------------------------------------------------------------------------
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
         """The head camera's image at a pitch and time, and each person's ground-truth box."""
-        for person in self.people:
-            person.apply(person.pose(t_s))
+        poses = self.poses(t_s)
+        for person, pose in zip(self.people, poses):
+            person.apply(pose)
+        self._applied = list(poses)
         rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
         return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))
 

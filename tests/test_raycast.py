@@ -60,3 +60,38 @@ def test_angular_bounds_contain_every_corner_direction():
 def test_a_box_overhead_covers_every_azimuth():
     assert angular_bounds(np.array([-1.0, -1.0, 2.0]), np.array([1.0, 1.0, 3.0]), np.zeros(3)) is None
     assert math.isfinite(angular_bounds(np.array([2.0, -1.0, 0.0]), np.array([3.0, 1.0, 1.0]), np.zeros(3))[0])
+
+
+@pytest.mark.parametrize("scenario", ["multi-target", "lab", "paper-5ms"])
+def test_world_culling_with_people_is_exact(scenario):
+    """The env's culled casting against casting every ray in Bullet with people posed per slot."""
+    import gymnasium as gym
+
+    import lidar_pitch_env  # noqa: F401
+
+    env = gym.make("LidarPitch-v0", scenario=scenario, disable_env_checker=True)
+    u = env.unwrapped
+    world = u.world
+    inner = world.cast
+    checked = {"rays": 0, "person": 0}
+
+    def both(times, origins, directions, t0, t1, cull=True):
+        culled = inner(times, origins, directions, t0, t1)
+        full = inner(times, origins, directions, t0, t1, cull=False)
+        assert np.array_equal(culled.owner[np.isfinite(full.distance_m)], full.owner[np.isfinite(full.distance_m)])
+        assert np.array_equal(np.isfinite(culled.distance_m), np.isfinite(full.distance_m))
+        fin = np.isfinite(full.distance_m)
+        assert np.allclose(culled.distance_m[fin], full.distance_m[fin], atol=1e-6)
+        assert np.array_equal(culled.segment, full.segment)
+        checked["rays"] += len(times)
+        checked["person"] += int((full.owner >= 0).sum())
+        return culled
+
+    world.cast = both
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    env.close()
+    assert checked["rays"] > 40 * 1300
+    assert checked["person"] > 0
