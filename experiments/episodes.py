@@ -43,6 +43,7 @@ def make_env(scenario, episode_s: float | None = None, camera: bool = False, act
 def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = None, camera: bool = False,
                 keep_env: bool = False, **env_kwargs) -> EpisodeResult:
     """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores."""
+    camera = camera or policy.requires_camera
     env = make_env(scenario, episode_s, camera=camera, action_type=policy.action_type, **env_kwargs)
     try:
         obs, info = env.reset(seed=seed)

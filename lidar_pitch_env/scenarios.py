@@ -1,8 +1,9 @@
 """Named scenarios: the paper's experiments (Tables 10-13) and a few more.
 
-``paper-1ms``, ``paper-3ms`` and ``paper-5ms`` put one person crossing obliquely in front of the
-scanner at that speed (walking at 1 m/s, running at 3 and 5 m/s), as in Tables 10-12, where the
-target leaves the detection range at different speeds; ``paper-random`` is Table 13's random
+``paper-1ms``, ``paper-3ms`` and ``paper-5ms`` put one person in front of the scanner (within
+the camera's view) walking away from it at that speed, radially or obliquely (heading within
+60 deg of straight away), walking at 1 m/s and running at 3 and 5 m/s, as in Tables 10-12, where
+the target leaves the detection range at different speeds; ``paper-random`` is Table 13's random
 motion. Each seed draws the start, heading (within the stated spread), height and scenery.
 """
 
@@ -11,17 +12,18 @@ from __future__ import annotations
 from lidar_pitch_env.config import PersonConfig, ScenarioConfig
 
 
-def _crossing(speed_m_s: float, start_range_m: tuple[float, float]) -> PersonConfig:
+def _leaving(speed_m_s: float, start_range_m: tuple[float, float]) -> PersonConfig:
+    """Walking away, radially or obliquely, from a start inside the camera's view."""
     return PersonConfig(
-        motion="line", speed_m_s=speed_m_s, heading_deg=90.0, heading_spread_deg=40.0,
-        start_range_m=start_range_m, start_azimuth_deg=(-40.0, 10.0),
+        motion="line", speed_m_s=speed_m_s, heading_deg=0.0, heading_spread_deg=60.0,
+        start_range_m=start_range_m, start_azimuth_deg=(-20.0, 20.0),
     )
 
 
 SCENARIOS: dict[str, ScenarioConfig] = {
-    "paper-1ms": ScenarioConfig("paper-1ms", "outdoor", (_crossing(1.0, (4.0, 10.0)),)),
-    "paper-3ms": ScenarioConfig("paper-3ms", "outdoor", (_crossing(3.0, (5.0, 12.0)),)),
-    "paper-5ms": ScenarioConfig("paper-5ms", "outdoor", (_crossing(5.0, (6.0, 14.0)),)),
+    "paper-1ms": ScenarioConfig("paper-1ms", "outdoor", (_leaving(1.0, (3.0, 8.0)),)),
+    "paper-3ms": ScenarioConfig("paper-3ms", "outdoor", (_leaving(3.0, (3.0, 8.0)),)),
+    "paper-5ms": ScenarioConfig("paper-5ms", "outdoor", (_leaving(5.0, (3.0, 8.0)),)),
     "paper-random": ScenarioConfig(
         "paper-random", "outdoor",
         (PersonConfig(motion="random", speed_m_s=3.0, segment_s=3.0, start_range_m=(4.0, 10.0)),),
@@ -33,8 +35,8 @@ SCENARIOS: dict[str, ScenarioConfig] = {
     "multi-target": ScenarioConfig(
         "multi-target", "outdoor",
         (
-            _crossing(1.0, (4.0, 9.0)),
-            _crossing(3.0, (6.0, 12.0)),
+            _leaving(1.0, (3.0, 8.0)),
+            _leaving(3.0, (4.0, 10.0)),
             PersonConfig(motion="static", speed_m_s=0.0, start_range_m=(3.0, 12.0), start_azimuth_deg=(-45.0, 45.0)),
         ),
     ),

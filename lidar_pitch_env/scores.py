@@ -7,7 +7,8 @@
   +/-135 deg field, and the person's vertical band meets the mechanical pitch range.
 * Acquired: at least one return on the person during the sweep. **TAP** = acquired / in reach.
 * Complete: the sweep's returns on the person span at least ``complete_fraction`` of its
-  height. **Integrity** = complete / in reach.
+  true height, the body's vertical extent at the sweep's mid time (a runner leaning forward or
+  in flight is shorter than standing). **Integrity** = complete / in reach.
 * **Density**: returns on the person per acquired sweep over its silhouette area (points/m^2);
   ``density_per_s`` is returns on targets per second of episode.
 * **Useful ratio**: returns on people over all returns within range.
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lidar_pitch_env.people import Person
+from lidar_pitch_env.people.person import AABB_MARGIN_M
 
 
 @dataclass
@@ -160,6 +162,12 @@ class ScanScorer:
         band_hi = math.atan2(person.height_m - h_p, d)
         return band_hi >= self.pitch_limits_rad[0] and band_lo <= self.pitch_limits_rad[1]
 
+    @staticmethod
+    def extent(person: Person, t_s: float) -> float:
+        """The body's vertical extent at ``t_s`` (its shapes' bounds, the bounds' margin taken off)."""
+        lo, hi = person.pose(t_s).aabb
+        return float((hi[2] - AABB_MARGIN_M) - max(lo[2] + AABB_MARGIN_M, 0.0))
+
     def _finish(self, start_s: float, end_s: float) -> SweepResult:
         pts = self._buffer.split(end_s)
         mid = 0.5 * (start_s + end_s)
@@ -170,7 +178,7 @@ class ScanScorer:
             reach = self.reach(person, mid)
             acquired = n > 0
             z = pts["true_z"][mine]
-            complete = acquired and float(z.max() - z.min()) >= self.complete_fraction * person.height_m
+            complete = acquired and float(z.max() - z.min()) >= self.complete_fraction * self.extent(person, mid)
             if reach:
                 self.in_reach += 1
                 self.acquired += int(acquired)

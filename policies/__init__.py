@@ -11,10 +11,31 @@ from typing import Any
 from policies.base import Policy
 from policies.fixed import FixedSweep
 
+def _cascade(**kw) -> Policy:
+    from policies.cascade import CascadePolicy
+
+    return CascadePolicy(**kw)
+
+
+def _cascade_oracle(**kw) -> Policy:
+    from policies.cascade import CascadeOracle
+
+    return CascadeOracle(**kw)
+
+
+def _fixed_range_matched(speed_deg_s: float = 12.0, **kw) -> Policy:
+    from policies.cascade import CascadeConfig, CascadePolicy
+
+    return CascadePolicy(config=CascadeConfig(fixed_speed_deg_s=speed_deg_s), **kw)
+
+
 _BUILDERS: dict[str, Callable[..., Policy]] = {
     "fixed-5": lambda **kw: FixedSweep(5.0, **kw),
     "fixed-12": lambda **kw: FixedSweep(12.0, **kw),
     "fixed-24": lambda **kw: FixedSweep(24.0, **kw),
+    "fixed-range-matched": _fixed_range_matched,
+    "cascade": _cascade,
+    "cascade-oracle": _cascade_oracle,
 }
 
 
@@ -35,3 +56,5 @@ def load_policy(name: str, **options: Any) -> Policy:
 
 
 __all__ = ["FixedSweep", "Policy", "load_policy", "policy_names", "register_policy"]
+
+from policies import sb3_agent as _sb3_agent  # noqa: E402, F401  (registers "sb3")

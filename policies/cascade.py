@@ -1,0 +1,323 @@
+"""The paper's whole strategy as one policy: MTRS perception, then the LMCS models, then the MCU.
+
+Each step (paper Fig. 3):
+
+1. **detect**: YOLOv3-tiny finds people in the camera image;
+2. **select**: the scan points inside each box, through the lidar-to-pixel matrix ``M`` and the
+   pixel deflation factor ``u_d`` (Eqs. 5-6), become one step of features per target; boxes are
+   associated with tracks across steps (IoU), each track keeping its ACL window;
+3. **classify**: the SDSN gives each target's distance class (FC net) and speed class
+   (bidirectional LSTM over the ACL window); with several targets the policy acts on the
+   minimum distance class and the maximum speed class;
+4. **plan**: the bionic range model (Eq. 8) picks the range from the distance class's lower
+   bound, the minimum matching speed model the pitch speed from the speed class's upper bound;
+   with nobody in view, a full search sweep;
+5. **move**: with ``action_type="sweep"`` the command goes to the onboard MCU (ESO +
+   integral-separation PID); with ``action_type="voltage"`` the policy runs the same
+   :class:`~lidar_pitch_env.control.OnboardController` itself on the observation's encoder
+   samples and outputs the voltage, so the whole chain of the paper is one policy. Both give the
+   same pitch trajectory on the same seed.
+
+``cascade-oracle`` runs the same chain on ground-truth distance and speed (for the people within
+the camera's horizontal field), to separate perception errors from the models'.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from lidar_pitch_env.actions import decode_sweep, encode_sweep
+from lidar_pitch_env.camera import HeadCamera
+from lidar_pitch_env.config import DeviceConfig
+from lidar_pitch_env.control import ControlConfig, OnboardController
+from lidar_pitch_env.lidar import LidarModel
+from policies.base import Policy
+from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
+from policies.tracking import TargetTracker
+
+_STAGES = ("detect", "select", "classify", "plan", "control")
+
+
+@dataclass(frozen=True)
+class CascadeConfig:
+    """Settings of the cascade beyond the models' own constants.
+
+    :param range_model: the bionic range model's constants.
+    :param speed_model: the matching speed model's constants.
+    :param search_speed_deg_s: pitch speed of the full search sweep (nobody in view).
+    :param memory_s: keep acting on a target this long after it was last seen.
+    :param score_threshold: detections below this score are ignored.
+    :param track_iou: least IoU that continues a track from the last step's box.
+    :param fixed_speed_deg_s: if set, the range model with this fixed speed
+        (``fixed-range-matched``), no speed model.
+    """
+
+    range_model: RangeModel = field(default_factory=RangeModel)
+    speed_model: SpeedModel = field(default_factory=SpeedModel)
+    search_speed_deg_s: float = 24.0
+    memory_s: float = 1.0
+    score_threshold: float = 0.4
+    track_iou: float = 0.2
+    fixed_speed_deg_s: float | None = None
+
+
+@dataclass
+class _Track:
+    box: np.ndarray
+    acl: Any
+    tracker: TargetTracker
+    last_seen_s: float
+    distance_class: int | None = None
+    speed_class: int | None = None
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of boxes ``a (N, 4)`` against ``b (M, 4)`` -> ``(N, M)``."""
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-9)
+
+
+class _CascadeBase(Policy):
+    """The plan and move stages, shared by the cascade and its oracle."""
+
+    def __init__(self, device: DeviceConfig | None = None, config: CascadeConfig | None = None,
+                 control: ControlConfig | None = None, controller: str = "eso_is_pid", **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.device = device or DeviceConfig()
+        self.config = config or CascadeConfig()
+        head = self.device.head
+        self._limits = tuple(math.radians(a) for a in head.pitch_limits_deg)
+        self._full = tuple(math.radians(a) for a in self.sweep.pitch_range_deg)
+        self._h_lidar = head.pivot_height_m + head.lidar_offset_m[2]
+        lidar = self.device.lidar
+        self._speed_model = self.config.speed_model
+        self._speed_model = replace(self._speed_model, range_min_m=lidar.range_min_m, range_max_m=lidar.range_max_m)
+        ctrl_cfg = replace(control or ControlConfig(), encoder_counts_per_turn=self.device.encoder.counts_per_turn)
+        self._mcu = OnboardController(ctrl_cfg, controller) if self.action_type == "voltage" else None
+        self._quantum = 2.0 * math.pi / self.device.encoder.counts_per_turn
+        self._physics_dt = 1e-3
+        self.latency_s = {s: [] for s in _STAGES}
+        self.last_command_deg: tuple[float, float, float] | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        self._t_s = 0.0
+        self._steps = 0
+        self._last_target: tuple[float, float] | None = None  # (d_lo, v_hi)
+        self._last_target_s = -math.inf
+
+    # -- plan -------------------------------------------------------------------------------
+    def plan(self, target: tuple[float, float] | None) -> np.ndarray:
+        """The sweep action for a target ``(d_lo, v_hi)`` or for nobody (``None``)."""
+        if target is not None:
+            self._last_target, self._last_target_s = target, self._t_s
+        elif self._t_s - self._last_target_s <= self.config.memory_s:
+            target = self._last_target
+        if target is None:
+            lo, hi = self._full
+            speed = math.radians(self.config.search_speed_deg_s)
+        else:
+            d_lo, v_hi = target
+            lo, hi = bionic_range(d_lo, self._h_lidar, self._limits, self._full, self.config.range_model)
+            if self.config.fixed_speed_deg_s is not None:
+                speed = math.radians(self.config.fixed_speed_deg_s)
+            else:
+                speed = matching_speed((lo, hi), v_hi, d_lo, self._h_lidar,
+                                       self.config.range_model.person_height_max_m, self._speed_model)
+        self.last_command_deg = (math.degrees(lo), math.degrees(hi), math.degrees(speed))
+        return encode_sweep(*self.last_command_deg, self.sweep)
+
+    # -- move -------------------------------------------------------------------------------
+    def move(self, sweep_action: np.ndarray, observation) -> np.ndarray:
+        """The action for the env: the sweep itself, or the MCU's voltage (voltage mode)."""
+        if self._mcu is None:
+            return sweep_action
+        mcu, q, h = self._mcu, self._quantum, self._physics_dt
+        if self._steps == 0:
+            mcu.reset((float(observation["encoder"][-1]) + 0.5) * q)
+        else:
+            # the MCU sees every 1 ms encoder sample of the last step, as onboard
+            t0 = self._t_s - self.dt_s
+            counts = observation["encoder"]
+            for j in range(len(counts) - 1):
+                mcu.update((float(counts[j]) + 0.5) * q, t0 + (j + 1) * h)
+        mcu.set_command(*decode_sweep(sweep_action, self.sweep))
+        t_now = self._t_s
+        enc_now = (float(observation["encoder"][-1]) + 0.5) * q
+        volts = mcu.update(enc_now, t_now)
+        # float64 on purpose: the env multiplies back by the supply, and a float32 round trip
+        # would move the voltage by ~1e-7 V, enough to part the two modes' trajectories
+        return np.array([volts / self.device.motor.supply_v], dtype=np.float64)
+
+    def _timed(self, stage: str, start: float) -> float:
+        now = time.perf_counter()
+        self.latency_s[stage].append(now - start)
+        return now
+
+    def act(self, observation) -> np.ndarray:
+        start = time.perf_counter()
+        target = self.perceive(observation, start)
+        t = time.perf_counter()
+        sweep = self.plan(target)
+        t = self._timed("plan", t)
+        action = self.move(sweep, observation)
+        self._timed("control", t)
+        self._steps += 1
+        self._t_s = self._steps * self.dt_s
+        return action
+
+    def perceive(self, observation, start: float) -> tuple[float, float] | None:
+        raise NotImplementedError
+
+
+class CascadePolicy(_CascadeBase):
+    """The paper's cascade: camera -> YOLOv3-tiny -> box selection -> SDSN -> range and speed models.
+
+    :param detector: a detector with ``detect(image)`` (default: the shipped weights).
+    :param sdsn: an :class:`~policies.perception.SdsnPredictor` (default: the shipped weights).
+    :param device: the scanner's configuration (the lidar-to-pixel matrix, heights, limits).
+    :param config: the cascade's settings.
+    """
+
+    name = "cascade"
+    requires_camera = True
+
+    def __init__(self, detector=None, sdsn=None, **kwargs) -> None:
+        from policies.perception import load_detector, load_sdsn
+
+        self.detector = detector if detector is not None else load_detector()
+        self.sdsn = sdsn if sdsn is not None else load_sdsn()
+        super().__init__(**kwargs)
+        self._matrix = HeadCamera(self.device.camera, self.device.head).lidar_to_pixel
+        self._angles = LidarModel(self.device.lidar, self.device.head).beam_angles_rad
+        self._r_max = self.device.lidar.range_max_m
+        if self.config.fixed_speed_deg_s is not None:
+            self.name = "fixed-range-matched"
+
+    def reset(self) -> None:
+        super().reset()
+        self._tracks: list[_Track] = []
+
+    def _associate(self, boxes: np.ndarray) -> list[_Track]:
+        """Match this step's boxes to live tracks (greedy by IoU); new tracks for the rest."""
+        now = self._t_s
+        self._tracks = [t for t in self._tracks if now - t.last_seen_s <= self.config.memory_s]
+        assigned: dict[int, _Track] = {}
+        if self._tracks:
+            iou = _iou(boxes[:, :4], np.stack([t.box for t in self._tracks]))
+            used: set[int] = set()
+            for flat in np.argsort(-iou, axis=None).tolist():
+                b, j = divmod(flat, iou.shape[1])
+                if iou[b, j] < self.config.track_iou:
+                    break
+                if b not in assigned and j not in used:
+                    assigned[b] = self._tracks[j]
+                    used.add(j)
+        out = []
+        for b, box in enumerate(boxes[:, :4]):
+            track = assigned.get(b)
+            if track is None:
+                track = _Track(box.copy(), self.sdsn.accumulator(), TargetTracker(self.dt_s), now)
+                self._tracks.append(track)
+            track.box, track.last_seen_s = box.copy(), now
+            out.append(track)
+        return out
+
+    def perceive(self, observation, start: float):
+        boxes = self.detector.detect(observation["image"])
+        boxes = boxes[boxes[:, 4] >= self.config.score_threshold] if len(boxes) else boxes
+        t = self._timed("detect", start)
+        scan = observation["scan"].astype(np.float64)
+        ranges = np.where(scan < 1.0, scan * self._r_max, np.inf)
+        pitch = float(observation["pitch"][1]) * math.pi / 2
+        tracks = self._associate(boxes) if len(boxes) else []
+        feats = self.sdsn.step_features(self._matrix, ranges, self._angles, pitch, boxes[:, :4]) if tracks else None
+        valid_index = 2 * self.sdsn.config.num_points  # the "valid" summary feature
+        live = []
+        for track, f in zip(tracks, feats if feats is not None else []):
+            track.acl.push(f)
+            has_points = f[valid_index] > 0.5
+            x_med = f[valid_index + 9]
+            y_med = f[valid_index + 10]
+            track.tracker.update(np.array([x_med, y_med]) if has_points else None)
+            if has_points:
+                live.append(track)
+        t = self._timed("select", t)
+        if not live:
+            self._timed("classify", t)
+            return None
+        pred = self.sdsn.predict(np.stack([tr.acl.sequence() for tr in live]))
+        d_cls = int(pred.distance_class.min())
+        s_cls = int(pred.speed_class.max())
+        for tr, dc, sc in zip(live, pred.distance_class, pred.speed_class):
+            tr.distance_class, tr.speed_class = int(dc), int(sc)
+        self._timed("classify", t)
+        d_lo = self.sdsn.distance_bounds(d_cls)[0]
+        v_hi = self.sdsn.speed_bounds(s_cls)[1]
+        return max(d_lo, self.device.lidar.range_min_m), v_hi
+
+    @property
+    def target_velocities(self) -> list[np.ndarray]:
+        """The Kalman trackers' velocity estimates of the live tracks (for deskewing)."""
+        return [t.tracker.velocity_m_s for t in self._tracks if t.tracker.ready]
+
+
+class CascadeOracle(_CascadeBase):
+    """The cascade's models and controller fed the ground-truth distance and speed (an oracle).
+
+    It reads ``info["ground_truth"]`` (through :meth:`observe_info`): the people in reach within
+    the camera's horizontal field, their horizontal distance and speed, quantised into the same
+    classes as the SDSN's, so that its gap to ``cascade`` is perception's error alone.
+
+    :param distance_edges_m: the distance classes' edges (default: the SDSN's).
+    :param speed_edges_m_s: the speed classes' edges (default: the SDSN's).
+    :param view: ``"camera"``: people within the camera's horizontal field (what the cascade
+        could see); ``"lidar"``: within the lidar's reach (studies of the models alone).
+    """
+
+    name = "cascade-oracle"
+    uses_ground_truth = True
+    requires_camera = False
+
+    def __init__(self, distance_edges_m=None, speed_edges_m_s=None, view: str = "camera", **kwargs) -> None:
+        if view not in ("camera", "lidar"):
+            raise ValueError(f"view: must be 'camera' or 'lidar', got {view!r}")
+        from policies.perception.sdsn import DEFAULT_DISTANCE_EDGES_M, DEFAULT_SPEED_EDGES_M_S, ClassEdges
+
+        self._d_edges = ClassEdges(tuple(distance_edges_m or DEFAULT_DISTANCE_EDGES_M))
+        self._s_edges = ClassEdges(tuple(speed_edges_m_s or DEFAULT_SPEED_EDGES_M_S))
+        self._truth: list[dict] = []
+        super().__init__(**kwargs)
+        fov = self.device.camera.horizontal_fov_deg if view == "camera" else self.device.lidar.field_of_view_deg
+        self._half_fov = math.radians(fov) / 2
+
+    def observe_info(self, info: dict[str, Any]) -> None:
+        self._truth = list(info.get("ground_truth", []))
+
+    def perceive(self, observation, start: float):
+        lidar = self.device.lidar
+        d_classes, s_classes = [], []
+        for person in self._truth:
+            x, y = float(person["position_m"][0]), float(person["position_m"][1])
+            d = math.hypot(x, y)
+            if not (lidar.range_min_m <= d <= lidar.range_max_m) or abs(math.atan2(y, x)) > self._half_fov:
+                continue
+            d_classes.append(self._d_edges.class_of(d))
+            s_classes.append(self._s_edges.class_of(float(np.linalg.norm(person["velocity_m_s"][:2]))))
+        self._timed("classify", start)
+        if not d_classes:
+            return None
+        d_lo = self._d_edges.bounds(min(d_classes))[0]
+        v_hi = self._s_edges.bounds(max(s_classes))[1]
+        return max(d_lo, lidar.range_min_m), v_hi
