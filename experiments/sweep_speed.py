@@ -32,10 +32,11 @@ from experiments.io import atomic_dir, write_json
 TARGET_SPEEDS_M_S = (1.0, 3.0, 5.0)
 PITCH_SPEEDS_DEG_S = (2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 24.0, 32.0, 45.0, 60.0)
 SCORES = ("tap", "integrity", "density", "useful_ratio", "deformation")
+DESKEW = ("deformation_raw_m", "deformation_deskewed_m")
 DEFORMATION_REF_M = 0.1
 BAND = 0.10  # within 10 % of the best
-K_GRID = (0.5, 1.0, 2.0, 3.0, 4.0)
-DELTA_GRID_M = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+DELTA_GRID_M = tuple(round(0.25 * 1.25**i, 3) for i in range(20))  # 0.25 m to 17 m, 25 % apart
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--pitch-speeds", default=",".join(f"{w:g}" for w in PITCH_SPEEDS_DEG_S),
                         help="comma-separated pitch speeds (deg/s)")
+    parser.add_argument("--from-csv", type=Path, default=None,
+                        help="re-analyse the episodes.csv of an earlier run instead of running episodes")
 
 
 def combined(scores: dict[str, float]) -> float:
@@ -65,10 +68,54 @@ def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
 
     v, w, seed, seconds = task
     policy = CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=w), view="lidar")
-    result = run_episode(policy, f"paper-{v:g}ms", seed, seconds)
-    row = {"target_speed_m_s": v, "pitch_speed_deg_s": w, "seed": seed, **result.scores}
+    result = run_episode(policy, f"paper-{v:g}ms", seed, seconds, keep_env=True)
+    try:
+        env = result.env.unwrapped
+        raw, deskewed = deskew_effect(env.cloud, env.scorer.deformation_records, env.dt)
+    finally:
+        result.env.close()
+    row = {"target_speed_m_s": v, "pitch_speed_deg_s": w, "seed": seed, **result.scores,
+           "deformation_raw_m": raw, "deformation_deskewed_m": deskewed}
     row["combined"] = combined(result.scores)
     return row
+
+
+def deskew_effect(cloud, records, dt_s: float) -> tuple[float, float]:
+    """RMS deformation of the complete sweeps, as assembled and deskewed by a Kalman tracker.
+
+    The tracker (:class:`policies.tracking.TargetTracker`) follows the person from the median
+    ground-plane position of its assembled returns each control step (the returns are told
+    apart by their hit body here: association is taken as solved); each complete sweep is
+    deskewed to its mid time with the velocity the tracker had at the sweep's end (causal).
+    """
+    from policies.tracking import TargetTracker, deskew
+
+    if not records:
+        return math.nan, math.nan
+    mine = cloud.owner == 0
+    times, xyz = cloud.time_s[mine], cloud.xyz[mine]
+    step = np.floor(times / dt_s).astype(np.int64)
+    tracker = TargetTracker(dt_s)
+    velocity_at: dict[int, np.ndarray] = {}
+    last = int(np.ceil(max(r["end_s"] for r in records) / dt_s)) + 1
+    order = np.argsort(step, kind="stable")
+    step, xyz = step[order], xyz[order]
+    cuts = np.searchsorted(step, np.arange(last + 1))
+    for k in range(last):
+        a, b = cuts[k], cuts[k + 1]
+        tracker.update(np.median(xyz[a:b, :2], axis=0) if b > a else None)
+        velocity_at[k] = tracker.velocity_m_s
+    raw_sq = desk_sq = 0.0
+    n = 0
+    for r in records:
+        if r["person"] != 0:
+            continue
+        v = velocity_at.get(int(r["end_s"] / dt_s), np.zeros(3))
+        fixed = deskew(r["assembled"], r["times_s"], v, r["mid_s"])
+        raw_sq += float(np.sum((r["assembled"] - r["truth_at_mid"]) ** 2))
+        desk_sq += float(np.sum((fixed - r["truth_at_mid"]) ** 2))
+        n += len(fixed)
+    return (math.sqrt(raw_sq / n), math.sqrt(desk_sq / n)) if n else (math.nan, math.nan)
 
 
 def _omega_star_samples(v: float, seeds: int, seconds: float, model=None) -> list[tuple[tuple[float, float], float, float]]:
@@ -113,11 +160,30 @@ def omega_star(samples, k: float, delta_m: float, device=None) -> float:
 
 
 def band(table: dict[float, float]) -> tuple[float, float, float]:
-    """(best pitch speed, low and high end of the speeds within 10 % of the best)."""
+    """(best pitch speed, low and high end of the band within 10 % of the best).
+
+    Between two measured speeds the combined score is interpolated linearly in log speed, so
+    the band's ends are where that curve crosses 90 % of the best measured score.
+    """
     speeds = sorted(table)
     best = max(speeds, key=lambda w: table[w])
-    ok = [w for w in speeds if table[w] >= (1 - BAND) * table[best]]
-    return best, min(ok), max(ok)
+    level = (1 - BAND) * table[best]
+    i = speeds.index(best)
+    lo = hi = best
+    for step, edge in ((-1, "lo"), (1, "hi")):
+        j = i
+        while 0 <= j + step < len(speeds) and table[speeds[j + step]] >= level:
+            j += step
+        end = speeds[j]
+        k = j + step
+        if 0 <= k < len(speeds) and table[speeds[j]] > table[speeds[k]]:
+            f = (table[speeds[j]] - level) / (table[speeds[j]] - table[speeds[k]])
+            end = math.exp(math.log(speeds[j]) + f * (math.log(speeds[k]) - math.log(speeds[j])))
+        if edge == "lo":
+            lo = end
+        else:
+            hi = end
+    return best, lo, hi
 
 
 def choose_constants(samples: dict[float, list], tables: dict[float, dict[float, float]]):
@@ -140,12 +206,20 @@ def choose_constants(samples: dict[float, list], tables: dict[float, dict[float,
 
 def run(args: argparse.Namespace) -> Path:
     speeds = [float(x) for x in args.pitch_speeds.split(",") if x.strip()]
-    tasks = [(v, w, 1000 + s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds for s in range(args.seeds)]
     rows: list[dict[str, Any]] = []
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(args.workers) as pool:
-        for row in tqdm(pool.imap_unordered(_episode, tasks), total=len(tasks), desc="sweep-speed episodes"):
-            rows.append(row)
+    if args.from_csv is not None:
+        import csv
+
+        with open(args.from_csv) as f:
+            rows = [{k: float(x) for k, x in r.items()} for r in csv.DictReader(f)]
+        speeds = sorted({r["pitch_speed_deg_s"] for r in rows})
+    else:
+        tasks = [(v, w, 1000 + s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds
+                 for s in range(args.seeds)]
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(args.workers) as pool:
+            for row in tqdm(pool.imap_unordered(_episode, tasks), total=len(tasks), desc="sweep-speed episodes"):
+                rows.append(row)
     rows.sort(key=lambda r: (r["target_speed_m_s"], r["pitch_speed_deg_s"], r["seed"]))
     tables: dict[float, dict[float, float]] = {}
     score_tables: dict[float, dict[float, dict[str, float]]] = {}
@@ -155,7 +229,7 @@ def run(args: argparse.Namespace) -> Path:
             sel = [r for r in rows if r["target_speed_m_s"] == v and r["pitch_speed_deg_s"] == w]
             tables[v][w] = float(np.mean([r["combined"] for r in sel]))
             score_tables[v][w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel)
-                                  else math.nan for k in (*SCORES, "combined")}
+                                  else math.nan for k in (*SCORES, "combined", *DESKEW)}
     samples = {v: _omega_star_samples(v, 2, args.episode_seconds) for v in TARGET_SPEEDS_M_S}
     pick, grid = choose_constants(samples, tables)
     with atomic_dir(args.out) as out:
@@ -170,11 +244,97 @@ def run(args: argparse.Namespace) -> Path:
                 "scores": {f"{w:g}": score_tables[v][w] for w in speeds},
             }
         results["grid"] = [{k: g[k] for k in ("k", "delta_max_m", "inside", "log_distance")} for g in grid]
+        results["deskew"] = _deskew_summary(rows)
         write_json(out / "results.json", results)
+        _write_rows(out / "episodes.csv", rows)
         _figures(out, score_tables, results, speeds)
+        _pictures(out, results["per_target_speed"]["3"]["omega_star_deg_s"], args.episode_seconds)
         _report(out, results, speeds, args)
     print(f"wrote {args.out}/report.md")
     return Path(args.out)
+
+
+def _write_rows(path: Path, rows) -> None:
+    import csv
+
+    keys = list(rows[0])
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _deskew_summary(rows) -> dict[str, Any]:
+    """Per target speed: mean RMS deformation of complete sweeps, raw and deskewed, and the cut."""
+    out = {}
+    for v in TARGET_SPEEDS_M_S:
+        sel = [r for r in rows if r["target_speed_m_s"] == v and math.isfinite(r["deformation_raw_m"])]
+        raw = float(np.mean([r["deformation_raw_m"] for r in sel])) if sel else math.nan
+        desk = float(np.mean([r["deformation_deskewed_m"] for r in sel])) if sel else math.nan
+        out[f"{v:g}"] = {"raw_m": raw, "deskewed_m": desk, "removed_pct": 100 * (1 - desk / raw) if sel else math.nan,
+                         "episodes": len(sel)}
+    return out
+
+
+def _sweep_points(policy, scenario: str, seed: int, seconds: float):
+    """One episode: the target's assembled points of its richest complete sweep, and the whole cloud."""
+    from experiments.episodes import run_episode
+
+    result = run_episode(policy, scenario, seed, seconds, keep_env=True)
+    try:
+        env = result.env.unwrapped
+        recs = [r for r in env.scorer.deformation_records if r["person"] == 0]
+        best = max(recs, key=lambda r: len(r["times_s"])) if recs else None
+        cloud = (env.cloud.xyz.copy(), env.cloud.owner.copy())
+        if best is None:  # no complete sweep: show every return on the target, the smear as it is
+            mine = env.cloud.owner == 0
+            best = {"assembled": env.cloud.xyz[mine], "truth_at_mid": env.cloud.true_xyz[mine], "incomplete": True}
+        return best, cloud, result.scores
+    finally:
+        result.env.close()
+
+
+def _pictures(out: Path, omega_star_3: float, seconds: float) -> None:
+    """Fig. 21 (a 3 m/s target at 5 deg/s, at omega*, at 24 deg/s) and Fig. 20 (range mismatch)."""
+    from experiments.plots import plt
+    from policies.cascade import CascadeConfig, CascadeOracle
+    from policies.fixed import FixedSweep
+
+    fig = plt.figure(figsize=(15, 5))
+    for i, w in enumerate((5.0, omega_star_3, 24.0)):
+        rec, _, scores = _sweep_points(CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=w), view="lidar"),
+                                       "paper-3ms", 1000, seconds)
+        ax = fig.add_subplot(1, 3, i + 1, projection="3d")
+        if rec is not None:
+            p, t = rec["assembled"], rec["truth_at_mid"]
+            ax.scatter(t[:, 0], t[:, 1], t[:, 2], s=1, c="0.8", label="true body at mid-sweep")
+            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=2, c=p[:, 2], cmap="viridis", label="assembled")
+            if rec.get("incomplete"):
+                ax.set_title(f"{w:.1f} deg/s: no complete sweep; all {len(p)} returns (grey: true)")
+            else:
+                ax.set_title(f"{w:.1f} deg/s: {len(p)} points, deformation {scores['deformation']:.2f} m")
+        ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    fig.suptitle("A 3 m/s target, one complete sweep (paper Fig. 21): too slow smears, too fast thins")
+    fig.tight_layout()
+    fig.savefig(out / "fig21_target_3ms.png", dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+    for ax, (label, policy) in zip(axes, (("mismatched: full range", FixedSweep(omega_star_3)),
+                                          ("matched: range model", CascadeOracle(
+                                              config=CascadeConfig(fixed_speed_deg_s=omega_star_3), view="lidar")))):
+        _, (xyz, owner), scores = _sweep_points(policy, "paper-1ms", 1000, seconds)
+        for code, colour in ((-2, "#b59b6d"), (-1, "#6f83a6")):
+            sel = owner == code
+            ax.scatter(xyz[sel, 0], xyz[sel, 2], s=0.3, c=colour)
+        sel = owner >= 0
+        ax.scatter(xyz[sel, 0], xyz[sel, 2], s=1, c="crimson")
+        ax.set(xlim=(-1, 21), ylim=(-0.5, 4), xlabel="x (m)", ylabel="z (m)",
+               title=f"{label}: useful ratio {scores['useful_ratio']:.3f}, TAP {scores['tap']:.2f}")
+    fig.suptitle(f"Range mismatch against the range model (paper Fig. 20), 1 m/s target, {omega_star_3:.1f} deg/s")
+    fig.tight_layout()
+    fig.savefig(out / "fig20_range.png", dpi=110)
+    plt.close(fig)
 
 
 def _figures(out: Path, score_tables, results, speeds) -> None:
@@ -188,6 +348,8 @@ def _figures(out: Path, score_tables, results, speeds) -> None:
             star = results["per_target_speed"][f"{v:g}"]["omega_star_deg_s"]
             ax.axvline(star, color=line.get_color(), linestyle="--", alpha=0.6)
         ax.set(xscale="log", xlabel="pitch speed (deg/s)", title=key)
+        ax.set_xticks([2, 5, 10, 20, 60], labels=["2", "5", "10", "20", "60"])
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.grid(alpha=0.3)
     axes.flat[0].legend(title="target speed; dashed: omega*")
     fig.suptitle("Scores against pitch speed (range model on the true distance, fixed speed)")
@@ -217,9 +379,17 @@ def _report(out: Path, results, speeds, args) -> None:
     ]
     for v, r in results["per_target_speed"].items():
         lo, hi = r["band_deg_s"]
-        lines.append(f"| {v} m/s | {r['omega_star_deg_s']:.1f} | {r['best_omega_deg_s']:g} | {lo:g}-{hi:g} | "
+        lines.append(f"| {v} m/s | {r['omega_star_deg_s']:.1f} | {r['best_omega_deg_s']:g} | {lo:.1f}-{hi:.1f} | "
                      f"{'yes' if r['omega_star_in_band'] else 'no'} |")
-    lines += ["", "![scores](scores_vs_pitch_speed.png)", ""]
+    lines += ["", "![scores](scores_vs_pitch_speed.png)", "",
+              "## Deskewing with the Kalman tracker", "",
+              "RMS deformation of the complete sweeps, as assembled and after deskewing each sweep to its mid time "
+              "with the velocity a constant-velocity Kalman filter (`policies/tracking.py`) estimated from the target's "
+              "returns (association by hit body), averaged over every pitch speed and seed:", "",
+              "| target speed | raw (m) | deskewed (m) | removed |", "|---|---|---|---|"]
+    for v, d in results["deskew"].items():
+        lines.append(f"| {v} m/s | {d['raw_m']:.3f} | {d['deskewed_m']:.3f} | {d['removed_pct']:.0f} % |")
+    lines += ["", "![Fig. 21](fig21_target_3ms.png)", "", "![Fig. 20](fig20_range.png)", ""]
     for v, r in results["per_target_speed"].items():
         lines += [f"## {v} m/s", "", "| pitch speed | " + " | ".join((*SCORES, "combined")) + " |",
                   "|---" * (len(SCORES) + 2) + "|"]

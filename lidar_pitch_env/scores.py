@@ -100,6 +100,9 @@ class ScanScorer:
         self._extreme = 0.0
         self._extreme_s = 0.0
         self.sweeps: list[SweepResult] = []
+        #: per complete (sweep, person): the returns as assembled and where those body points
+        #: truly are at the sweep's mid time (for deskewing studies)
+        self.deformation_records: list[dict[str, np.ndarray | float | int]] = []
         self.in_reach = 0
         self.acquired = 0
         self.complete = 0
@@ -191,6 +194,10 @@ class ScanScorer:
                 err = pts["assembled"][mine] - truth
                 self._deform_sq += float(np.sum(err * err))
                 self._deform_n += n
+                self.deformation_records.append(
+                    {"person": k, "mid_s": mid, "end_s": end_s, "times_s": pts["times"][mine],
+                     "assembled": pts["assembled"][mine], "truth_at_mid": truth}
+                )
             result.in_reach.append(reach)
             result.acquired.append(acquired)
             result.complete.append(complete)

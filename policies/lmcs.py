@@ -43,7 +43,10 @@ class SpeedModel:
     """Constants of the minimum matching speed model (models.md §3).
 
     ``k`` and ``delta_max_m`` are chosen from the simulator's pitch-speed study
-    (``python evaluate.py sweep-speed``); see its report for how.
+    (``python evaluate.py sweep-speed``: a grid search for the pair whose omega* lies in the band of
+    pitch speeds within 10 % of the best combined score for the most target speeds; see its
+    report). The large ``delta_max`` says what the study found: the combined score peaks at speeds
+    where a moving target is smeared by metres, because a faster sweep thins it even more.
 
     :param k: sweeps of the target's band wanted before it can leave reach.
     :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
@@ -53,8 +56,8 @@ class SpeedModel:
     :param speed_max_rad_s: ``omega_max``.
     """
 
-    k: float = 2.0
-    delta_max_m: float = 1.0
+    k: float = 0.5
+    delta_max_m: float = 13.878
     range_min_m: float = 0.5
     range_max_m: float = 20.0
     speed_min_rad_s: float = math.radians(2.0)

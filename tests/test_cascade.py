@@ -1,0 +1,71 @@
+"""The cascade as one policy: sweep and voltage modes agree, the oracle plans from ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lidar_pitch_env  # noqa: F401
+from lidar_pitch_env.config import EnvConfig
+from policies import load_policy, policy_names
+from policies.cascade import CascadeConfig, CascadeOracle
+
+
+def trajectory(policy, scenario: str, seed: int, steps: int):
+    env = gym.make("LidarPitch-v0", scenario=scenario, action_type=policy.action_type,
+                   camera=policy.requires_camera, config=EnvConfig(episode_s=steps * 0.05), disable_env_checker=True)
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    policy.observe_info(info)
+    pitch = []
+    for _ in range(steps):
+        action, _ = policy.predict(obs)
+        obs, _, _, _, info = env.step(action)
+        policy.observe_info(info)
+        pitch.append(env.unwrapped._pitch_hist.copy())
+    env.close()
+    return np.concatenate(pitch)
+
+
+def test_voltage_mode_runs_the_same_chain_as_the_onboard_mcu():
+    sweep = trajectory(CascadeOracle(action_type="sweep"), "paper-1ms", 3, 120)
+    volts = trajectory(CascadeOracle(action_type="voltage"), "paper-1ms", 3, 120)
+    assert np.ptp(sweep) > math.radians(5)  # it moved
+    # the voltage crosses the action as volts / 24 and back as action * 24: one rounding apart
+    assert np.max(np.abs(sweep - volts)) < 1e-9
+
+
+def test_oracle_narrows_the_range_on_a_target_and_searches_without_one():
+    policy = CascadeOracle()
+    policy.observe_info({"ground_truth": [{"position_m": np.array([5.0, 0.0, 0.9]),
+                                            "velocity_m_s": np.array([1.0, 0.0, 0.0]), "height_m": 1.8}]})
+    policy.predict({"scan": np.ones(541, np.float32), "pitch": np.zeros(2, np.float32),
+                    "encoder": np.zeros(50, np.float32)}, episode_start=np.array([True]))
+    lo, hi, speed = policy.last_command_deg
+    # distance class [3, 6): d_lo = 3 m -> atan(0.6/3) below, atan(1.3/3) above, 1 deg margins
+    assert lo == pytest.approx(-math.degrees(math.atan(0.6 / 3)) - 1)
+    assert hi == pytest.approx(math.degrees(math.atan(1.3 / 3)) + 1)
+    policy.observe_info({"ground_truth": []})
+    for _ in range(30):  # past the 1 s memory
+        policy.predict({"scan": np.ones(541, np.float32), "pitch": np.zeros(2, np.float32),
+                        "encoder": np.zeros(50, np.float32)})
+    assert policy.last_command_deg[:2] == pytest.approx((-20.0, 30.0))
+    assert policy.last_command_deg[2] == pytest.approx(CascadeConfig().search_speed_deg_s)
+
+
+def test_oracle_says_it_reads_ground_truth_and_the_cascade_does_not():
+    assert CascadeOracle().uses_ground_truth
+    assert "oracle" in CascadeOracle.name
+    from policies.cascade import CascadePolicy
+
+    assert not CascadePolicy.uses_ground_truth and CascadePolicy.requires_camera
+
+
+def test_named_policies():
+    for name in ("fixed-5", "fixed-12", "fixed-24", "fixed-range-matched", "cascade", "cascade-oracle"):
+        assert name in policy_names()
+    with pytest.raises(ValueError, match="fixed-12"):
+        load_policy("fixed-13")
