@@ -92,8 +92,8 @@ def test_han_classic_gains_unstable_at_50_ms():
 def test_default_eso_stable_at_its_sample_time():
     c = ControlConfig()
     # with the delta-scaled bandwidth gains the linearised poles are a triple -omega_o, and an
-    # Euler step maps them to 1 - omega_o h: 1 - 30 * 0.002 = 0.94
-    assert eso_spectral_radius(c.eso_betas, c.eso_delta_rad, c.eso_max_step_s) == pytest.approx(0.94, abs=1e-3)
+    # Euler step maps them to 1 - omega_o h: 1 - 45 * 0.002 = 0.91
+    assert eso_spectral_radius(c.eso_betas, c.eso_delta_rad, c.eso_max_step_s) == pytest.approx(0.91, abs=1e-3)
     assert eso_spectral_radius(c.eso_betas, c.eso_delta_rad, c.observer_period_s) < 1.0
     assert c.observer_period_s <= c.eso_max_step_s  # the MCU's observer period takes single steps
 
@@ -113,8 +113,9 @@ def test_eso_converges_to_quantised_ramp_speed():
 
 @pytest.mark.parametrize("dt", [0.001, 0.01, 0.05])
 def test_eso_any_dt_stays_stable_and_unbiased(dt):
-    # 10 and 50 ms are split into 2 ms sub-steps with the innovation held
-    errors = ramp_errors(default_eso(), 0.5, dt=dt)
+    # 10 and 50 ms are split into 2 ms sub-steps with the innovation held; at 30 rad/s, since
+    # accuracy needs omega_o dt well below 1 even when split (the MCU steps it at 2 ms)
+    errors = ramp_errors(default_eso(ControlConfig(eso_bandwidth_rad_s=30.0)), 0.5, dt=dt)
     assert abs(sum(errors) / len(errors)) < 2e-3
     assert max(abs(e) for e in errors) < 0.05
 
@@ -373,7 +374,7 @@ class FirstOrderMotor:
 def test_closed_loop_tracks_a_sweep(kind):
     low, high, speed = math.radians(-10.0), math.radians(15.0), math.radians(20.0)
     motor = FirstOrderMotor()
-    mcu = OnboardController(ControlConfig(), kind)
+    mcu = OnboardController(ControlConfig(friction_feedforward_v=0.0), kind)  # the motor has no friction
     mcu.reset(quantise(motor.angle))
     mcu.set_command(low, high, speed)
     dt, cruise_errors, angles, events = 0.001, [], [], []
@@ -394,8 +395,9 @@ def test_closed_loop_tracks_a_sweep(kind):
 
 
 def test_config_replace_keeps_one_set_of_gains():
-    c = dataclasses.replace(ControlConfig(), kp_v_s_rad=0.5)
+    c = dataclasses.replace(ControlConfig(), kp_v_s_rad=0.5, ki_v_rad=40.0, friction_feedforward_v=0.3)
     pid, is_pid = OnboardController(c, "pid").pid, OnboardController(c, "eso_is_pid").pid
-    assert (pid.kp, pid.ki, pid.kd, pid.kf) == (is_pid.kp, is_pid.ki, is_pid.kd, is_pid.kf) == (0.5, 40.0, 0.0, 3.0)
+    gains = (0.5, 40.0, 0.0, 3.0, 0.3)
+    assert (pid.kp, pid.ki, pid.kd, pid.kf, pid.kc) == (is_pid.kp, is_pid.ki, is_pid.kd, is_pid.kf, is_pid.kc) == gains
     assert pid.separation_threshold is None
     assert is_pid.separation_threshold == c.separation_threshold_rad_s

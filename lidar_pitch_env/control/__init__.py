@@ -22,12 +22,13 @@ from lidar_pitch_env.control.observers import (
     SpeedObserver,
     encoder_quantum_rad,
 )
-from lidar_pitch_env.control.onboard import CONTROLLER_KINDS, OnboardController
+from lidar_pitch_env.control.onboard import CONTROLLER_KINDS, OBSERVER_KINDS, OnboardController, make_observer
 from lidar_pitch_env.control.pid import SpeedPID
 from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "OBSERVER_KINDS",
     "ControlConfig",
     "ExtendedStateObserver",
     "FiniteDifferenceObserver",
@@ -42,4 +43,5 @@ __all__ = [
     "encoder_quantum_rad",
     "eso_spectral_radius",
     "fal",
+    "make_observer",
 ]

@@ -17,27 +17,43 @@ from lidar_pitch_env.control.observers import KALMAN_MODELS
 class ControlConfig:
     """Gains and rates of the onboard controller (:class:`~lidar_pitch_env.control.OnboardController`).
 
-    Tuning method: not yet tuned on the simulated plant (to be filled in: procedure, plant and
-    scores). The PID gains below are computed for a first-order-plus-delay model of the nominal
-    drive with the PID at 20 Hz; the observer values were chosen on a quantised ramp (4096
-    counts/turn) and checked in closed loop on a rough plant sketch (dead zone, Coulomb friction,
-    gravity; no backlash).
+    Tuning method: a two-stage grid search on the simulated plant (``python -m
+    experiments.tune_control``; the PitchDevice at 1 kHz with backlash, dead zone, current limit,
+    Coulomb friction, gravity and the 4096-count encoder, units drawn from tuning seeds 100 and 101,
+    which the evaluation does not use). Tuned: ``kp``, ``ki``, ``epsilon``, the friction
+    feed-forward and the ESO bandwidth; objective: the ESO + IS-PID's mean |true speed - reference|
+    averaged over the 8 s square wave (+/-20 deg/s) and the 19 s varying sweep of ``evaluate.py
+    control``, subject to a square-wave overshoot <= 20 %, a turn-around error <= 0.5 deg and a
+    gain margin (still feasible with ``kp`` and ``ki`` x 1.25). Coarse grid of 384 candidates, fine
+    grid of each pick x (3/4, 1, 4/3), 243; the pick: J = 1.80 deg/s (square 1.98, overshoot 9.6 %;
+    sweep 1.61, turn-around 0.31 deg). The plain PID at the same gains scores J = 2.55 (square
+    3.45 deg/s, overshoot 133 %). Fairness check, the plain PID tuned for itself over the same
+    grids: under the same constraints J = 2.72 (square 2.46 deg/s, overshoot 12 %); without them
+    J = 1.72 (square 1.82 deg/s, overshoot 81 %), where the IS-PID's unconstrained best is
+    J = 1.59 (square 1.19 deg/s, overshoot 32 %). ``kf``, ``kd`` and the Kalman noise were not
+    searched (``kd`` > 0 was tried by hand: worse, ``z3`` is noisy).
 
     The model (nominal). 24 V DC motor, ``R`` = 2 ohm, ``L`` = 1 mH, ``k_t = k_e`` = 0.03 N m/A,
     gear ``N`` = 100: output speed gain ``K = 1 / (k_e N)`` = 0.33 rad/s per V (19 deg/s per V);
     inertia at the output ``J`` = 0.01 + ``J_m N^2`` = 0.04 kg m^2; electrical damping
     ``k_t k_e N^2 / R`` = 4.5 N m s/rad; mechanical time constant ``tau = R J / (k_t k_e N^2)``
     = 8.9 ms (electrical ``L/R`` = 0.5 ms); dead time ``theta`` = 25 ms (half the 50 ms hold).
-    The plant settles within one PID period: the loop is nearly static.
+    The plant settles within one PID period: the loop is nearly static, apart from the gear's
+    backlash and compliance, which ring for some 50 ms after a voltage step.
 
-    The PID (Eq. 21), SIMC rules for ``K e^(-theta s) / (tau s + 1)`` with ``tau_c = 2 theta``:
-    ``kp = tau / (K (tau_c + theta))`` = 0.35 and ``ki = kp / tau = 1 / (K (tau_c + theta))`` = 40;
-    the discrete loop pole at 20 Hz is then ``1 - K ki h`` = 0.33. ``kd = 0``: the plant is first
-    order at this rate and ``z3`` from a quantised encoder is noisy. ``kf = 1 / K`` = 3 feeds the
-    back-EMF voltage forward (Eq. 21 has none; without it the integral must carry the whole
-    voltage and the separation cannot work, see ``separation_threshold_rad_s``). The plain PID
-    and the integral-separation PID share ``kp, ki, kd, kf`` (the paper's comparison) and differ
-    only in the separation.
+    The PID (Eq. 21). ``kf = 1 / K`` = 3 feeds the back-EMF voltage forward and the friction
+    feed-forward ``0.333 sign(w_ref)`` V about two thirds of what the dead zone (0.4 V) and the
+    Coulomb friction (0.13 V) take (Eq. 21 has neither; without them the integral must carry the
+    whole voltage and swing by 3 V at every reversal of a 20 deg/s square wave, which a frozen
+    integral cannot do). The full 0.53 V lowers the mean error but slams the gear across its
+    backlash at each reversal (30-40 % overshoot of the true speed for 10-20 ms). With the
+    feed-forwards the loop is nearly all integral: ``K ki h`` = 0.88 at 20 Hz (close to
+    deadbeat), ``K kp`` = 0.09. A plain PID with this ``ki`` winds up over the steps of a square
+    wave, which is where the separation earns its keep: ``epsilon`` = 0.25 rad/s (14 deg/s) freezes
+    the integral for the first ticks after a 40 deg/s step, and is wide enough that a sweep's
+    turn-arounds (a ramped reference) stay unseparated. ``kd = 0``: ``z3`` from a quantised
+    encoder is noisy. The plain PID and the integral-separation PID share every gain (the paper's
+    comparison) and differ only in the separation.
 
     :param pid_rate_hz: rate of the speed PID and the sweep reference (the paper's 0.05 s).
     :param observer_rate_hz: rate at which the MCU samples the encoder and steps the observer.
@@ -45,15 +61,19 @@ class ControlConfig:
     :param ki_v_rad: ``k_i`` (V per rad).
     :param kd_v_s2_rad: ``k_d`` (V per rad/s^2), on ``dw_ref - z3``.
     :param kf_v_s_rad: speed feed-forward ``kf w_ref`` (V per rad/s); 0 is Eq. 21 as printed.
-    :param separation_threshold_rad_s: ``epsilon`` of the integral separation (rad/s; 20 deg/s).
+    :param friction_feedforward_v: ``kc`` of the friction feed-forward ``kc sign(w_ref)`` (V): the
+        MCU knows its driver's dead zone and roughly its friction; 0 is Eq. 21 as printed.
+    :param separation_threshold_rad_s: ``epsilon`` of the integral separation (rad/s; 14 deg/s).
         Proportional action alone must bring the error inside it after the voltage the plant needs
-        jumps by ``du`` (at a reversal the driver dead zone and the Coulomb friction flip: about
-        1.1 V), so ``epsilon > K du / (1 + K kp)`` = 0.33 rad/s at the defaults. Below that the
-        integral-separation PID can stay separated with a steady error.
+        jumps by ``du``, so ``epsilon > K du / (1 + K kp)``; below that the integral-separation PID
+        can stay separated with a steady error. With the feed-forwards ``du`` is what they miss
+        at a reversal, ``2 (dkf w + 0.53 - kc)`` with the unit's spread ``dkf`` (+/-10 % of
+        ``kf``): up to 0.6 V for the +/-20 deg/s square wave (0.18 rad/s, inside ``epsilon``).
+        The sweep ramps its reversals, so there the error stays inside and the integral follows.
     :param voltage_limit_v: the output is clamped to +/- this (the motor supply).
-    :param eso_bandwidth_rad_s: ``omega_o`` of the ESO (:func:`~.eso.bandwidth_gains`). At 30 rad/s
-        a quantised ramp's speed carries 0.40 deg/s RMS noise at 2 deg/s, 0.14 at 10 deg/s; the
-        spectral radius at the 2 ms step is 0.94. ``omega_o dt`` must stay well below 1: stepped
+    :param eso_bandwidth_rad_s: ``omega_o`` of the ESO (:func:`~.eso.bandwidth_gains`). At 45 rad/s
+        a quantised ramp's speed carries 0.87 deg/s RMS noise at 2 deg/s, 0.30 at 10 deg/s (0.40
+        and 0.14 at 30 rad/s); the spectral radius at the 2 ms step is 0.91. ``omega_o dt`` must stay well below 1: stepped
         at the PID's 50 ms the ESO is stable but lags, and the loop limit-cycles.
     :param eso_delta_rad: ``delta`` of fal (0.57 deg, 6.5 counts: quantisation stays linear).
     :param eso_b0_rad_s2_v: ``b0`` of the ESO; 0 makes a tracking differentiator whose ``z3`` is
@@ -61,8 +81,9 @@ class ControlConfig:
     :param eso_max_step_s: the ESO's longest Euler step; longer observer periods are split.
     :param kalman_model: ``"cv"`` or ``"ca"`` for the Kalman observer.
     :param kalman_process_noise_psd: its white acceleration (cv, rad^2/s^3) or jerk (ca, rad^2/s^5)
-        density. The default gives the cv filter the ESO's speed noise on a quantised ramp
-        (bandwidth about 53 rad/s at 500 Hz); being second order, it lags more in acceleration.
+        density. The default gives the cv filter the speed noise of the ESO at 30 rad/s on a
+        quantised ramp (bandwidth about 53 rad/s at 500 Hz); being second order, it lags more in
+        acceleration. Not retuned with the speed loop.
     :param encoder_counts_per_turn: the encoder's resolution as the MCU knows it (the Kalman
         ``R = q^2 / 12``); keep it equal to the device's ``EncoderConfig.counts_per_turn``.
     :param sweep_accel_rad_s2: the sweep reference's largest acceleration at the turn-arounds and
@@ -72,13 +93,14 @@ class ControlConfig:
 
     pid_rate_hz: float = 20.0
     observer_rate_hz: float = 500.0
-    kp_v_s_rad: float = 0.35
-    ki_v_rad: float = 40.0
+    kp_v_s_rad: float = 0.267
+    ki_v_rad: float = 53.3
     kd_v_s2_rad: float = 0.0
     kf_v_s_rad: float = 3.0
-    separation_threshold_rad_s: float = 0.35
+    friction_feedforward_v: float = 0.333
+    separation_threshold_rad_s: float = 0.25
     voltage_limit_v: float = 24.0
-    eso_bandwidth_rad_s: float = 30.0
+    eso_bandwidth_rad_s: float = 45.0
     eso_delta_rad: float = 0.01
     eso_b0_rad_s2_v: float = 0.0
     eso_max_step_s: float = 0.002
@@ -92,7 +114,7 @@ class ControlConfig:
         v.positive(self.pid_rate_hz, "pid_rate_hz")
         v.positive(self.observer_rate_hz, "observer_rate_hz")
         v.require(self.observer_rate_hz >= self.pid_rate_hz, "observer_rate_hz", "must be at least pid_rate_hz")
-        for name in ("kp_v_s_rad", "ki_v_rad", "kd_v_s2_rad", "kf_v_s_rad", "eso_b0_rad_s2_v"):
+        for name in ("kp_v_s_rad", "ki_v_rad", "kd_v_s2_rad", "kf_v_s_rad", "friction_feedforward_v", "eso_b0_rad_s2_v"):
             v.non_negative(getattr(self, name), name)
         for name in (
             "separation_threshold_rad_s",

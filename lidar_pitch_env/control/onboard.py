@@ -7,7 +7,7 @@ import math
 from lidar_pitch_env import _validate as v
 from lidar_pitch_env.control.config import ControlConfig
 from lidar_pitch_env.control.eso import ExtendedStateObserver
-from lidar_pitch_env.control.observers import KalmanSpeedObserver, SpeedObserver
+from lidar_pitch_env.control.observers import FiniteDifferenceObserver, KalmanSpeedObserver, SpeedObserver
 from lidar_pitch_env.control.pid import SpeedPID
 from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
 
@@ -18,7 +18,31 @@ CONTROLLER_KINDS: dict[str, tuple[str, bool]] = {
     "kalman_is_pid": ("kalman", True),  # integral-separation PID on a Kalman estimate
 }
 
+#: The speed observers :func:`make_observer` builds.
+OBSERVER_KINDS = ("eso", "kalman", "finite_difference")
+
 _TICK_TOL = 1e-6  # a call within this fraction of a period before a tick counts as the tick
+
+
+def make_observer(config: ControlConfig, kind: str) -> SpeedObserver:
+    """The speed observer ``kind`` (:data:`OBSERVER_KINDS`) with the gains of ``config``.
+
+    The one place the observers are built from a configuration: the MCU uses it, and so do the
+    experiments that run the other observers beside it on the same encoder samples.
+    """
+    v.one_of(kind, OBSERVER_KINDS, "kind")
+    if kind == "eso":
+        return ExtendedStateObserver(
+            betas=config.eso_betas,
+            delta_rad=config.eso_delta_rad,
+            b0=config.eso_b0_rad_s2_v,
+            max_step_s=config.eso_max_step_s,
+        )
+    if kind == "kalman":
+        return KalmanSpeedObserver(
+            config.kalman_process_noise_psd, config.kalman_model, counts_per_turn=config.encoder_counts_per_turn
+        )
+    return FiniteDifferenceObserver()
 
 
 class OnboardController:
@@ -42,14 +66,18 @@ class OnboardController:
     ``kind`` picks the observer and the separation from :data:`CONTROLLER_KINDS`; the gains are
     the same for all kinds (``config``).
 
+    Speed mode (:meth:`set_speed_reference`) replaces the sweep by a speed reference given from
+    outside, for tests of the speed loop alone (the paper's square wave, Figs. 17-18): the
+    observer, the PID and the two clocks are the same.
+
     >>> import math
     >>> mcu = OnboardController(ControlConfig(), "eso_is_pid")
     >>> mcu.reset(0.0)
     >>> mcu.set_command(math.radians(-10), math.radians(10), math.radians(20))
     >>> mcu.update(0.0, 0.01)  # between ticks: the held voltage
     0.0
-    >>> round(mcu.update(0.0, 0.05), 3)  # w_ref = 4 rad/s^2 * 0.05 s = 0.2: kf 0.6 + kp 0.07 + I 0.4
-    1.07
+    >>> round(mcu.update(0.0, 0.05), 3)  # w_ref = 4 * 0.05 = 0.2: kf 0.6 + kc 0.333 + kp 0.053 + I 0.533
+    1.519
 
     :param config: gains and rates.
     :param kind: ``"eso_is_pid"``, ``"pid"`` or ``"kalman_is_pid"``.
@@ -61,20 +89,13 @@ class OnboardController:
         self._kind = kind
         c = self._config
         observer_kind, separated = CONTROLLER_KINDS[kind]
-        self.observer: SpeedObserver
-        if observer_kind == "eso":
-            self.observer = ExtendedStateObserver(
-                betas=c.eso_betas, delta_rad=c.eso_delta_rad, b0=c.eso_b0_rad_s2_v, max_step_s=c.eso_max_step_s
-            )
-        else:
-            self.observer = KalmanSpeedObserver(
-                c.kalman_process_noise_psd, c.kalman_model, counts_per_turn=c.encoder_counts_per_turn
-            )
+        self.observer: SpeedObserver = make_observer(c, observer_kind)
         self.pid = SpeedPID(
             c.kp_v_s_rad,
             c.ki_v_rad,
             c.kd_v_s2_rad,
             kf=c.kf_v_s_rad,
+            kc=c.friction_feedforward_v,
             output_limits=(-c.voltage_limit_v, c.voltage_limit_v),
             separation_threshold=c.separation_threshold_rad_s if separated else None,
         )
@@ -110,8 +131,18 @@ class OnboardController:
 
     @property
     def reference_speed(self) -> float:
-        """``w_ref`` of the last PID tick (rad/s)."""
-        return self.trajectory.speed_rad_s
+        """``w_ref`` of the last PID tick (rad/s): the sweep's, or the one given in speed mode."""
+        return self._speed_ref
+
+    @property
+    def reference_accel(self) -> float:
+        """``dw_ref`` of the last PID tick (rad/s^2); 0 in speed mode."""
+        return self._accel_ref
+
+    @property
+    def speed_mode(self) -> bool:
+        """Whether the PID tracks a speed reference given by :meth:`set_speed_reference`."""
+        return self._external_speed is not None
 
     @property
     def reference_angle(self) -> float:
@@ -131,7 +162,10 @@ class OnboardController:
     # --- commands -----------------------------------------------------------------------
 
     def reset(self, encoder_angle_rad: float, t_s: float = 0.0) -> None:
-        """Power-up at rest at the encoder angle, clock at ``t_s``; the sweep command is kept."""
+        """Power-up at rest at the encoder angle, clock at ``t_s``; the sweep command is kept.
+
+        Speed mode ends: the controller starts on the sweep.
+        """
         v.finite(t_s, "t_s")
         self.observer.reset(encoder_angle_rad, 0.0)
         self.pid.reset()
@@ -141,11 +175,29 @@ class OnboardController:
         self._k_observer = 0
         self._k_pid = 0
         self._voltage = 0.0
+        self._speed_ref = 0.0
+        self._accel_ref = 0.0
+        self._external_speed: float | None = None
+        self._restart_sweep = False
         self._events: list[SweepEvent] = []
 
     def set_command(self, low_rad: float, high_rad: float, speed_rad_s: float) -> None:
         """Sweep between the two angles (either order) at ``speed_rad_s`` (see :class:`SweepTrajectory`)."""
         self.trajectory.set_command(low_rad, high_rad, speed_rad_s)
+
+    def set_speed_reference(self, speed_rad_s: float | None) -> None:
+        """Speed mode: from the next PID tick the PID tracks ``speed_rad_s`` (``dw_ref = 0``).
+
+        The sweep reference is not advanced meanwhile (no sweep events). A new value is a step of
+        the reference, taken at the next PID tick. ``None`` leaves speed mode: at the next PID tick
+        the sweep restarts at rest from the encoder angle, with its command kept.
+        """
+        if speed_rad_s is None:
+            self._restart_sweep = self._restart_sweep or self._external_speed is not None
+            self._external_speed = None
+            return
+        v.finite(speed_rad_s, "speed_rad_s")
+        self._external_speed = float(speed_rad_s)
 
     def update(self, encoder_angle_rad: float, t_s: float) -> float:
         """The encoder angle (rad) at time ``t_s`` (s); return the motor voltage (V)."""
@@ -160,8 +212,15 @@ class OnboardController:
         k = math.floor(elapsed * self._pid_rate + _TICK_TOL)
         if k > self._k_pid:  # PID tick
             dt = (k - self._k_pid) / self._pid_rate
-            speed_ref, accel_ref = self.trajectory.update(encoder_angle_rad, dt)
-            self._events.extend(self.trajectory.events)
+            if self._external_speed is not None:  # speed mode: the given reference, a step
+                speed_ref, accel_ref = self._external_speed, 0.0
+            else:
+                if self._restart_sweep:  # back from speed mode: the sweep starts at rest here
+                    self.trajectory.reset(encoder_angle_rad, time_s=self._t0 + self._k_pid / self._pid_rate)
+                    self._restart_sweep = False
+                speed_ref, accel_ref = self.trajectory.update(encoder_angle_rad, dt)
+                self._events.extend(self.trajectory.events)
+            self._speed_ref, self._accel_ref = speed_ref, accel_ref
             obs = self.observer
             self._voltage = self.pid.update(speed_ref, obs.speed, dt, accel_ref, obs.acceleration)
             self._k_pid = k

@@ -15,7 +15,7 @@ class SpeedPID:
         e(k)  = w_ref(k) - z2(k)
         de(k) = dw_ref(k) - z3(k)
         I(k)  = I(k-1) + zeta(k) ki e(k) h          (frozen when zeta = 0 or saturating)
-        u(k)  = sat(kp e(k) + I(k) + kd de(k) + kf w_ref(k))
+        u(k)  = sat(kp e(k) + I(k) + kd de(k) + kf w_ref(k) + kc sign(w_ref(k)))
         zeta(k) = 1 if |e(k)| <= epsilon else 0
 
     This is Eq. 21, ``u = kp e + zeta ki sum_j e(j) h + kd de``, with two choices made explicit:
@@ -30,7 +30,11 @@ class SpeedPID:
     The integral is stored as its contribution ``I = sum_j ki e(j) h`` (volts), so a change of
     ``ki`` does not bump the output (simple-pid's choice). ``kf w_ref`` is an optional
     feed-forward of the reference speed (the back-EMF voltage ``k_e N w_ref`` of a DC drive);
-    Eq. 21 has none, so ``kf`` defaults to 0 here and the configuration chooses it.
+    Eq. 21 has none, so ``kf`` defaults to 0 here and the configuration chooses it. ``kc
+    sign(w_ref)`` is an optional friction feed-forward: the voltage the driver's dead zone and the
+    Coulomb friction take, which flips with the direction of motion (``sign(0) = 0``: a held
+    reference gets none). With it the integral no longer has to swing by that jump at every
+    reversal, which is what lets the separation threshold be small (see the caveat below).
 
     A caveat of separation with a frozen integral: proportional action alone must bring ``|e|``
     inside ``epsilon`` after a load change, or the loop stays separated with a steady error. For
@@ -45,6 +49,7 @@ class SpeedPID:
     :param ki: ``k_i`` (V per rad).
     :param kd: ``k_d`` (V per rad/s^2), on ``de = dw_ref - z3``.
     :param kf: speed feed-forward (V per rad/s).
+    :param kc: friction feed-forward (V), applied as ``kc sign(w_ref)``.
     :param output_limits: ``(low, high)`` output bounds (V); ``None`` for an open side.
     :param separation_threshold: ``epsilon`` (rad/s); ``None`` for the plain PID.
     """
@@ -56,10 +61,11 @@ class SpeedPID:
         kd: float = 0.0,
         *,
         kf: float = 0.0,
+        kc: float = 0.0,
         output_limits: tuple[float | None, float | None] = (None, None),
         separation_threshold: float | None = None,
     ) -> None:
-        self.kp, self.ki, self.kd, self.kf = kp, ki, kd, kf
+        self.kp, self.ki, self.kd, self.kf, self.kc = kp, ki, kd, kf, kc
         self._integral = 0.0
         self.output_limits = output_limits
         self.separation_threshold = separation_threshold
@@ -106,6 +112,16 @@ class SpeedPID:
     def kf(self, value: float) -> None:
         v.non_negative(value, "kf")
         self._kf = float(value)
+
+    @property
+    def kc(self) -> float:
+        """Friction feed-forward (V), applied as ``kc sign(w_ref)``."""
+        return self._kc
+
+    @kc.setter
+    def kc(self, value: float) -> None:
+        v.non_negative(value, "kc")
+        self._kc = float(value)
 
     @property
     def output_limits(self) -> tuple[float, float]:
@@ -167,15 +183,16 @@ class SpeedPID:
     ) -> None:
         """Clear the state; bumpless: set the integral so that the output continues from ``output``.
 
-        The integral becomes ``sat(output) - (kp e + kd de + kf w_ref)`` for the signals given,
-        so an update with them returns ``output`` (plus that update's own integration step).
+        The integral becomes ``sat(output) - (kp e + kd de + kf w_ref + kc sign(w_ref))`` for the
+        signals given, so an update with them returns ``output`` (plus that update's own
+        integration step).
         ``reset()`` clears the integral.
         """
         signals = {"output": output, "speed_ref": speed_ref, "speed": speed, "accel_ref": accel_ref, "accel": accel}
         for name, x in signals.items():
             v.finite(x, name)
         out = min(max(float(output), self._low), self._high)
-        terms = self._kp * (speed_ref - speed) + self._kd * (accel_ref - accel) + self._kf * speed_ref
+        terms = self._kp * (speed_ref - speed) + self._kd * (accel_ref - accel) + self._feed_forward(speed_ref)
         self._integral = out - terms
         self._output = out
         self._separated = False
@@ -195,7 +212,7 @@ class SpeedPID:
             raise ValueError(f"dt: must be > 0, got {dt!r}")
         e = speed_ref - speed  # e(k) = w_ref(k) - z2(k)
         de = accel_ref - accel  # de(k) = dw_ref(k) - z3(k)
-        rest = self._kp * e + self._kd * de + self._kf * speed_ref  # kp e + kd de + kf w_ref
+        rest = self._kp * e + self._kd * de + self._feed_forward(speed_ref)  # kp e + kd de + kf w_ref + kc sgn
         low, high = self._low, self._high
         self._separated = not -self._eps <= e <= self._eps  # zeta = 0 when |e| > epsilon
         if not self._separated:
@@ -212,3 +229,8 @@ class SpeedPID:
         self._saturated = u == high or u == low
         self._output = u
         return u
+
+    def _feed_forward(self, speed_ref: float) -> float:
+        """``kf w_ref + kc sign(w_ref)`` (V)."""
+        sign = 1.0 if speed_ref > 0.0 else -1.0 if speed_ref < 0.0 else 0.0
+        return self._kf * speed_ref + self._kc * sign

@@ -1,0 +1,169 @@
+"""Closed loop: the env's onboard controller tracks a sweep on the simulated device; the control report.
+
+Also the pieces the control experiments added: the friction feed-forward, the observer factory and
+the MCU's speed mode (cases worked by hand).
+
+Tolerances (stated here, checked for every controller kind): on a -10..20 deg sweep at 15 deg/s,
+through ``gym.make("LidarPitch-v0", action_type="sweep")`` with its 1 kHz device (backlash, dead
+zone, friction, quantised encoder),
+
+- every turn-around of the encoder angle lies within ``TURN_TOL_DEG`` of the commanded end;
+- in cruise (from ``SETTLE_STEPS`` PID ticks after the reference reaches the commanded speed), the
+  true pitch speed averaged over each 50 ms step is within ``CRUISE_TOL_DEG_S`` of the commanded
+  speed on average, and within ``CRUISE_MAX_DEG_S`` at every step.
+
+Measured at the tuned gains (seeds 0-3, all kinds): turn-arounds 0.2-0.7 deg past the ends (the
+speed loop lags the braking reference), cruise 0.21-0.32 deg/s on average, 0.86 at worst.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
+from lidar_pitch_env.actions import encode_sweep
+from lidar_pitch_env.config import EnvConfig
+from lidar_pitch_env.control import (
+    CONTROLLER_KINDS,
+    OBSERVER_KINDS,
+    ControlConfig,
+    ExtendedStateObserver,
+    FiniteDifferenceObserver,
+    KalmanSpeedObserver,
+    OnboardController,
+    SpeedPID,
+    make_observer,
+)
+
+LOW_DEG, HIGH_DEG, SPEED_DEG_S = -10.0, 20.0, 15.0
+EPISODE_S = 7.0
+TURN_TOL_DEG = 1.0
+SETTLE_STEPS = 6  # cruise is scored from 0.3 s after the reference reaches the commanded speed
+CRUISE_TOL_DEG_S = 0.5
+CRUISE_MAX_DEG_S = 1.5
+REPO = Path(__file__).resolve().parents[1]
+
+
+def sweep_episode(kind: str, seed: int = 0):
+    """Run the sweep through the env; return the encoder angles (1 ms), the events, cruise errors and the command."""
+    env = gym.make("LidarPitch-v0", scenario="empty", action_type="sweep", controller=kind,
+                   config=EnvConfig(episode_s=EPISODE_S), disable_env_checker=True)
+    try:
+        u = env.unwrapped
+        obs, _ = env.reset(seed=seed)
+        action = encode_sweep(LOW_DEG, HIGH_DEG, SPEED_DEG_S, u.config.sweep)
+        q = u.device.encoder_quantum_rad
+        ctrl = u.controller
+        encoder, events, cruise = [], [], []
+        cruise_steps = 0  # PID ticks in a row cruising at the commanded speed
+        done = False
+        while not done:
+            before = u.device.pitch_rad
+            obs, _, _, done, _ = env.step(action)
+            encoder.extend((obs["encoder"].astype(float) + 0.5) * q)
+            events.extend(ctrl.sweep_events())
+            # this step's PID tick cruises at the commanded speed, and has for SETTLE_STEPS ticks
+            command = ctrl.trajectory.command  # (low, high, speed) as decoded from the action
+            is_cruise = ctrl.reference_accel == 0.0 and abs(abs(ctrl.reference_speed) - command[2]) < 1e-9
+            cruise_steps = cruise_steps + 1 if is_cruise else 0
+            if cruise_steps > SETTLE_STEPS:
+                mean_speed = (u.device.pitch_rad - before) / u.dt
+                cruise.append(abs(mean_speed - ctrl.reference_speed))
+        return np.asarray(encoder), events, np.degrees(cruise), command
+    finally:
+        env.close()
+
+
+def turn_errors_deg(encoder: np.ndarray, events, command) -> list[float]:
+    """Signed ``extreme angle - end`` (deg) at each reversal of the reference at an end."""
+    ends = {1: command[0], -1: command[1]}  # new direction -> the end it turned at
+    errors = []
+    window = 300  # ms either side of the reference's reversal
+    for e in events:
+        if abs(e.angle_rad - ends[e.direction]) > 1e-6:
+            continue
+        j = int(round(e.time_s * 1000))
+        seg = encoder[max(0, j - window) : j + window]
+        turn = seg.max() if e.direction < 0 else seg.min()
+        errors.append(math.degrees(turn - ends[e.direction]))
+    return errors
+
+
+@pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
+def test_env_controller_tracks_a_sweep(kind):
+    encoder, events, cruise, command = sweep_episode(kind)
+    assert command == pytest.approx((math.radians(LOW_DEG), math.radians(HIGH_DEG), math.radians(SPEED_DEG_S)))
+    errors = turn_errors_deg(encoder, events, command)
+    assert len(errors) >= 3  # 7 s at 15 deg/s over 30 deg: at least three turn-arounds
+    assert max(abs(e) for e in errors) < TURN_TOL_DEG, (kind, errors)
+    assert len(cruise) >= 20
+    assert cruise.mean() < CRUISE_TOL_DEG_S
+    assert cruise.max() < CRUISE_MAX_DEG_S
+
+
+def test_speed_mode_tracks_an_external_reference_and_returns_to_the_sweep():
+    """``set_speed_reference``: the PID tracks the given speed; ``None`` restarts the sweep at rest."""
+    mcu = OnboardController(ControlConfig(), "eso_is_pid")
+    mcu.reset(0.0)
+    mcu.set_command(-0.2, 0.2, 0.3)
+    mcu.set_speed_reference(0.25)
+    assert mcu.speed_mode
+    mcu.update(0.0, 0.05)
+    assert mcu.reference_speed == 0.25 and mcu.reference_accel == 0.0
+    assert mcu.trajectory.angle_rad == 0.0  # the sweep does not advance in speed mode
+    mcu.set_speed_reference(None)
+    assert not mcu.speed_mode
+    mcu.update(0.01, 0.10)  # the sweep restarts at rest at the encoder angle: w_ref = 4 * 0.05
+    assert mcu.reference_speed == pytest.approx(ControlConfig().sweep_accel_rad_s2 * 0.05)
+    assert mcu.trajectory.time_s == pytest.approx(0.10)
+    with pytest.raises(ValueError, match="speed_rad_s"):
+        mcu.set_speed_reference(math.nan)
+
+
+def test_friction_feed_forward_by_hand():
+    pid = SpeedPID(kp=0.0, ki=0.0, kf=3.0, kc=0.5)
+    assert pid.update(0.2, 0.2, 0.05) == pytest.approx(1.1)  # kf w_ref + kc = 0.6 + 0.5
+    assert pid.update(-0.2, -0.2, 0.05) == pytest.approx(-1.1)  # flips with the direction
+    assert pid.update(0.0, 0.0, 0.05) == 0.0  # sign(0) = 0: a held reference gets none
+    pid = SpeedPID(kp=2.0, ki=10.0, kf=3.0, kc=0.5)
+    pid.reset(5.0, speed_ref=0.3, speed=0.25)  # P + F = 0.1 + 0.9 + 0.5: the integral takes 3.5 V
+    assert pid.integral == pytest.approx(3.5)
+    with pytest.raises(ValueError, match="kc"):
+        pid.kc = -0.1
+
+
+def test_make_observer_builds_each_kind_from_the_config():
+    c = ControlConfig()
+    kinds = {k: type(make_observer(c, k)) for k in OBSERVER_KINDS}
+    assert kinds == {"eso": ExtendedStateObserver, "kalman": KalmanSpeedObserver,
+                     "finite_difference": FiniteDifferenceObserver}
+    assert make_observer(c, "eso").betas == pytest.approx(c.eso_betas)
+    with pytest.raises(ValueError, match="kind"):
+        make_observer(c, "luenberger")
+
+
+def test_evaluate_control_smoke(tmp_path):
+    out = tmp_path / "control"
+    proc = subprocess.run(
+        [sys.executable, "evaluate.py", "control", "--out", str(out), "--seeds", "1", "--seconds", "3"],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("report.md", "results.json", "square_wave.png", "varying.png", "observers.png"):
+        assert (out / name).is_file(), name
+    results = json.loads((out / "results.json").read_text())
+    for exp in ("square_wave", "varying"):
+        for key in ("pid", "is_pid"):
+            for metric in ("mean_abs_speed_error_deg_s", "overshoot_pct", "response_time_s"):
+                assert isinstance(results[exp][key][metric], float), (exp, key, metric)
+    for name in ("eso", "kalman", "finite_difference"):
+        assert isinstance(results["observers"][name]["speed_estimate_rms_deg_s"], float)
+    assert "paper" in (out / "report.md").read_text().lower()
