@@ -401,3 +401,19 @@ def test_config_replace_keeps_one_set_of_gains():
     assert (pid.kp, pid.ki, pid.kd, pid.kf, pid.kc) == (is_pid.kp, is_pid.ki, is_pid.kd, is_pid.kf, is_pid.kc) == gains
     assert pid.separation_threshold is None
     assert is_pid.separation_threshold == c.separation_threshold_rad_s
+
+
+def test_sweep_survives_a_measured_angle_far_outside_its_range():
+    """A head dragged far beyond the range (stalled, pushed): the reference never breaks."""
+    import math as _math
+
+    from lidar_pitch_env.control import ControlConfig as _Cfg
+    from lidar_pitch_env.control import OnboardController as _Mcu
+
+    mcu = _Mcu(_Cfg(), "eso_is_pid")
+    mcu.reset(0.0)
+    mcu.set_command(-0.3, 0.5, 0.2)
+    for i in range(20000):  # the encoder runs away at 1 rad/s, far past the upper end
+        volts = mcu.update(0.001 * i, 0.001 * i)
+        assert _math.isfinite(volts)
+    assert mcu.direction == -1  # it is trying to come back down

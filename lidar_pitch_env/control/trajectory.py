@@ -178,6 +178,7 @@ class SweepTrajectory:
             elif kind == "to_speed":
                 self._omega = self._dir * self._command_speed()
         self._advance(a, left)
+        self._turn_at_end()  # the last advance may have ended at (or just past) an end
         if self._anchor is not None and self._phase()[2] != "brake":
             self._theta += (1.0 - math.exp(-dt / self._anchor)) * (angle_rad - self._theta)
         self._turn_at_end()
@@ -227,7 +228,8 @@ class SweepTrajectory:
             # accelerate until the speed is reached or the braking curve w^2 = 2 accel s is met:
             # (w + accel t)^2 / (2 accel) = s - w t - accel t^2 / 2
             t_speed = (speed - w) / accel
-            t_curve = (math.sqrt(0.5 * w * w + accel * s) - w) / accel
+            # (a reference just past an end, s < 0, has met the curve already: t_curve <= 0)
+            t_curve = (math.sqrt(max(0.0, 0.5 * w * w + accel * s)) - w) / accel
             if t_curve < t_speed:
                 return d * accel, t_curve, "to_curve"
             return d * accel, t_speed, "to_speed"
