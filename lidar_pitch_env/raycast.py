@@ -117,6 +117,7 @@ class RayCaster:
     def __init__(self, client, max_range_m: float) -> None:
         self.client = client
         self._cid = client._client  # raw calls: BulletClient's wrapper adds microseconds a call
+        self.threads = 1  # rayTestBatch's numThreads (0: Bullet picks)
         self.max_range_m = max_range_m
         self.ground_id = NO_HIT
         self.rays_cast = 0  # rays sent to Bullet (for the benchmark)
@@ -143,7 +144,7 @@ class RayCaster:
         if len(idx):
             o = origins[idx]
             to = o + directions[idx] * self.max_range_m
-            results = pb.rayTestBatch(o, to, physicsClientId=self._cid)
+            results = pb.rayTestBatch(o, to, numThreads=self.threads, physicsClientId=self._cid)
             columns = tuple(zip(*results))  # (body, link, fraction, position, normal) per ray
             hit_body = np.array(columns[0], dtype=np.int64)
             hit_link = np.array(columns[1], dtype=np.int64)

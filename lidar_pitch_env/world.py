@@ -22,7 +22,12 @@ from lidar_pitch_env.scene import build_scene
 
 GROUND = -2  # owner code of ground returns
 STATIC = -1  # owner code of other static returns
-_PERSON_MARGIN_M = 0.25  # limbs swing beyond the box spanned by the step's end poses
+# Limbs swing beyond the box spanned by a step's two end poses: a limb point moves at most about
+# 1.5 v + 2 m/s relative to the ground (v the walking speed), so over a step dt its path bulges
+# out of the ends' box by less than (1.5 v + 2) dt / 4; 5 cm more for the bounds' own slack.
+_LIMB_SPEED_FACTOR = 1.5
+_LIMB_SPEED_M_S = 2.0
+_MARGIN_SLACK_M = 0.05
 
 
 @dataclass
@@ -124,9 +129,12 @@ class SensingWorld:
         # A ray may meet a person if it passes the box that holds the person over the step, or
         # the box of the pose the person's bodies stand in now (left from an earlier batch):
         # every other ray provably misses every person, whatever pose the bodies hold.
+        dt = t1_s - t0_s
         for p0, p1, now in zip(poses0, poses1, self._applied):
-            lo = np.minimum(np.minimum(p0.aabb[0], p1.aabb[0]) - _PERSON_MARGIN_M, now.aabb[0])
-            hi = np.maximum(np.maximum(p0.aabb[1], p1.aabb[1]) + _PERSON_MARGIN_M, now.aabb[1])
+            v = max(float(np.linalg.norm(p0.velocity)), float(np.linalg.norm(p1.velocity)))
+            margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
+            lo = np.minimum(np.minimum(p0.aabb[0], p1.aabb[0]) - margin, now.aabb[0])
+            hi = np.maximum(np.maximum(p0.aabb[1], p1.aabb[1]) + margin, now.aabb[1])
             person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self.pivot_m), margin_rad=0.01)
         if not cull:
             person_rays[:] = True

@@ -62,7 +62,7 @@ def test_a_box_overhead_covers_every_azimuth():
     assert math.isfinite(angular_bounds(np.array([2.0, -1.0, 0.0]), np.array([3.0, 1.0, 1.0]), np.zeros(3))[0])
 
 
-@pytest.mark.parametrize("scenario", ["multi-target", "lab", "paper-5ms"])
+@pytest.mark.parametrize("scenario", ["multi-target", "lab", "paper-5ms", "paper-random"])
 def test_world_culling_with_people_is_exact(scenario):
     """The env's culled casting against casting every ray in Bullet with people posed per slot."""
     import gymnasium as gym
@@ -90,8 +90,8 @@ def test_world_culling_with_people_is_exact(scenario):
     world.cast = both
     env.reset(seed=5)
     rng = np.random.default_rng(0)
-    for _ in range(40):
+    for _ in range(80):
         env.step(rng.uniform(-1, 1, 3).astype(np.float32))
     env.close()
-    assert checked["rays"] > 40 * 1300
+    assert checked["rays"] > 80 * 1300
     assert checked["person"] > 0
