@@ -238,16 +238,19 @@ class LidarPitchEnv(gym.Env):
             ctrl.set_command(lo, hi, speed)
         else:
             volts = float(act[0]) * self.device_config.motor.supply_v
-        pitch, enc = self._pitch_hist, self._enc_hist
-        pitch[0] = dev.pitch_rad
-        enc[0] = dev.encoder_rad
-        h = self._h
+        # Python floats in the loop (numpy scalars make the MCU's scalar math several times slower)
+        theta, reading = dev.pitch_rad, dev.encoder_rad
+        pitch, enc = [theta], [reading]
+        step, update, h = dev.step, ctrl.update, self._h
         for j in range(self._n_sub):
             if sweep:
-                volts = ctrl.update(enc[j], t0 + j * h)
-            dev.step(volts)
-            pitch[j + 1] = dev.pitch_rad
-            enc[j + 1] = dev.encoder_rad
+                volts = update(reading, t0 + j * h)
+            step(volts)
+            reading = dev.encoder_rad
+            pitch.append(dev.pitch_rad)
+            enc.append(reading)
+        self._pitch_hist[:] = pitch
+        self._enc_hist[:] = enc
 
     def _scan_step(self, t0: float, t1: float):
         """Cast the rays fired in ``[t0, t1)``, record the cloud, fill scans, update scores."""
