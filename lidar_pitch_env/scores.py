@@ -94,6 +94,7 @@ class ScanScorer:
         self.max_sweep_s = max_sweep_s
         self.complete_fraction = complete_fraction
         self._buffer = _Buffer()
+        self._fast = True  # vectorised check for steps without a reversal (tests compare both paths)
         self._dir = 0
         self._start_s = 0.0
         self._start_angle = None
@@ -130,6 +131,16 @@ class ScanScorer:
             self._start_angle = float(measured_rad[0])
             self._extreme = self._start_angle
             self._start_s = float(times_s[0])
+        if self._fast and self._dir != 0 and float(times_s[-1]) - self._start_s < self.max_sweep_s:
+            # fast path (most steps): no reversal and no time-out within these samples
+            signed = self._dir * measured_rad
+            running = np.maximum.accumulate(np.concatenate(([self._dir * self._extreme], signed)))[1:]
+            if not np.any(running - signed > h):
+                k = int(np.argmax(signed))
+                if signed[k] > self._dir * self._extreme:
+                    self._extreme, self._extreme_s = float(measured_rad[k]), float(times_s[k])
+                self.elapsed_s = float(times_s[-1])
+                return finished
         for t, a in zip(times_s.tolist(), measured_rad.tolist()):
             end = None
             if self._dir == 0:
