@@ -13,8 +13,11 @@ import sys
 # subcommand -> module in experiments/ (each has add_arguments(parser) and run(args))
 COMMANDS = {
     "demo": ("experiments.demo", "one episode of a policy: scores, cloud (PLY) and a picture"),
+    "control": ("experiments.control", "the paper's control experiments (Figs. 17-19) on the simulated head"),
+    "sweep-speed": ("experiments.sweep_speed", "the pitch-speed study: scores against pitch speed, omega*"),
+    "compare": ("experiments.compare", "every policy on the paper's scenarios, paired seeds: the report"),
 }
-DEFAULT_COMMAND = "demo"
+DEFAULT_COMMAND = "compare"
 
 
 def main(argv: list[str] | None = None) -> int:

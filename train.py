@@ -16,7 +16,12 @@ import importlib
 import sys
 
 # subcommand -> (module, one-line help); modules are imported only when their command runs
-COMMANDS: dict[str, tuple[str, str]] = {}
+COMMANDS: dict[str, tuple[str, str]] = {
+    "agent": ("experiments.train_agent", "the Stable-Baselines3 baseline (PPO, SAC, RecurrentPPO) on LidarPitch-v0"),
+    "dataset": ("policies.perception.dataset", "perception datasets (frames, boxes, box-selected scans) from the simulator"),
+    "detector": ("policies.perception.fit_detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
+    "sdsn": ("policies.perception.fit_sdsn", "train the SDSN distance and speed nets (FCE or plain CE)"),
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ from typing import Any
 from policies.base import Policy
 from policies.fixed import FixedSweep
 
+
 def _cascade(**kw) -> Policy:
     from policies.cascade import CascadePolicy
 

@@ -1,0 +1,700 @@
+"""``python evaluate.py`` (``compare``): every named policy on the paper's scenarios, paired seeds, one report.
+
+Every policy runs the same episodes: each (scenario, seed) is one scene, people and device draw,
+so policy A and policy B differ only by how they scan (a paired design). Episodes run in
+``--workers`` processes (each builds its policies by name). The report answers, with 95 %
+bootstrap confidence intervals, which policy scans better, where, and which score makes the
+difference.
+
+    python evaluate.py                                  # the main job: all policies, 5 scenarios, 10 seeds
+    python evaluate.py --quick --out /tmp/cmp            # a smoke run, under a minute
+    python evaluate.py --policies sb3,fixed-12 --scenarios paper-5ms --seeds 1000-1019
+
+Writes, atomically (a half report never replaces a whole one), ``--out`` (``reports/compare``):
+
+* ``results.csv``: one row per policy × scenario × seed (scores, reward, steps, wall seconds);
+* ``summary.json``: per scenario × policy each score's mean and 95 % CI (``n`` defined episodes,
+  ``n_undefined`` left out), the paired comparisons, and the generated findings;
+* ``report.md`` with ``learning_curve.png``, ``scores.png`` and ``clouds/<policy>.png``.
+
+The headline metric is TAP × density: the expected returns per m² of a target's silhouette
+per sweep that had it in reach (a missed sweep counts 0 points), so it rewards catching the
+person and catching it densely at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.io import atomic_dir, write_json
+
+PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
+DEFAULT_SCENARIOS = (*PAPER_SCENARIOS, "multi-target")
+DEFAULT_SEEDS = tuple(range(1000, 1010))
+DEFAULT_OUT = Path("reports/compare")
+DEFAULT_CURVE = Path(__file__).resolve().parent.parent / "models" / "agent_learning_curve.csv"
+SCORES = ("tap", "integrity", "density", "useful_ratio", "deformation")
+METRIC = "tap_x_density"
+SUMMARY_KEYS = (*SCORES, METRIC, "reward", "pitch_speed_deg_s", "pitch_span_deg")
+COLUMNS = ("policy", "scenario", "seed", *SCORES, METRIC, "density_per_s", "sweeps", "in_reach", "reward",
+           "pitch_speed_deg_s", "pitch_span_deg", "steps", "wall_s")
+LEARNED = "sb3"
+CASCADE = "cascade"
+ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
+QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24"), "scenarios": ("paper-3ms", "multi-target"),
+         "seeds": (1000,), "episode_seconds": 3.0}
+LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
+          "deformation": "deformation (mm)", METRIC: "TAP×density", "reward": "reward"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policies", default=None,
+                        help="comma-separated policy names (default: every registered policy that can be built)")
+    parser.add_argument("--scenarios", default=None,
+                        help=f"comma-separated scenarios (default: {','.join(DEFAULT_SCENARIOS)})")
+    parser.add_argument("--seeds", default=None,
+                        help="seeds shared by every policy: a list and/or ranges, e.g. 1000-1009,2000 "
+                             f"(default: {DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]})")
+    parser.add_argument("--episode-seconds", type=float, default=None, help="episode length (default: 20)")
+    parser.add_argument("--workers", type=int, default=2, help="episodes in parallel processes (default: 2)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"report folder (default: {DEFAULT_OUT})")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: 2 policies x 2 scenarios x 1 seed x 3 s episodes (explicit options win)")
+    parser.add_argument("--curve", type=Path, default=DEFAULT_CURVE,
+                        help="the agent's learning curve CSV (default: models/agent_learning_curve.csv)")
+    parser.add_argument("--cloud-scenario", default=None,
+                        help="scenario of the point-cloud pictures, on the first seed (default: multi-target or the first)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the figures (tables only)")
+
+
+# --- the plan -------------------------------------------------------------------------------------
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1000-1002,7"`` -> ``[1000, 1001, 1002, 7]`` (seeds >= 0); ``ValueError`` on a bad item or a repeat."""
+    seeds: list[int] = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        try:
+            lo, sep, hi = item.partition("-")
+            a, b = int(lo), int(hi) if sep else int(lo)
+            if a < 0 or b < a:
+                raise ValueError
+            seeds.extend(range(a, b + 1))
+        except ValueError:
+            raise ValueError(f"seeds: {item!r} is not a seed or an ascending range a-b") from None
+    if not seeds:
+        raise ValueError("seeds: no seed given")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds: repeated seeds in {text!r}")
+    return seeds
+
+
+def _names(text: str | None) -> list[str] | None:
+    return None if text is None else [s.strip() for s in text.split(",") if s.strip()]
+
+
+def report_order(names: Iterable[str]) -> list[str]:
+    """The cascade, its oracle and the agent first, then the others (fixed sweeps by speed, numbers in order)."""
+    import re
+
+    first = [CASCADE, ORACLE, LEARNED]
+
+    def key(name: str) -> tuple:
+        parts = tuple((0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name) if t)
+        return (first.index(name) if name in first else len(first), parts)
+
+    return sorted(names, key=key)
+
+
+def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dict[str, bool], list[str]]:
+    """Build each named policy once: (the buildable ones, {skipped: reason}, {name: needs the camera}, fixed sweeps).
+
+    A policy that needs the camera says so with a true ``requires_camera`` (or ``uses_camera``).
+    """
+    from policies import FixedSweep, load_policy
+
+    ok, skipped, camera, fixed = [], {}, {}, []
+    for name in names:
+        try:
+            policy = load_policy(name)
+        except (ValueError, FileNotFoundError, OSError, ImportError) as err:
+            skipped[name] = f"{type(err).__name__}: {err}"
+            continue
+        ok.append(name)
+        camera[name] = bool(getattr(policy, "requires_camera", False) or getattr(policy, "uses_camera", False))
+        if isinstance(policy, FixedSweep):
+            fixed.append(name)
+    return ok, skipped, camera, fixed
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode: a policy on a scenario from a seed (and, for one episode per policy, its cloud picture)."""
+
+    policy: str
+    scenario: str
+    seed: int
+    episode_s: float
+    camera: bool
+    cloud_path: str | None = None
+
+
+def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int], episode_s: float,
+         camera: dict[str, bool], cloud_dir: Path | None, cloud_scenario: str | None) -> list[Task]:
+    """Every policy × scenario × seed; camera policies first (the slow ones start early, the bar stays honest)."""
+    tasks = []
+    for seed in seeds:
+        for scenario in scenarios:
+            for policy in policies:
+                cloud = None
+                if cloud_dir is not None and scenario == cloud_scenario and seed == seeds[0]:
+                    cloud = str(cloud_dir / f"{policy}.png")
+                tasks.append(Task(policy, scenario, int(seed), episode_s, camera.get(policy, False), cloud))
+    return sorted(tasks, key=lambda t: not t.camera)
+
+
+# --- the episodes (run in worker processes) -------------------------------------------------------
+
+_POLICIES: dict[str, Any] = {}
+
+
+def _init_worker() -> None:
+    """One torch thread per worker (the workers already fill the cores)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+
+def tap_x_density(tap: float, density: float) -> float:
+    """TAP × density; NaN when no target was ever in reach, 0 when none was caught (density undefined)."""
+    if not math.isfinite(tap):
+        return math.nan
+    return tap * density if math.isfinite(density) else 0.0
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one episode; return its results.csv row (and draw its cloud when asked)."""
+    from experiments.episodes import run_episode
+    from policies import load_policy
+
+    if task.policy not in _POLICIES:
+        _POLICIES[task.policy] = load_policy(task.policy)
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(1)
+    policy = _POLICIES[task.policy]
+    start = time.perf_counter()
+    result = run_episode(policy, task.scenario, task.seed, task.episode_s, camera=task.camera,
+                         keep_env=task.cloud_path is not None)
+    wall = time.perf_counter() - start
+    if result.env is not None:
+        try:
+            from experiments.plots import cloud_figure
+
+            env = result.env.unwrapped
+            cloud_figure(env.cloud.xyz, env.cloud.owner, Path(task.cloud_path),
+                         f"{task.policy} on {task.scenario}, seed {task.seed}")
+        finally:
+            result.env.close()
+    s = result.scores
+    pitch = np.asarray(result.pitch_deg, dtype=float)
+    dt = task.episode_s / max(result.steps, 1)
+    row = {"policy": task.policy, "scenario": task.scenario, "seed": task.seed}
+    row.update({k: s[k] for k in SCORES})
+    row[METRIC] = tap_x_density(s["tap"], s["density"])
+    row.update(density_per_s=s["density_per_s"], sweeps=s["sweeps"], in_reach=s["in_reach"],
+               reward=result.total_reward,
+               pitch_speed_deg_s=float(np.mean(np.abs(np.diff(pitch))) / dt) if len(pitch) > 1 else math.nan,
+               pitch_span_deg=float(np.percentile(pitch, 95) - np.percentile(pitch, 5)) if len(pitch) else math.nan,
+               steps=result.steps, wall_s=wall)
+    return row
+
+
+def run_tasks(tasks: Sequence[Task], workers: int) -> list[dict[str, Any]]:
+    """All episodes, in ``workers`` spawned processes (in this one for 1), under a progress bar."""
+    from tqdm import tqdm
+
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr)
+    try:
+        if workers <= 1:
+            for task in tasks:
+                rows.append(run_task(task))
+                bar.set_postfix_str(f"{task.policy} {task.scenario}", refresh=False)
+                bar.update()
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init_worker, maxtasksperchild=None) as pool:
+                for row in pool.imap_unordered(run_task, tasks, chunksize=1):
+                    rows.append(row)
+                    bar.set_postfix_str(f"{row['policy']} {row['scenario']}", refresh=False)
+                    bar.update()
+    finally:
+        bar.close()
+    order = {(t.policy, t.scenario, t.seed): i for i, t in enumerate(
+        sorted(tasks, key=lambda t: (t.scenario, t.policy, t.seed)))}
+    return sorted(rows, key=lambda r: order[(r["policy"], r["scenario"], r["seed"])])
+
+
+# --- the numbers ----------------------------------------------------------------------------------
+
+
+def _values(rows: Sequence[dict[str, Any]], policy: str, scenario: str, key: str, seeds: Sequence[int]) -> list[float]:
+    """``key`` of ``policy`` on ``scenario`` in seed order (NaN where missing)."""
+    by_seed = {r["seed"]: r[key] for r in rows if r["policy"] == policy and r["scenario"] == scenario}
+    return [float(by_seed.get(s, math.nan)) for s in seeds]
+
+
+def summarise(rows: Sequence[dict[str, Any]], policies: Sequence[str], scenarios: Sequence[str],
+              seeds: Sequence[int], fixed: Sequence[str] = ()) -> dict[str, Any]:
+    """Per scenario × policy: each score's mean and CI; per scenario: the paired comparisons."""
+    from experiments.stats import mean_ci, paired
+
+    scores: dict[str, dict[str, Any]] = {}
+    comparisons: dict[str, list[dict[str, Any]]] = {}
+    for sc in scenarios:
+        scores[sc] = {p: {k: mean_ci(_values(rows, p, sc, k, seeds)) for k in SUMMARY_KEYS} for p in policies}
+        comparisons[sc] = []
+        for a, b, role in comparison_pairs(policies, scores[sc], fixed):
+            item = {"a": a, "b": b, "role": role, "metric": METRIC,
+                    **paired(_values(rows, a, sc, METRIC, seeds), _values(rows, b, sc, METRIC, seeds)),
+                    "scores": {k: paired(_values(rows, a, sc, k, seeds), _values(rows, b, sc, k, seeds))
+                               for k in (*SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
+            comparisons[sc].append(item)
+    return {"scores": scores, "paired": comparisons}
+
+
+def best_fixed(fixed: Sequence[str], scenario_scores: dict[str, Any]) -> str | None:
+    """The fixed sweep with the highest mean TAP × density on this scenario (chosen in hindsight)."""
+    ok = [p for p in fixed if math.isfinite(scenario_scores[p][METRIC]["mean"])]
+    return max(ok, key=lambda p: scenario_scores[p][METRIC]["mean"]) if ok else None
+
+
+def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
+                     fixed_sweeps: Sequence[str]) -> list[tuple[str, str, str]]:
+    """(A, B, role): the cascade, the best fixed sweep and the oracle cascade against the agent, as available."""
+    fixed = best_fixed([p for p in fixed_sweeps if p in policies], scenario_scores)
+    pairs = []
+    if CASCADE in policies and LEARNED in policies:
+        pairs.append((CASCADE, LEARNED, "cascade vs agent"))
+    if fixed and LEARNED in policies:
+        pairs.append((fixed, LEARNED, "best fixed sweep vs agent"))
+    if CASCADE in policies and fixed:
+        pairs.append((CASCADE, fixed, "cascade vs best fixed sweep"))
+    if ORACLE in policies and LEARNED in policies:
+        pairs.append((ORACLE, LEARNED, "oracle cascade vs agent"))
+    if not pairs and fixed:  # neither the agent nor the cascade: the best fixed sweep against the next one
+        others = [p for p in policies if p != fixed]
+        if others:
+            runner = max(others, key=lambda p: _finite(scenario_scores[p][METRIC]["mean"], -math.inf))
+            pairs.append((fixed, runner, "best fixed sweep vs next"))
+    return pairs
+
+
+def _finite(x: float, default: float) -> float:
+    return x if math.isfinite(x) else default
+
+
+# --- the words ------------------------------------------------------------------------------------
+
+
+def _fmt(x: float, key: str = "") -> str:
+    if not math.isfinite(x):
+        return "–"
+    if key == "deformation":
+        x *= 1000.0  # m -> mm at the edge
+    if abs(x) >= 100:
+        return f"{x:.0f}"
+    if abs(x) >= 10:
+        return f"{x:.1f}"
+    if 0 < abs(x) < 0.1:
+        return f"{x:.2g}"  # useful ratios are small: keep two significant digits
+    return f"{x:.2f}"
+
+
+def _cell(stat: dict[str, float], key: str) -> str:
+    text = _fmt(stat["mean"], key)
+    if math.isfinite(stat["ci95_low"]):
+        text += f" [{_fmt(stat['ci95_low'], key)}, {_fmt(stat['ci95_high'], key)}]"
+    if stat["n_undefined"]:
+        text += f" (n={stat['n']})"
+    return text
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if math.isfinite(a) and math.isfinite(b) and b > 0 else math.nan
+
+
+def explain(sc: str, item: dict[str, Any]) -> str:
+    """One sentence of verdict and one of cause, for one paired comparison, from its numbers only."""
+    from experiments.stats import MIN_PAIRS, verdict
+
+    a, b, n = item["a"], item["b"], item["n_pairs"]
+    if n == 0:
+        return f"**{sc}**: {a} vs {b}: no seed where both define TAP×density."
+    v = verdict(item)
+    diff = f"{item['mean_diff']:+.1f}"
+    if math.isfinite(item["diff_ci95_low"]):
+        diff += f", 95 % CI [{item['diff_ci95_low']:+.1f}, {item['diff_ci95_high']:+.1f}]"
+    head = {1: f"{a} scans better than {b}", -1: f"{b} scans better than {a}",
+            0: f"no clear winner between {a} and {b}"
+            + (f" (only {n} seed{'s' if n > 1 else ''}: no verdict)" if n < MIN_PAIRS else " (the CI includes 0)")}[v]
+    text = (f"**{sc}**: {head}: TAP×density {_fmt(item['mean_a'])} vs {_fmt(item['mean_b'])} pts/m² "
+            f"(paired difference {diff}; {a} higher on {item['wins']}/{n} seeds).")
+    s = item["scores"]
+    r_tap = _ratio(s["tap"]["mean_a"], s["tap"]["mean_b"])
+    r_den = _ratio(s["density"]["mean_a"], s["density"]["mean_b"])
+    if math.isfinite(r_tap) and math.isfinite(r_den) and (r_tap != 1.0 or r_den != 1.0):
+        driver = "TAP (catching the person at all)" if abs(math.log(r_tap or 1e-9)) >= abs(math.log(r_den or 1e-9)) \
+            else "density (points per catch)"
+        text += (f" The gap is mostly {driver}: TAP {_fmt(s['tap']['mean_a'])} vs {_fmt(s['tap']['mean_b'])} "
+                 f"(×{r_tap:.2f}), density {_fmt(s['density']['mean_a'])} vs {_fmt(s['density']['mean_b'])} "
+                 f"pts/m² (×{r_den:.2f}).")
+    extras = []
+    for key in ("integrity", "deformation", "useful_ratio"):
+        ma, mb = s[key]["mean_a"], s[key]["mean_b"]
+        if math.isfinite(ma) and math.isfinite(mb):
+            unit = " mm" if key == "deformation" else ""
+            extras.append(f"{key.replace('_', ' ')} {_fmt(ma, key)} vs {_fmt(mb, key)}{unit}")
+    sp, span = s["pitch_speed_deg_s"], s["pitch_span_deg"]
+    if math.isfinite(sp["mean_a"]) and math.isfinite(sp["mean_b"]):
+        extras.append(f"{a} moves the head at {sp['mean_a']:.0f} deg/s over {span['mean_a']:.0f} deg, "
+                      f"{b} at {sp['mean_b']:.0f} deg/s over {span['mean_b']:.0f} deg")
+    if extras:
+        text += " " + "; ".join(extras) + "."
+    return text
+
+
+def findings(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str]) -> list[str]:
+    """The report's answers, each built from summary numbers: per scenario, then across scenarios."""
+    from experiments.stats import verdict
+
+    lines = []
+    tally: dict[str, dict[str, list[str]]] = {}
+    for sc in scenarios:
+        for item in summary["paired"][sc]:
+            lines.append(explain(sc, item))
+            t = tally.setdefault(item["role"], {"a": [], "b": [], "tie": []})
+            v = verdict(item)
+            t["a" if v > 0 else "b" if v < 0 else "tie"].append(f"{sc} ({item['a']} vs {item['b']})")
+    overall = []
+    for role, t in tally.items():
+        a_name, b_name = role.split(" vs ")
+        parts = []
+        if t["a"]:
+            parts.append(f"the {a_name} is better on {', '.join(t['a'])}")
+        if t["b"]:
+            parts.append(f"the {b_name} is better on {', '.join(t['b'])}")
+        if t["tie"]:
+            parts.append(f"no difference the seeds support on {', '.join(t['tie'])}")
+        overall.append(f"**{role}** (TAP×density, paired 95 % CI): " + "; ".join(parts) + ".")
+    if LEARNED in policies and len(policies) > 1:
+        overall.append(objective_line(summary, scenarios, policies))
+    if CASCADE not in policies:
+        then = ", so the agent is compared with the best fixed sweep" if LEARNED in policies else ""
+        overall.append(f"The cascade is not available (no policy named {CASCADE!r} is registered or it could not "
+                       f"be built: see the skipped policies){then}.")
+    if LEARNED not in policies:
+        overall.append(f"The learned agent ({LEARNED!r}) is not available: see the skipped policies.")
+    return overall + lines
+
+
+def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str]) -> str:
+    """How the agent's own objective (the env's reward) and TAP×density rank it, and how it moves the head."""
+    def top(sc: str, key: str) -> str | None:
+        means = {p: summary["scores"][sc][p][key]["mean"] for p in policies}
+        means = {p: m for p, m in means.items() if math.isfinite(m)}
+        return max(means, key=means.__getitem__) if means else None
+
+    best_reward = [sc for sc in scenarios if top(sc, "reward") == LEARNED]
+    best_metric = [sc for sc in scenarios if top(sc, METRIC) == LEARNED]
+    speed = [summary["scores"][sc][LEARNED]["pitch_speed_deg_s"]["mean"] for sc in scenarios]
+    span = [summary["scores"][sc][LEARNED]["pitch_span_deg"]["mean"] for sc in scenarios]
+    text = (f"**Objective**: the agent ({LEARNED}) was trained on the env's reward; it has the highest mean reward "
+            f"on {len(best_reward)}/{len(scenarios)} scenarios"
+            + (f" ({', '.join(best_reward)})" if best_reward else "")
+            + f" and the highest TAP×density on {len(best_metric)}/{len(scenarios)}"
+            + (f" ({', '.join(best_metric)})" if best_metric else "") + ".")
+    if all(math.isfinite(x) for x in speed + span):
+        text += (f" It moves the head at {np.mean(speed):.0f} deg/s on average (per scenario "
+                 f"{min(speed):.0f}–{max(speed):.0f}) over a {np.mean(span):.0f} deg span (5–95 % of its pitch).")
+    return text
+
+
+def score_table(sc: str, summary: dict[str, Any], policies: Sequence[str]) -> list[str]:
+    keys = (*SCORES, METRIC, "reward")
+    lines = ["| policy | " + " | ".join(LABELS[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for p in policies:
+        cells = [_cell(summary["scores"][sc][p][k], k) for k in keys]
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def paired_table(summary: dict[str, Any], scenarios: Sequence[str]) -> list[str]:
+    lines = ["| scenario | A vs B | P(A beats B) [95 % CI] | A − B, TAP×density [95 % CI] | wins / ties / losses |",
+             "|---|---|---|---|---|"]
+    for sc in scenarios:
+        for it in summary["paired"][sc]:
+            p = _fmt(it["p_a_beats_b"])
+            if math.isfinite(it["p_ci95_low"]):
+                p += f" [{_fmt(it['p_ci95_low'])}, {_fmt(it['p_ci95_high'])}]"
+            d = _fmt(it["mean_diff"])
+            if math.isfinite(it["diff_ci95_low"]):
+                d += f" [{_fmt(it['diff_ci95_low'])}, {_fmt(it['diff_ci95_high'])}]"
+            lines.append(f"| {sc} | {it['a']} vs {it['b']} | {p} | {d} | {it['wins']} / {it['ties']} / {it['losses']} |")
+    return lines
+
+
+def differences_table(summary: dict[str, Any], scenarios: Sequence[str]) -> list[str]:
+    """Each comparison's paired difference A − B of every score, * where its CI excludes 0."""
+    from experiments.stats import verdict
+
+    keys = (*SCORES, "pitch_speed_deg_s")
+    labels = {**LABELS, "pitch_speed_deg_s": "head speed (deg/s)"}
+    lines = ["| scenario | A vs B | " + " | ".join(labels[k] for k in keys) + " |", "|---" * (len(keys) + 2) + "|"]
+    for sc in scenarios:
+        for it in summary["paired"][sc]:
+            cells = []
+            for k in keys:
+                d = it["scores"][k]
+                text = f"{_fmt(d['mean_diff'], k)}"
+                if math.isfinite(d["diff_ci95_low"]):
+                    text += f" [{_fmt(d['diff_ci95_low'], k)}, {_fmt(d['diff_ci95_high'], k)}]"
+                    text += "*" if verdict(d) else ""
+                if d["n_pairs"] < d["n_seeds"]:
+                    text += f" (n={d['n_pairs']})"
+                cells.append(text)
+            lines.append(f"| {sc} | {it['a']} − {it['b']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows: Sequence[dict[str, Any]],
+                 figures: dict[str, Any]) -> None:
+    policies, scenarios, seeds = meta["policies"], meta["scenarios"], meta["seeds"]
+    n_ep = len(rows)
+    seed_text = f"{seeds[0]}–{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 1 \
+        else ", ".join(map(str, seeds))
+    md = [f"# Learned against analytic: {', '.join(policies)}", "",
+          f"{n_ep} episodes: {len(policies)} policies × {len(scenarios)} scenarios × {len(seeds)} seeds "
+          f"(the same seeds {seed_text} for every policy: paired), {meta['episode_s']:g} s each; "
+          f"{meta['wall_s']:.0f} s wall with {meta['workers']} worker(s)."
+          + (" **Quick smoke run: too few episodes to conclude anything.**" if meta["quick"] else ""), "",
+          "## Findings", "",
+          "Generated from the numbers below. TAP×density = expected returns per m² of a target per sweep that "
+          "had it in reach (a miss counts 0). A difference counts when its paired 95 % bootstrap CI excludes 0.",
+          ""]
+    md += [f"- {line}" for line in summary["findings"]]
+    md += ["", "## Scores per scenario", "",
+           "Mean [95 % bootstrap CI] over seeds; (n=k) when only k episodes define the score "
+           "(e.g. deformation needs a complete sweep).", ""]
+    for sc in scenarios:
+        md += [f"### {sc}", "", *score_table(sc, summary, policies), ""]
+    if figures.get("scores"):
+        md += [f"![scores]({figures['scores']})", ""]
+    md += ["## Paired comparisons", "",
+           "Per scenario on the same seeds: P(A beats B) = the fraction of seeds where A's TAP×density is higher; "
+           "the paired difference's CI is a bootstrap over seeds. The best fixed sweep is chosen per scenario on "
+           "these same episodes (in hindsight, which flatters it).", "", *paired_table(summary, scenarios), "",
+           "Paired differences A − B of each score, mean [95 % CI] over the seeds where both define it; "
+           "* where the CI excludes 0.", "", *differences_table(summary, scenarios), ""]
+    md += ["## Learning curve", ""]
+    if figures.get("curve"):
+        md += [f"![learning curve]({figures['curve']})", "",
+               f"The agent's evaluations while training ({figures['curve_note']}); horizontal lines: the "
+               "policies of this report, mean over its scenarios and seeds.", ""]
+    else:
+        md += [f"No learning curve: {figures.get('curve_note', 'not drawn')}.", ""]
+    md += ["## Point clouds", ""]
+    if figures.get("clouds"):
+        md += [f"One episode per policy: {meta['cloud_scenario']}, seed {seeds[0]}.", ""]
+        md += [f"![{p}]({path})" for p, path in figures["clouds"].items()]
+        md += [""]
+    else:
+        md += ["Not drawn.", ""]
+    md += ["## Run", "", "| policy | episodes | wall s per episode |", "|---|---|---|"]
+    for p in policies:
+        walls = [r["wall_s"] for r in rows if r["policy"] == p]
+        md.append(f"| {p} | {len(walls)} | {np.mean(walls):.1f} |")
+    md += [""]
+    if meta["skipped"]:
+        md += ["Skipped policies (could not be built):", ""]
+        md += [f"- `{p}`: {reason}" for p, reason in meta["skipped"].items()]
+        md += [""]
+    md += [f"Command: `{meta['command']}`", ""]
+    (out / "report.md").write_text("\n".join(md))
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: ("" if isinstance(r[k], float) and not math.isfinite(r[k]) else r[k]) for k in COLUMNS})
+
+
+# --- the figures ----------------------------------------------------------------------------------
+
+
+def read_curve(path: Path) -> list[dict[str, float]]:
+    """A learning-curve CSV as rows of floats (empty cells NaN)."""
+    with path.open(newline="") as fh:
+        return [{k: (float(x) if x not in ("", None) else math.nan) for k, x in row.items()} for row in csv.DictReader(fh)]
+
+
+def curve_figure(path: Path, curve_csv: Path, summary: dict[str, Any], policies: Sequence[str],
+                 scenarios: Sequence[str], episode_s: float) -> tuple[Path | None, str]:
+    """The agent's eval reward, TAP and density against timesteps, the report's policies as lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not curve_csv.is_file():
+        return None, f"{curve_csv} not found"
+    curve = read_curve(curve_csv)
+    if not curve:
+        return None, f"{curve_csv} is empty"
+    t = np.array([r["timesteps"] for r in curve])
+    curve_s = curve[0].get("episode_s", math.nan)
+    same_length = math.isfinite(curve_s) and abs(curve_s - episode_s) < 1e-9
+    panels = (("mean_reward", "reward", "eval reward per episode"), ("tap", "tap", "TAP"),
+              ("density", "density", "density (pts/m²)"))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (col, key, label) in zip(axes, panels, strict=True):
+        ax.plot(t, [r.get(col, math.nan) for r in curve], "k.-", label="agent (training evaluations)")
+        for i, p in enumerate(policies):
+            means = [summary["scores"][sc][p][key]["mean"] for sc in scenarios]
+            means = [m for m in means if math.isfinite(m)]
+            if not means or (key == "reward" and not same_length):
+                continue
+            style = "-" if p == CASCADE else ":" if p == LEARNED else "--"
+            ax.axhline(float(np.mean(means)), ls=style, lw=2 if p == CASCADE else 1.2,
+                       color=colours[i % len(colours)], label=f"{p} (this report)")
+        ax.set(xlabel="timesteps", ylabel=label, title=label)
+    axes[0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    note = f"{curve_csv.name}, one episode per evaluation scenario each time"
+    if not same_length:
+        note += f"; its episodes are {curve_s:g} s and this report's {episode_s:g} s, so no reward lines"
+    return path, note
+
+
+def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], scenarios: Sequence[str]) -> Path:
+    """TAP, density and TAP × density per scenario and policy, with the 95 % CIs as error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = ("tap", "density", METRIC)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    width = 0.8 / max(len(policies), 1)
+    x = np.arange(len(scenarios))
+    for ax, key in zip(axes, keys, strict=True):
+        for i, p in enumerate(policies):
+            st = [summary["scores"][sc][p][key] for sc in scenarios]
+            mean = np.array([s["mean"] for s in st])
+            low = np.array([s["ci95_low"] for s in st])
+            high = np.array([s["ci95_high"] for s in st])
+            err = np.vstack([np.nan_to_num(mean - low), np.nan_to_num(high - mean)])
+            ax.bar(x + (i - (len(policies) - 1) / 2) * width, np.nan_to_num(mean), width, yerr=err, capsize=2,
+                   label=p)
+        ax.set_xticks(x, scenarios, rotation=20, fontsize=8)
+        ax.set_title(LABELS[key])
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# --- the job --------------------------------------------------------------------------------------
+
+
+def resolve(args: argparse.Namespace) -> dict[str, Any]:
+    """Policies, scenarios, seeds and episode length from the options (``--quick`` fills the unset ones)."""
+    from lidar_pitch_env.scenarios import get_scenario
+    from policies import policy_names
+
+    quick = bool(args.quick)
+    scenarios = _names(args.scenarios) or list(QUICK["scenarios"] if quick else DEFAULT_SCENARIOS)
+    for sc in scenarios:
+        get_scenario(sc)  # raises ValueError listing the valid names
+    seeds = parse_seeds(args.seeds) if args.seeds else list(QUICK["seeds"] if quick else DEFAULT_SEEDS)
+    episode_s = args.episode_seconds if args.episode_seconds is not None else (
+        QUICK["episode_seconds"] if quick else 20.0)
+    if not (math.isfinite(episode_s) and episode_s > 0):
+        raise ValueError(f"episode_seconds: must be > 0, got {episode_s!r}")
+    if args.workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {args.workers!r}")
+    wanted = _names(args.policies)
+    if wanted is None:
+        wanted = list(QUICK["policies"]) if quick else report_order(policy_names())
+    policies, skipped, camera, fixed = check_policies(wanted)
+    if quick and args.policies is None and len(policies) < 2:
+        extra = [p for p in QUICK["fallback"] if p not in policies]
+        more, more_skipped, more_camera, more_fixed = check_policies(extra[: 2 - len(policies)])
+        policies += more
+        camera.update(more_camera)
+        skipped.update(more_skipped)
+        fixed += more_fixed
+    if not policies:
+        raise ValueError(f"policies: none of {wanted} could be built: {skipped}")
+    cloud = args.cloud_scenario or ("multi-target" if "multi-target" in scenarios else scenarios[0])
+    if cloud not in scenarios:
+        raise ValueError(f"cloud_scenario: {cloud!r} is not among the scenarios {scenarios}")
+    return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "scenarios": scenarios,
+            "seeds": seeds,
+            "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud}
+
+
+def run(args: argparse.Namespace) -> Path:
+    """``evaluate.py compare`` (the default): run the episodes, then write the report atomically."""
+    start = time.time()
+    meta = resolve(args)
+    meta["command"] = "python evaluate.py " + " ".join(sys.argv[1:])
+    figures_on = not args.no_figures
+    n = len(meta["policies"]) * len(meta["scenarios"]) * len(meta["seeds"])
+    print(f"{n} episodes: {', '.join(meta['policies'])} on {', '.join(meta['scenarios'])}, "
+          f"{len(meta['seeds'])} seeds, {meta['episode_s']:g} s, {meta['workers']} workers"
+          + (f"; skipped {', '.join(meta['skipped'])}" if meta["skipped"] else ""), file=sys.stderr)
+    with atomic_dir(args.out) as out:
+        cloud_dir = out / "clouds" if figures_on else None
+        if cloud_dir is not None:
+            cloud_dir.mkdir()
+        tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
+                     cloud_dir, meta["cloud_scenario"])
+        rows = run_tasks(tasks, meta["workers"])
+        write_csv(out / "results.csv", rows)
+        summary = summarise(rows, meta["policies"], meta["scenarios"], meta["seeds"], meta["fixed"])
+        summary["findings"] = findings(summary, meta["scenarios"], meta["policies"])
+        figures: dict[str, Any] = {}
+        if figures_on:
+            curve, note = curve_figure(out / "learning_curve.png", Path(args.curve), summary, meta["policies"],
+                                       meta["scenarios"], meta["episode_s"])
+            figures.update(curve=curve.name if curve else None, curve_note=note,
+                           scores=scores_figure(out / "scores.png", summary, meta["policies"], meta["scenarios"]).name,
+                           clouds={p: f"clouds/{p}.png" for p in meta["policies"] if (cloud_dir / f"{p}.png").is_file()})
+        meta["wall_s"] = time.time() - start
+        meta["episodes"] = len(rows)
+        write_json(out / "summary.json", {"config": {k: v for k, v in meta.items() if k != "camera"}, **summary})
+        write_report(out, meta, summary, rows, figures)
+    print(f"wrote {args.out}/report.md, results.csv, summary.json in {time.time() - start:.0f} s", file=sys.stderr)
+    for line in summary["findings"]:
+        print("  " + line.replace("**", ""))
+    return Path(args.out)

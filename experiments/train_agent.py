@@ -1,0 +1,566 @@
+"""``python train.py agent``: the Stable-Baselines3 baseline (PPO by default) on ``LidarPitch-v0``.
+
+The agent commands sweeps (``Box(-1, 1, (3,))``: two ends and a speed) from the env's Dict
+observation (scan, pitch, encoder counts; the camera image with ``--camera``), through
+``MultiInputPolicy``. One scan does not show how fast a person moves, so the last
+``--frame-stack`` observations are stacked (``VecFrameStack``; RecurrentPPO's LSTM holds the
+history instead). Observations and rewards are normalised (``VecNormalize``); it trains across
+a mix of scenarios, each episode drawing one, in ``--n-envs`` processes (``SubprocVecEnv``).
+
+    python train.py agent                                  # PPO, seed 1, the default budget
+    python train.py agent --algo recurrent-ppo --timesteps 200000
+    python train.py agent --timesteps 500000 --resume      # go on from the latest checkpoint
+
+The run folder ``runs/LidarPitch-v0__<algo>__<seed>/`` holds:
+
+* ``config.json``: the arguments, the command, versions, and every resume;
+* ``agent.pt`` (final) and ``best_agent.pt`` (best evaluation): self-contained checkpoints,
+  weights + configuration + normalisation, loadable with ``torch.load(weights_only=True)``
+  (see :mod:`policies.sb3_agent`; ``load_policy("sb3", path=...)``);
+* ``learning_curve.csv``: per evaluation, the timesteps, wall time, mean reward and the
+  evaluation episodes' scores (TAP, integrity, density, useful ratio, deformation);
+  ``evaluations.npz`` (``EvalCallback``'s);
+* ``monitor/``: the training episodes (``Monitor`` CSVs, with their final scores);
+* ``tb/``: TensorBoard logs;
+* ``checkpoints/``: SB3 zips and ``VecNormalize`` pickles, for ``--resume`` only (pickles:
+  read only when you ask to resume this run).
+
+Evaluations run one deterministic episode on each ``--eval-scenarios`` scenario, from the same
+seeds every time (``seed + 10000 + i``, apart from the report's), so the curve is not noise of
+the draw.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import inspect
+import json
+import math
+import platform
+import shlex
+import shutil
+import sys
+import time
+from dataclasses import MISSING, asdict, dataclass, fields
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.io import write_json
+from lidar_pitch_env import _validate as v
+
+ENV_ID = "LidarPitch-v0"
+PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
+SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
+ALGOS = ("ppo", "sac", "recurrent-ppo")
+EVAL_SEED_OFFSET = 10_000
+CURVE_COLUMNS = ("timesteps", "wall_s", "episode_s", "mean_reward", "std_reward", "mean_length", *SCORE_KEYS)
+
+
+@dataclass
+class AgentArgs:
+    """Arguments of ``train.py agent`` (each field is a ``--flag``; its docstring is its help)."""
+
+    algo: str = "ppo"
+    """the algorithm: ppo, sac, or recurrent-ppo (sb3-contrib)"""
+    timesteps: int = 300_000
+    """total env steps to train for, all envs together (with --resume: the new total)"""
+    seed: int = 1
+    """seed of torch, numpy, the training envs and the evaluation episodes"""
+    scenarios: str = "paper-1ms,paper-3ms,paper-5ms,paper-random,multi-target,static"
+    """the training mix, comma-separated: each episode draws one"""
+    eval_scenarios: str = "paper-1ms,paper-3ms,paper-5ms,paper-random,multi-target"
+    """one deterministic evaluation episode on each, comma-separated, same seeds every time"""
+    n_envs: int = 2
+    """training envs; more than 1 runs them in SubprocVecEnv processes"""
+    frame_stack: int = 0
+    """observations stacked as the history (0: 4, or 1 for recurrent-ppo, whose LSTM holds it)"""
+    episode_seconds: float = 20.0
+    """episode length of training and evaluation episodes (the env's default is 20 s)"""
+    camera: bool = False
+    """add the head camera's image to the observation (NatureCNN on it; much slower)"""
+    net_arch: str = "256,256"
+    """hidden layer sizes of the actor and of the critic, comma-separated"""
+    activation: str = "Tanh"
+    """activation of the hidden layers (a torch.nn name: Tanh, ReLU, ...)"""
+    learning_rate: float = 3e-4
+    """Adam learning rate"""
+    gamma: float = 0.99
+    """discount factor (0.99: a horizon of about 100 steps, 5 s, a few sweeps)"""
+    gae_lambda: float = 0.95
+    """GAE lambda (ppo, recurrent-ppo)"""
+    n_steps: int = 1024
+    """rollout steps per env between updates (ppo, recurrent-ppo)"""
+    batch_size: int = 256
+    """minibatch size"""
+    n_epochs: int = 10
+    """passes over each rollout (ppo, recurrent-ppo)"""
+    ent_coef: float = 0.0
+    """entropy bonus (ppo, recurrent-ppo)"""
+    clip_range: float = 0.2
+    """PPO's clipping of the policy ratio"""
+    target_kl: float = 0.0
+    """stop a PPO update's epochs early past this KL divergence (0: no limit)"""
+    buffer_size: int = 30_000
+    """replay buffer size (sac; stacked observations: mind the memory)"""
+    learning_starts: int = 5_000
+    """random steps before learning (sac)"""
+    train_freq: int = 8
+    """env steps between gradient phases (sac)"""
+    gradient_steps: int = 4
+    """gradient steps per phase (sac)"""
+    eval_freq: int = 20_000
+    """env steps between evaluations (all envs together)"""
+    checkpoint_freq: int = 50_000
+    """env steps between checkpoints (all envs together)"""
+    max_minutes: float = 0.0
+    """stop training after this wall time, keeping what was learnt (0: no limit)"""
+    runs_dir: str = "runs"
+    """folder of the run folders"""
+    run_name: str = ""
+    """run folder name (default: LidarPitch-v0__<algo>__<seed>)"""
+    resume: bool = False
+    """go on from the run folder's latest checkpoint up to --timesteps"""
+    ship: str = ""
+    """when done, copy agent.pt and the learning curve (agent_learning_curve.csv) into this folder"""
+    torch_threads: int = 1
+    """torch threads of the learner (the env processes need the other cores)"""
+    start_method: str = "forkserver"
+    """multiprocessing start method of SubprocVecEnv (forkserver or spawn)"""
+    progress_bar: bool = True
+    """show a progress bar (tqdm + rich)"""
+    verbose: int = 0
+    """SB3 verbosity (0, 1 or 2)"""
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad field."""
+        v.one_of(self.algo, ALGOS, "algo")
+        v.one_of(self.start_method, ("forkserver", "spawn", "fork"), "start_method")
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_freq", "checkpoint_freq",
+                     "buffer_size", "train_freq", "gradient_steps", "torch_threads"):
+            v.require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)!r}")
+        v.require(self.frame_stack >= 0, "frame_stack", f"must be >= 0, got {self.frame_stack!r}")
+        v.non_negative(self.target_kl, "target_kl")
+        v.positive(self.episode_seconds, "episode_seconds")
+        v.non_negative(self.max_minutes, "max_minutes")
+        v.require(bool(self.scenario_list), "scenarios", "needs at least one scenario")
+        v.require(bool(self.eval_scenario_list), "eval_scenarios", "needs at least one scenario")
+        v.require(all(n > 0 for n in self.hidden), "net_arch", f"sizes must be > 0, got {self.net_arch!r}")
+
+    @property
+    def scenario_list(self) -> list[str]:
+        return [s.strip() for s in self.scenarios.split(",") if s.strip()]
+
+    @property
+    def eval_scenario_list(self) -> list[str]:
+        return [s.strip() for s in self.eval_scenarios.split(",") if s.strip()]
+
+    @property
+    def hidden(self) -> list[int]:
+        try:
+            return [int(n) for n in self.net_arch.split(",") if n.strip()]
+        except ValueError:
+            raise ValueError(f"net_arch: comma-separated integers, got {self.net_arch!r}") from None
+
+    @property
+    def n_stack(self) -> int:
+        if self.frame_stack:
+            return self.frame_stack
+        return 1 if self.algo == "recurrent-ppo" else 4
+
+    @property
+    def name(self) -> str:
+        return self.run_name or f"{ENV_ID}__{self.algo}__{self.seed}"
+
+
+# --- dataclass -> argparse ------------------------------------------------------------------------
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The string literal under each field of a dataclass (CleanRL's style of documenting args)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = nxt.value.value.strip()
+    return docs
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """One ``--flag`` per :class:`AgentArgs` field, its docstring as help."""
+    docs = _field_docs(AgentArgs)
+    hints = {"algo": {"choices": ALGOS}}
+    for f in fields(AgentArgs):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not MISSING else None
+        kind = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}[f.type]
+        help_text = f"{docs.get(f.name, '')} (default: {default!r})"
+        if kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+        else:
+            parser.add_argument(flag, type=kind, default=default, help=help_text, **hints.get(f.name, {}))
+
+
+def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
+    """The :class:`AgentArgs` of a parsed namespace (extra attributes, e.g. ``command``, ignored)."""
+    return AgentArgs(**{f.name: getattr(ns, f.name) for f in fields(AgentArgs) if hasattr(ns, f.name)})
+
+
+# --- envs -----------------------------------------------------------------------------------------
+
+
+def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, monitor_file: str | None,
+                       append: bool) -> Any:
+    """One ``LidarPitch-v0`` (a mix when several scenarios) in a ``Monitor`` that logs its final scores."""
+    from stable_baselines3.common.monitor import Monitor
+
+    from experiments.episodes import make_env
+
+    env = make_env(scenarios if len(scenarios) > 1 else scenarios[0], episode_s, camera=camera)
+    return Monitor(env, filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
+
+
+def _norm_keys(camera: bool) -> list[str]:
+    """The observation keys ``VecNormalize`` scales."""
+    return ["scan", "pitch", "encoder"]  # the image (uint8) is scaled by the policy, not normalised
+
+
+def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any]:
+    """The training and the evaluation VecEnvs, each base -> VecNormalize -> VecFrameStack (-> transpose)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    (run / "monitor").mkdir(parents=True, exist_ok=True)
+    train_fns = [partial(make_monitored_env, args.scenario_list, args.episode_seconds, args.camera,
+                         str(run / "monitor" / f"train_{i}"), append) for i in range(args.n_envs)]
+    if args.n_envs > 1:
+        base = SubprocVecEnv(train_fns, start_method=args.start_method)
+    else:
+        base = DummyVecEnv(train_fns)
+    eval_fns = [partial(make_monitored_env, [s], args.episode_seconds, args.camera, None, False)
+                for s in args.eval_scenario_list]
+    eval_base = DummyVecEnv(eval_fns)
+    keys = _norm_keys(args.camera)
+    train = VecNormalize(base, norm_obs=True, norm_reward=True, norm_obs_keys=keys, gamma=args.gamma)
+    evaluation = VecNormalize(eval_base, norm_obs=True, norm_reward=False, training=False, norm_obs_keys=keys)
+    return train, evaluation
+
+
+def wrap_stack(venv: Any, n_stack: int, camera: bool) -> Any:
+    """Frame stack (and, for the camera, channels first, which SB3 would add on its own)."""
+    from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
+
+    out = VecFrameStack(venv, n_stack) if n_stack > 1 else venv
+    return VecTransposeImage(out) if camera else out
+
+
+# --- the algorithm --------------------------------------------------------------------------------
+
+
+def policy_kwargs(args: AgentArgs) -> dict[str, Any]:
+    """The policy's kwargs, plain JSON (the activation by name); also saved in ``agent.pt``."""
+    hidden = args.hidden
+    kwargs: dict[str, Any] = {"activation_fn": args.activation}
+    if args.algo == "sac":
+        kwargs["net_arch"] = {"pi": hidden, "qf": hidden}
+    else:
+        kwargs["net_arch"] = {"pi": hidden, "vf": hidden}
+    if args.algo == "recurrent-ppo":
+        kwargs.update(lstm_hidden_size=256, n_lstm_layers=1)
+    return kwargs
+
+
+def make_model(args: AgentArgs, env: Any, tb_dir: Path) -> Any:
+    """A new SB3 model of ``args.algo`` on ``env``."""
+    from policies.sb3_agent import policy_kwargs_to_sb3
+
+    kwargs = policy_kwargs_to_sb3(policy_kwargs(args))
+    common = {"learning_rate": args.learning_rate, "gamma": args.gamma, "batch_size": args.batch_size,
+              "seed": args.seed, "tensorboard_log": str(tb_dir), "verbose": args.verbose, "device": "cpu",
+              "policy_kwargs": kwargs}
+    if args.algo == "sac":
+        from stable_baselines3 import SAC
+
+        return SAC("MultiInputPolicy", env, buffer_size=args.buffer_size, learning_starts=args.learning_starts,
+                   train_freq=args.train_freq, gradient_steps=args.gradient_steps, **common)
+    on_policy = {"n_steps": args.n_steps, "n_epochs": args.n_epochs, "gae_lambda": args.gae_lambda,
+                 "ent_coef": args.ent_coef, "clip_range": args.clip_range, "target_kl": args.target_kl or None}
+    if args.algo == "recurrent-ppo":
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO("MultiInputLstmPolicy", env, **on_policy, **common)
+    from stable_baselines3 import PPO
+
+    return PPO("MultiInputPolicy", env, **on_policy, **common)
+
+
+def load_model(args: AgentArgs, zip_path: Path, env: Any, tb_dir: Path) -> Any:
+    """Resume: the SB3 model saved at ``zip_path`` (a pickle of this run, read because --resume asked)."""
+    if args.algo == "sac":
+        from stable_baselines3 import SAC as cls
+    elif args.algo == "recurrent-ppo":
+        from sb3_contrib import RecurrentPPO as cls
+    else:
+        from stable_baselines3 import PPO as cls
+    return cls.load(zip_path, env=env, device="cpu", tensorboard_log=str(tb_dir))
+
+
+# --- checkpoints and the learning curve -----------------------------------------------------------
+
+
+def latest_checkpoint(run: Path) -> tuple[Path, Path, int] | None:
+    """The run's newest (SB3 zip, VecNormalize pickle, timesteps), or ``None``."""
+    best: tuple[Path, Path, int] | None = None
+    for zip_path in (run / "checkpoints").glob("rl_model_*_steps.zip"):
+        try:
+            steps = int(zip_path.stem.split("_")[-2])
+        except ValueError:
+            continue
+        pkl = zip_path.with_name(f"rl_model_vecnormalize_{steps}_steps.pkl")
+        if pkl.is_file() and (best is None or steps > best[2]):
+            best = (zip_path, pkl, steps)
+    return best
+
+
+def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) -> dict[str, Any]:
+    """The plain configuration saved inside ``agent.pt`` (what :class:`policies.sb3_agent.Sb3Agent` rebuilds)."""
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.preprocessing import is_image_space
+
+    from lidar_pitch_env.config import EnvConfig
+    from policies.sb3_agent import describe_space
+
+    transpose = [k for k, s in frame_space.spaces.items() if is_image_space(s)] if args.camera else []
+    cfg = EnvConfig()
+    return {
+        "env_id": ENV_ID,
+        "algo": args.algo,
+        "policy_kwargs": policy_kwargs(args),
+        "frame_stack": args.n_stack,
+        "frame_observation_space": describe_space(frame_space),
+        "observation_space": describe_space(model.policy.observation_space),
+        "action_space": describe_space(model.action_space),
+        "action_type": "sweep",
+        "camera": args.camera,
+        "norm_obs_keys": _norm_keys(args.camera),
+        "transpose_keys": transpose,
+        "scenarios": args.scenario_list,
+        "eval_scenarios": args.eval_scenario_list,
+        "episode_seconds": args.episode_seconds,
+        "sweep": asdict(cfg.sweep),
+        "reward": asdict(cfg.reward),
+        "seed": args.seed,
+        "timesteps": int(timesteps),
+        "total_timesteps": args.timesteps,
+        "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__},
+    }
+
+
+def read_curve(path: Path, up_to: int | None = None) -> list[dict[str, float]]:
+    """Rows of a learning-curve CSV (numbers; empty cells NaN), those at or before ``up_to`` timesteps."""
+    if not path.is_file():
+        return []
+    rows = []
+    with path.open(newline="") as fh:
+        for row in csv.DictReader(fh):
+            item = {k: (float(x) if x not in ("", None) else math.nan) for k, x in row.items()}
+            if up_to is None or item.get("timesteps", 0) <= up_to:
+                rows.append(item)
+    return rows
+
+
+def write_curve(path: Path, rows: list[dict[str, float]]) -> None:
+    """Write the learning curve (atomically: a temporary file renamed)."""
+    columns = list(CURVE_COLUMNS) + sorted({k for r in rows for k in r} - set(CURVE_COLUMNS))
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: ("" if isinstance(r.get(k), float) and math.isnan(r[k]) else r.get(k, ""))
+                             for k in columns})
+    tmp.replace(path)
+
+
+def _nanmean(values: list[float]) -> float:
+    arr = np.asarray([math.nan if x is None else float(x) for x in values], dtype=float)
+    return float(np.nanmean(arr)) if np.isfinite(arr).any() else math.nan
+
+
+def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, curve: list[dict[str, float]],
+                   start_wall: float, wall_offset_s: float) -> list[Any]:
+    """Evaluation (learning curve, best checkpoint), periodic checkpoints, and the wall-time limit."""
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+
+    from policies.sb3_agent import save_checkpoint
+
+    class ExportBest(BaseCallback):
+        """On a new best evaluation: ``best_agent.pt`` with the normalisation of that moment."""
+
+        def _on_step(self) -> bool:
+            save_checkpoint(run / "best_agent.pt", self.model.policy,
+                            agent_config(args, self.model, frame_space, self.model.num_timesteps),
+                            self.model.get_vec_normalize_env())
+            return True
+
+    class ScoredEval(EvalCallback):
+        """``EvalCallback`` on fixed seeds that also keeps the episodes' scores and writes the curve."""
+
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            super().__init__(*a, **kw)
+            self._scores: list[dict[str, Any]] = []
+
+        def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+            super()._log_success_callback(locals_, globals_)
+            if locals_["done"]:
+                info = locals_["info"]
+                self._scores.append({k: info.get(k) for k in SCORE_KEYS})
+
+        def _on_step(self) -> bool:
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if due:
+                self._scores = []
+                self.eval_env.seed(args.seed + EVAL_SEED_OFFSET)
+            keep_going = super()._on_step()
+            if due:
+                row = {"timesteps": float(self.num_timesteps),
+                       "wall_s": wall_offset_s + time.time() - start_wall,
+                       "episode_s": args.episode_seconds,
+                       "mean_reward": float(self.last_mean_reward),
+                       "std_reward": float(np.std(self.evaluations_results[-1])),
+                       "mean_length": float(np.mean(self.evaluations_length[-1]))}
+                for key in SCORE_KEYS:
+                    row[key] = _nanmean([s[key] for s in self._scores])
+                    self.logger.record(f"eval/{key}", row[key])
+                curve.append(row)
+                write_curve(run / "learning_curve.csv", curve)
+            return keep_going
+
+    class WallClock(BaseCallback):
+        """Stop when ``--max-minutes`` of wall time are spent (training keeps what it learnt)."""
+
+        def _on_step(self) -> bool:
+            if args.max_minutes and wall_offset_s + time.time() - start_wall > 60.0 * args.max_minutes:
+                print(f"stopping: --max-minutes {args.max_minutes:g} reached at {self.num_timesteps} steps")
+                return False
+            return True
+
+    per_env = max(1, args.n_envs)
+    evaluation = ScoredEval(
+        eval_env, n_eval_episodes=len(args.eval_scenario_list), eval_freq=max(1, args.eval_freq // per_env),
+        log_path=str(run), best_model_save_path=None, deterministic=True, verbose=args.verbose,
+        callback_on_new_best=ExportBest(),
+    )
+    checkpoints = CheckpointCallback(save_freq=max(1, args.checkpoint_freq // per_env),
+                                     save_path=str(run / "checkpoints"), save_vecnormalize=True)
+    return [evaluation, checkpoints, WallClock()]
+
+
+def _preload_evaluations(callback: Any, run: Path, up_to: int) -> None:
+    """On resume, give ``EvalCallback`` the evaluations made before, so ``evaluations.npz`` stays whole."""
+    path = run / "evaluations.npz"
+    if not path.is_file():
+        return
+    with np.load(path, allow_pickle=False) as data:
+        keep = data["timesteps"] <= up_to
+        callback.evaluations_timesteps = [int(t) for t in data["timesteps"][keep]]
+        callback.evaluations_results = [list(r) for r in data["results"][keep]]
+        callback.evaluations_length = [list(r) for r in data["ep_lengths"][keep]]
+        if len(callback.evaluations_results):
+            callback.best_mean_reward = float(max(np.mean(r) for r in callback.evaluations_results))
+
+
+# --- the run --------------------------------------------------------------------------------------
+
+
+def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
+    """Train (or resume) one run; return its folder."""
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from policies.sb3_agent import save_checkpoint
+
+    args.validate()
+    run = Path(args.runs_dir) / args.name
+    command = "python train.py agent " + shlex.join(argv if argv is not None else sys.argv[2:])
+    resume_from = latest_checkpoint(run) if args.resume else None
+    if args.resume and resume_from is None:
+        raise FileNotFoundError(f"resume: no checkpoint in {run / 'checkpoints'}")
+    if not args.resume and (run / "config.json").exists():
+        raise FileExistsError(f"run_name: {run} exists; pass --resume to go on, or another --seed/--run-name")
+    run.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(args.torch_threads)
+    set_random_seed(args.seed)
+
+    config_path = run / "config.json"
+    config = json.loads(config_path.read_text()) if resume_from else {
+        "args": asdict(args), "command": command, "env_id": ENV_ID, "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "python": platform.python_version(), "resumes": []}
+    wall_offset_s = float(config.get("wall_s", 0.0)) if resume_from else 0.0
+    if resume_from:
+        old = config["args"]
+        for key in ("algo", "frame_stack", "camera", "net_arch", "activation", "episode_seconds"):
+            v.require(old.get(key) == getattr(args, key), key,
+                      f"the run was trained with {old.get(key)!r}, not {getattr(args, key)!r}")
+        config["resumes"].append({"from_timesteps": resume_from[2], "to_timesteps": args.timesteps,
+                                  "command": command, "at": time.strftime("%Y-%m-%d %H:%M:%S")})
+        config["args"]["timesteps"] = args.timesteps
+
+    train_norm, eval_norm = build_vec_envs(args, run, append=resume_from is not None)
+    if resume_from:
+        train_norm = VecNormalize.load(str(resume_from[1]), train_norm.venv)
+        train_norm.training, train_norm.norm_reward = True, True
+    frame_space = train_norm.observation_space
+    train_env = wrap_stack(train_norm, args.n_stack, args.camera)
+    eval_env = wrap_stack(eval_norm, args.n_stack, args.camera)
+    tb_dir = run / "tb"
+    done_steps = resume_from[2] if resume_from else 0
+    curve = read_curve(run / "learning_curve.csv", up_to=done_steps) if resume_from else []
+    start = time.time()
+    try:
+        model = load_model(args, resume_from[0], train_env, tb_dir) if resume_from else make_model(args, train_env,
+                                                                                                   tb_dir)
+        callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s)
+        write_json(config_path, config)
+        if resume_from:
+            _preload_evaluations(callbacks[0], run, done_steps)
+        remaining = args.timesteps - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=args.progress_bar,
+                        reset_num_timesteps=not resume_from, tb_log_name="tb")
+        steps = model.num_timesteps
+        model.save(run / "checkpoints" / f"rl_model_{steps}_steps.zip")
+        train_norm.save(str(run / "checkpoints" / f"rl_model_vecnormalize_{steps}_steps.pkl"))
+        save_checkpoint(run / "agent.pt", model.policy, agent_config(args, model, frame_space, steps), train_norm)
+        if not (run / "best_agent.pt").exists():
+            shutil.copy2(run / "agent.pt", run / "best_agent.pt")
+    finally:
+        train_env.close()
+        eval_env.close()
+    wall = wall_offset_s + time.time() - start
+    config.update({"wall_s": wall, "timesteps_done": int(steps), "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                   "final_eval": curve[-1] if curve else None})
+    write_json(config_path, config)
+    if args.ship:
+        ship = Path(args.ship)
+        ship.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(run / "agent.pt", ship / "agent.pt")
+        if (run / "learning_curve.csv").is_file():
+            shutil.copy2(run / "learning_curve.csv", ship / "agent_learning_curve.csv")
+    print(f"{run}: {steps} timesteps in {wall / 60:.1f} min; agent.pt, best_agent.pt, learning_curve.csv")
+    if curve:
+        last = curve[-1]
+        print("  last evaluation: " + ", ".join(f"{k} {last[k]:.4g}" for k in ("mean_reward", *SCORE_KEYS)))
+    return run
+
+
+def run(ns: argparse.Namespace) -> Path:
+    """``train.py agent``'s entry point."""
+    return train(args_from_namespace(ns))

@@ -1,0 +1,117 @@
+"""``evaluate.py`` (compare): the files it writes, their schema, paired seeds, atomic writes, statistics."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import compare
+from experiments.stats import mean_ci, paired, verdict
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _check_paired(rows: list[dict[str, str]]) -> None:
+    """Every policy ran every scenario on the same seeds, once each."""
+    seeds: dict[tuple[str, str], list[str]] = {}
+    for r in rows:
+        seeds.setdefault((r["scenario"], r["policy"]), []).append(r["seed"])
+    for scenario in {s for s, _ in seeds}:
+        lists = [sorted(v) for (s, _), v in seeds.items() if s == scenario]
+        assert all(lst == lists[0] for lst in lists), scenario
+        assert len(set(lists[0])) == len(lists[0])
+
+
+def test_quick_run_writes_the_report(tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "evaluate.py", "--quick", "--out", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("report.md", "results.csv", "summary.json", "scores.png"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    cfg = summary["config"]
+    policies, scenarios, seeds = cfg["policies"], cfg["scenarios"], cfg["seeds"]
+    assert len(policies) == 2 and len(scenarios) == 2 and len(seeds) == 1
+    rows = _rows(out / "results.csv")
+    assert tuple(rows[0]) == compare.COLUMNS
+    assert len(rows) == len(policies) * len(scenarios) * len(seeds)
+    assert {(r["policy"], r["scenario"], int(r["seed"])) for r in rows} == {
+        (p, s, k) for p in policies for s in scenarios for k in seeds}
+    _check_paired(rows)
+    for sc in scenarios:
+        for p in policies:
+            stat = summary["scores"][sc][p]["tap"]
+            assert {"mean", "ci95_low", "ci95_high", "n", "n_undefined"} <= set(stat)
+        assert summary["paired"][sc], "a paired comparison per scenario"
+    assert summary["findings"]
+    report = (out / "report.md").read_text()
+    assert "## Findings" in report and "## Paired comparisons" in report and "TAP" in report
+    for p in policies:
+        assert (out / "clouds" / f"{p}.png").is_file()
+    assert not list(tmp_path.glob(".report.*")), "no temporary folder left behind"
+
+
+def test_seeds_are_paired_and_missing_policies_skipped(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    args = argparse.Namespace(policies="fixed-12,fixed-24,no-such-policy", scenarios="paper-3ms", seeds="1000-1002",
+                              episode_seconds=4.5, workers=1, out=out, quick=False, curve=tmp_path / "none.csv",
+                              cloud_scenario=None, no_figures=True)
+    compare.run(args)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["policies"] == ["fixed-12", "fixed-24"]
+    assert "no-such-policy" in summary["config"]["skipped"]
+    rows = _rows(out / "results.csv")
+    assert len(rows) == 6
+    _check_paired(rows)
+    item = summary["paired"]["paper-3ms"][0]
+    assert item["n_seeds"] == 3 and 0.0 <= item["p_a_beats_b"] <= 1.0
+    assert "not available" in (out / "report.md").read_text()
+
+
+def test_interrupted_run_leaves_no_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def boom(*_a: object, **_k: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(compare, "run_tasks", boom)
+    out = tmp_path / "cmp"
+    args = argparse.Namespace(policies="fixed-12", scenarios="paper-3ms", seeds="1000", episode_seconds=1.0,
+                              workers=1, out=out, quick=False, curve=tmp_path / "none.csv", cloud_scenario=None,
+                              no_figures=True)
+    with pytest.raises(KeyboardInterrupt):
+        compare.run(args)
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_parse_seeds() -> None:
+    assert compare.parse_seeds("1000-1002,7") == [1000, 1001, 1002, 7]
+    for bad in ("", "5-3", "a", "1,1", "-2"):
+        with pytest.raises(ValueError):
+            compare.parse_seeds(bad)
+
+
+def test_statistics_are_nan_aware() -> None:
+    s = mean_ci([1.0, 2.0, math.nan, 4.0, 3.0])
+    assert s["n"] == 4 and s["n_undefined"] == 1 and s["mean"] == pytest.approx(2.5)
+    assert s["ci95_low"] < 2.5 < s["ci95_high"]
+    assert math.isnan(mean_ci([1.0])["ci95_low"])
+    assert mean_ci([2.0, 2.0])["ci95_low"] == 2.0
+    p = paired([3.0, 4.0, 5.0, math.nan, 6.0], [1.0, 1.0, 2.0, 0.0, 7.0])
+    assert p["n_pairs"] == 4 and p["wins"] == 3 and p["losses"] == 1 and p["p_a_beats_b"] == 0.75
+    big = paired(list(np.arange(10.0) + 5), list(np.arange(10.0)))
+    assert verdict(big) == 1 and big["mean_diff"] == 5.0
+    assert compare.tap_x_density(0.0, math.nan) == 0.0 and math.isnan(compare.tap_x_density(math.nan, 3.0))
