@@ -11,9 +11,9 @@ subcommand lists its options.
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
+
+from experiments.cli import dispatch
 
 # subcommand -> (module, one-line help); modules are imported only when their command runs
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -26,16 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="train.py", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    chosen = argv[0] if argv and argv[0] in COMMANDS else None
-    for name, (module, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text)
-        if name == chosen:
-            importlib.import_module(module).add_arguments(p)
-    args = parser.parse_args(argv)
-    importlib.import_module(COMMANDS[args.command][0]).run(args)
-    return 0
+    return dispatch("train.py", __doc__.splitlines()[0], COMMANDS, argv)
 
 
 if __name__ == "__main__":
