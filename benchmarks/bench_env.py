@@ -5,7 +5,8 @@ Prints:
   with the camera;
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
-* panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed;
+* panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed (``pip install
+  panda-gym``), measured in rounds interleaved with ours;
 * what the default pose period costs in accuracy: the RMS difference of the true ranges of rays
   that hit a person, default pose period against a 0.5 ms one, same seed and same rays.
 
@@ -76,7 +77,7 @@ def panda_rtf(steps: int = 1000) -> float | None:
         import panda_gym  # noqa: F401
     except ImportError:
         return None
-    env = gym.make("PandaReach-v3")
+    env = gym.make("PandaReach-v3", disable_env_checker=True)
     env.reset(seed=0)
     start = time.perf_counter()
     for _ in range(steps):
@@ -125,18 +126,28 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--camera-steps", type=int, default=100)
     parser.add_argument("--scenario", default="paper-3ms")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="interleaved rounds of ours and the reference; the best of each is kept")
     args = parser.parse_args()
 
-    env, step_s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True)
-    bare_s = bare_ray_time(env, rays)
-    env.close()
+    # Interleave ours and the reference and keep each one's best round: on a shared machine
+    # the load changes from minute to minute, and the best round is the least disturbed.
+    step_s, panda, bare_s = float("inf"), None, float("inf")
+    for _ in range(args.rounds):
+        env, s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True)
+        step_s = min(step_s, s)
+        bare_s = min(bare_s, bare_ray_time(env, rays))
+        env.close()
+        p = panda_rtf()
+        if p is not None:
+            panda = p if panda is None else max(panda, p)
     cam_env, cam_step_s, _, _ = time_env(args.scenario, args.camera_steps, camera=True)
     cam_env.close()
-    panda = panda_rtf()
     rms, worst, n = pose_accuracy(args.scenario, 200)
     n_rays = np.mean([len(o) for o, _ in rays])
 
-    print(f"scene: {args.scenario}, policy fixed-12, {args.steps} steps ({n_rays:.0f} rays a step), pybullet {pb.getAPIVersion()}")
+    print(f"scene: {args.scenario}, policy fixed-12, {args.steps} steps ({n_rays:.0f} rays a step), "
+          f"best of {args.rounds} interleaved rounds, pybullet API {pb.getAPIVersion()}")
     print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
     print(f"{'LidarPitch-v0, no camera':34s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
     print(f"{'LidarPitch-v0, camera 320x240':34s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
