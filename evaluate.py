@@ -18,6 +18,7 @@ COMMANDS = {
     "control": ("experiments.control", "the paper's control experiments (Figs. 17-19) on the simulated head"),
     "sweep-speed": ("experiments.sweep_speed", "the pitch-speed study: scores against pitch speed, omega*"),
     "compare": ("experiments.compare", "every policy on the paper's scenarios, paired seeds: the report"),
+    "perception": ("experiments.perception", "the detector and SDSN on held-out data: AP, accuracies, latency"),
 }
 DEFAULT_COMMAND = "compare"
 

@@ -11,6 +11,12 @@
 - :mod:`~policies.perception.checkpoint`: self-contained checkpoints (``weights_only=True``).
 - :mod:`~policies.perception.bench`: latency and training-step timing
   (``python -m policies.perception.bench``).
+- :mod:`~policies.perception.dataset`: datasets from the simulator (``python train.py dataset``).
+- :mod:`~policies.perception.fit_detector`, :mod:`~policies.perception.fit_sdsn`: resumable
+  trainings in run folders (``python train.py detector``, ``python train.py sdsn``).
+- :mod:`~policies.perception.runs`: run folders, logs and resumable state.
+- :mod:`~policies.perception.pretrained`: :func:`load_detector` and :func:`load_sdsn`, the
+  shipped weights in ``models/``.
 """
 
 from policies.perception.boxsel import box_select, box_select_mask, project_scan, projection_matrix
@@ -25,6 +31,7 @@ from policies.perception.checkpoint import (
 from policies.perception.detect import Detector, Letterbox, batched_nms, decode, letterbox, nms
 from policies.perception.losses import fce_loss, focal_bce, focal_bce_with_logits
 from policies.perception.metrics import average_precision
+from policies.perception.pretrained import SdsnPredictor, load_detector, load_sdsn
 from policies.perception.sdsn import (
     SDSN,
     AccumulationLayer,
@@ -63,6 +70,7 @@ __all__ = [
     "SdsnConfig",
     "SdsnDataset",
     "SdsnPrediction",
+    "SdsnPredictor",
     "SdsnTrainConfig",
     "StageConfig",
     "YoloConfig",
@@ -83,7 +91,9 @@ __all__ = [
     "focal_bce_with_logits",
     "kmeans_anchors",
     "letterbox",
+    "load_detector",
     "load_detector_checkpoint",
+    "load_sdsn",
     "load_sdsn_checkpoint",
     "nms",
     "paper_stages",

@@ -113,3 +113,24 @@ def load_sdsn_checkpoint(path: str | Path) -> SdsnCheckpoint:
     model = SDSN(config)
     model.load_state_dict(payload["state_dict"])
     return SdsnCheckpoint(model=model.eval(), config=config, meta=payload["meta"])
+
+
+def export_checkpoint(src: str | Path, dst: str | Path, dtype: str = "float32") -> Path:
+    """Copy a checkpoint, its floating-point tensors stored as ``dtype`` (``float16`` halves the file).
+
+    Loading casts them back into the model's ``float32`` parameters (``load_state_dict`` copies
+    with a cast); ``meta["weights_dtype"]`` records what was stored.
+    """
+    v.one_of(dtype, ("float32", "float16"), "dtype")
+    payload = torch.load(Path(src), map_location="cpu", weights_only=True)
+    v.require(isinstance(payload, dict) and "state_dict" in payload, "src", f"{src} is not a checkpoint")
+    target = getattr(torch, dtype)
+    payload["state_dict"] = {
+        k: (t.to(target) if t.is_floating_point() else t) for k, t in payload["state_dict"].items()
+    }
+    payload["meta"] = {**payload.get("meta", {}), "weights_dtype": dtype}
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, dst)
+    return dst
+

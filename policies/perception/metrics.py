@@ -14,6 +14,7 @@ def average_precision(
     detections_per_image: Sequence[np.ndarray],
     gt_boxes_per_image: Sequence[np.ndarray],
     iou: float = 0.5,
+    difficult_per_image: Sequence[np.ndarray] | None = None,
 ) -> float:
     """VOC all-point AP (the area under the interpolated precision–recall curve, VOC 2010+).
 
@@ -26,7 +27,10 @@ def average_precision(
     :param detections_per_image: per image, ``(K_i, 5)`` rows ``[x1, y1, x2, y2, score]``.
     :param gt_boxes_per_image: per image, ``(G_i, 4+)`` corner boxes (extra columns ignored).
     :param iou: the match threshold.
-    :returns: AP in ``[0, 1]``; ``nan`` when there is no ground truth at all.
+    :param difficult_per_image: per image, ``bool (G_i,)`` VOC "difficult" flags (default: none
+        difficult). As in the VOC devkit, difficult boxes do not count in the recall, and a
+        detection whose best match is a difficult box is ignored (neither true nor false positive).
+    :returns: AP in ``[0, 1]``; ``nan`` when there is no (non-difficult) ground truth at all.
     """
     v.require(
         len(detections_per_image) == len(gt_boxes_per_image),
@@ -35,10 +39,18 @@ def average_precision(
     )
     v.require(0.0 < iou <= 1.0, "iou", f"must lie in (0, 1], got {iou!r}")
     gts = [_as_boxes(g) for g in gt_boxes_per_image]
-    n_gt = sum(len(g) for g in gts)
+    if difficult_per_image is None:
+        hard = [np.zeros(len(g), dtype=bool) for g in gts]
+    else:
+        v.require(len(difficult_per_image) == len(gts), "difficult_per_image", "needs one entry per image")
+        hard = [np.asarray(d, dtype=bool).reshape(-1) for d in difficult_per_image]
+        v.require(all(len(d) == len(g) for d, g in zip(hard, gts, strict=True)), "difficult_per_image",
+                  "needs one flag per ground-truth box")
+    n_gt = sum(int((~d).sum()) for d in hard)
     if n_gt == 0:
         return float("nan")
-    scores, tp = _match(detections_per_image, gts, iou)
+    scores, tp, ignored = _match(detections_per_image, gts, hard, iou)
+    scores, tp = scores[~ignored], tp[~ignored]
     if len(scores) == 0:
         return 0.0
     order = np.argsort(-scores, kind="stable")
@@ -62,24 +74,30 @@ def _as_boxes(g: np.ndarray) -> np.ndarray:
 
 
 def _match(
-    detections_per_image: Sequence[np.ndarray], gts: list[np.ndarray], iou: float
-) -> tuple[np.ndarray, np.ndarray]:
-    all_scores, all_tp = [], []
-    for dets, gt in zip(detections_per_image, gts, strict=True):
+    detections_per_image: Sequence[np.ndarray], gts: list[np.ndarray], hard: list[np.ndarray], iou: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    all_scores, all_tp, all_ignored = [], [], []
+    for dets, gt, difficult in zip(detections_per_image, gts, hard, strict=True):
         d = np.asarray(dets, dtype=np.float64).reshape(-1, 5)
         if len(d) == 0:
             continue
         d = d[np.argsort(-d[:, 4], kind="stable")]
         tp = np.zeros(len(d), dtype=bool)
+        ignored = np.zeros(len(d), dtype=bool)
         if len(gt):
             overlaps = box_iou_np(d[:, :4], gt)
             best, best_iou = overlaps.argmax(axis=1), overlaps.max(axis=1)
             taken = np.zeros(len(gt), dtype=bool)
             for i in range(len(d)):
-                if best_iou[i] >= iou and not taken[best[i]]:
+                if best_iou[i] < iou:
+                    continue
+                if difficult[best[i]]:
+                    ignored[i] = True
+                elif not taken[best[i]]:
                     tp[i] = taken[best[i]] = True
         all_scores.append(d[:, 4])
         all_tp.append(tp)
+        all_ignored.append(ignored)
     if not all_scores:
-        return np.zeros(0), np.zeros(0, dtype=bool)
-    return np.concatenate(all_scores), np.concatenate(all_tp)
+        return np.zeros(0), np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
+    return np.concatenate(all_scores), np.concatenate(all_tp), np.concatenate(all_ignored)

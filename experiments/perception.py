@@ -1,0 +1,473 @@
+"""The MTRS perception experiment (paper §5.1.1, §5.1.3): the shipped detectors and SDSNs on held-out data.
+
+    python evaluate.py perception --out reports/perception
+
+Measures, on the test split of the dataset the shipped weights were trained on
+(``python train.py dataset``; the split's seed and settings are read from the checkpoints):
+
+- detector AP@0.5 with focal BCE (``models/detector.pt``) and with plain BCE
+  (``models/detector_plain_bce.pt``): VOC all-point AP with "difficult" boxes ignored
+  (beyond the lidar's 20 m, under 12 px tall, or under 30 % visible; see
+  :func:`policies.perception.dataset.difficult_boxes`), and over every box; AP by distance band;
+- the detector's latency per 320×240 frame (letterbox, network, decoding, NMS), the median over
+  at least 100 test frames after a warm-up, at ``--threads`` torch threads;
+- SDSN distance and speed class accuracy with FCE (``models/sdsn.pt``) and plain CE
+  (``models/sdsn_plain_ce.pt``), also split into windows near a class edge and away from it;
+  confusion matrices (PNG); latency per prediction (one window, both nets, and each net alone).
+
+If the test split is not on disk (a fresh clone: ``data/`` is not versioned), it is regenerated
+deterministically from its seed into ``--cache`` (every episode of a split depends only on the
+seed and its index, so this is the same test set the numbers were first measured on).
+
+Writes ``DIR/results.json`` (nested: ``detector.ap50``, ``detector.ap50_plain_bce``,
+``detector.latency_ms``, ``sdsn.distance_accuracy``, ``sdsn.distance_accuracy_plain_ce``,
+``sdsn.speed_accuracy``, ``sdsn.speed_accuracy_plain_ce``, ``sdsn.latency_ms``, and more),
+``DIR/report.md`` (the paper's figures beside ours) and the confusion-matrix PNGs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from experiments.io import atomic_dir, write_json  # noqa: E402
+from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint  # noqa: E402
+from policies.perception.dataset import (  # noqa: E402
+    DatasetConfig,
+    DetectorSplit,
+    load_detector_split,
+    load_sdsn_split,
+    read_meta,
+    sdsn_windows,
+    simulator_fingerprint,
+    window_sequences,
+    window_targets,
+    write_dataset,
+)
+from policies.perception.detect import Detector  # noqa: E402
+from policies.perception.fit_detector import AP_SCORE_THRESHOLD, detections  # noqa: E402
+from policies.perception.metrics import average_precision  # noqa: E402
+from policies.perception.pretrained import MODELS_DIR  # noqa: E402
+from policies.perception.sdsn import SDSN  # noqa: E402
+
+#: The paper's figures (§5.1.1 Table 3 and text, §5.1.3).
+PAPER = {
+    "detector_ap50": 0.9017,
+    "detector_ap50_plain_bce": 0.7113,
+    "detector_latency_ms": 22.0,
+    "distance_accuracy": 0.9687,
+    "distance_accuracy_plain_ce": 0.807,
+    "speed_accuracy": 0.9697,
+    "distance_latency_ms": 0.026,
+    "speed_latency_ms": 0.134,
+}
+
+#: Windows whose true value lies within this of a class edge count as "near an edge".
+DISTANCE_MARGIN_M = 0.5
+SPEED_MARGIN_M_S = 0.25
+
+#: Distance bands (m) of the per-band AP.
+AP_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 6.0), (6.0, 12.0), (12.0, 20.0))
+
+FILES = {
+    "detector": "detector.pt",
+    "detector_plain": "detector_plain_bce.pt",
+    "sdsn": "sdsn.pt",
+    "sdsn_plain": "sdsn_plain_ce.pt",
+}
+
+
+# --- data ---------------------------------------------------------------------------------------
+
+
+def test_data(models_meta: dict[str, Any], data: Path, cache: Path) -> tuple[Path, DatasetConfig]:
+    """A folder holding the test split the models' dataset defines: ``data`` if it matches, else ``cache``.
+
+    The cache is (re)generated when it is missing or was made with other settings.
+    """
+    cfg = DatasetConfig.from_dict(models_meta["dataset"]["config"])
+    for folder in (data, cache):
+        try:
+            meta = read_meta(folder)
+        except ValueError:
+            continue
+        if meta["config"] == cfg.to_dict() and "test" in meta.get("splits", {}) \
+                and (folder / "test" / "detector.npz").exists():
+            return folder, cfg
+    n = cfg.episodes("test")
+    print(f"test split not on disk: regenerating it ({n} episodes, seed {cfg.seed}) into {cache}", flush=True)
+    t0 = time.perf_counter()
+    write_dataset(cache, cfg, ("test",), command="evaluate.py perception (test split regenerated)")
+    print(f"regenerated in {time.perf_counter() - t0:.0f} s", flush=True)
+    return cache, cfg
+
+
+# --- detector -----------------------------------------------------------------------------------
+
+
+def band_difficult(split: DetectorSplit, lo_m: float, hi_m: float) -> list[np.ndarray]:
+    """Difficult flags for a distance band: the usual ones plus every box outside ``[lo, hi)``."""
+    dist = split.arrays["box_distance_m"]
+    order = np.argsort(split.arrays["box_frame"], kind="stable")
+    cuts = np.searchsorted(split.arrays["box_frame"][order], np.arange(len(split) + 1))
+    out = []
+    for i in range(len(split)):
+        rows = order[cuts[i] : cuts[i + 1]]
+        out.append(split.difficult[i] | (dist[rows] < lo_m) | (dist[rows] >= hi_m))
+    return out
+
+
+def detector_metrics(path: Path, split: DetectorSplit) -> dict[str, Any]:
+    """AP@0.5 (VOC, difficult ignored; every box; by band) of one checkpoint on a split."""
+    ckpt = load_detector_checkpoint(path)
+    det = Detector(ckpt.model, score_threshold=AP_SCORE_THRESHOLD)
+    dets = detections(det, split.images, progress=True, desc=path.name)
+    out: dict[str, Any] = {
+        "ap50": average_precision(dets, split.boxes, 0.5, split.difficult),
+        "ap50_all_boxes": average_precision(dets, split.boxes, 0.5),
+        "ap75": average_precision(dets, split.boxes, 0.75, split.difficult),
+        "ap50_by_distance_m": {
+            f"{lo:g}-{hi:g}": average_precision(dets, split.boxes, 0.5, band_difficult(split, lo, hi))
+            for lo, hi in AP_BANDS_M
+        },
+    }
+    # recall at the deployed threshold (0.25) and false positives per frame
+    deployed = [d[d[:, 4] >= 0.25] for d in dets]
+    out["deployed_threshold"] = 0.25
+    out["false_positives_per_frame"], out["recall"] = _recall_fp(deployed, split)
+    return out
+
+
+def _recall_fp(dets: list[np.ndarray], split: DetectorSplit) -> tuple[float, float]:
+    from policies.perception.boxes import box_iou_np
+
+    fp, found, total = 0, 0, 0
+    for d, g, hard in zip(dets, split.boxes, split.difficult, strict=True):
+        total += int((~hard).sum())
+        if len(d) == 0:
+            continue
+        if len(g) == 0:
+            fp += len(d)
+            continue
+        iou = box_iou_np(d[:, :4], g)
+        best = iou.argmax(axis=1)
+        hit = iou.max(axis=1) >= 0.5
+        fp += int((~hit).sum())
+        found += len(set(best[hit & ~hard[best]].tolist()))
+    return fp / max(len(dets), 1), found / max(total, 1)
+
+
+def detector_latency_ms(path: Path, images: np.ndarray, frames: int) -> dict[str, float]:
+    """Median and 90th percentile of ``Detector.detect`` (deployed threshold 0.25) per frame (ms)."""
+    det = Detector(load_detector_checkpoint(path).model)
+    for img in images[:10]:
+        det.detect(img)
+    times = []
+    for i in range(frames):
+        img = images[i % len(images)]
+        t0 = time.perf_counter()
+        det.detect(img)
+        times.append((time.perf_counter() - t0) * 1e3)
+    times.sort()
+    return {"median": statistics.median(times), "p90": times[int(0.9 * (len(times) - 1))], "frames": frames}
+
+
+# --- SDSN ---------------------------------------------------------------------------------------
+
+
+def confusion(pred: np.ndarray, true: np.ndarray, n: int) -> np.ndarray:
+    """``C[i, j]``: windows of true class ``i`` predicted as ``j``."""
+    c = np.zeros((n, n), dtype=np.int64)
+    np.add.at(c, (true, pred), 1)
+    return c
+
+
+def _near_edge(values: np.ndarray, edges: tuple[float, ...], margin: float) -> np.ndarray:
+    inner = np.asarray(edges[1:-1])
+    return np.abs(values[:, None] - inner[None, :]).min(axis=1) < margin if len(inner) else np.zeros(len(values), bool)
+
+
+def sdsn_metrics(path: Path, rows: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Accuracies, confusion matrices and near-edge breakdowns of one SDSN checkpoint."""
+    ckpt = load_sdsn_checkpoint(path)
+    model, cfg = ckpt.model, ckpt.config
+    idx = sdsn_windows(rows, cfg.sequence_steps, int(ckpt.meta.get("min_valid_steps", 3)))
+    seq = window_sequences(rows, idx, cfg)
+    dist, speed = window_targets(rows, idx)
+    d_true = cfg.distance_classes.classes_of(dist)
+    s_true = cfg.speed_classes.classes_of(speed)
+    pred = model.predict(seq)
+    d_ok, s_ok = pred.distance_class == d_true, pred.speed_class == s_true
+    d_near = _near_edge(dist, cfg.distance_classes.edges, DISTANCE_MARGIN_M)
+    s_near = _near_edge(speed, cfg.speed_classes.edges, SPEED_MARGIN_M_S)
+
+    def acc(ok: np.ndarray, sel: np.ndarray) -> float:
+        return float(ok[sel].mean()) if sel.any() else float("nan")
+
+    return {
+        "windows": len(idx),
+        "distance_accuracy": float(d_ok.mean()),
+        "speed_accuracy": float(s_ok.mean()),
+        "distance_accuracy_away_from_edges": acc(d_ok, ~d_near),
+        "distance_accuracy_near_edges": acc(d_ok, d_near),
+        "distance_windows_near_edges": int(d_near.sum()),
+        "speed_accuracy_away_from_edges": acc(s_ok, ~s_near),
+        "speed_accuracy_near_edges": acc(s_ok, s_near),
+        "speed_windows_near_edges": int(s_near.sum()),
+        "distance_within_one_class": float((np.abs(pred.distance_class - d_true) <= 1).mean()),
+        "speed_within_one_class": float((np.abs(pred.speed_class - s_true) <= 1).mean()),
+        "distance_underestimated": float((pred.distance_class < d_true).mean()),
+        "speed_underestimated": float((pred.speed_class < s_true).mean()),
+        "distance_confusion": confusion(pred.distance_class, d_true, cfg.distance_classes.num_classes),
+        "speed_confusion": confusion(pred.speed_class, s_true, cfg.speed_classes.num_classes),
+        "distance_edges_m": list(cfg.distance_classes.edges),
+        "speed_edges_m_s": list(cfg.speed_classes.edges),
+    }
+
+
+def sdsn_latency_ms(path: Path, rows: dict[str, np.ndarray], repeats: int = 1000) -> dict[str, float]:
+    """Median time (ms) of one prediction: ``SDSN.predict`` on one window, and each net alone."""
+    model: SDSN = load_sdsn_checkpoint(path).model.eval()
+    cfg = model.config
+    idx = sdsn_windows(rows, cfg.sequence_steps, 3)[:1]
+    seq = window_sequences(rows, idx, cfg)[0] if len(idx) else np.zeros((cfg.sequence_steps, cfg.feature_dim),
+                                                                          dtype=np.float32)
+    x = torch.from_numpy(seq)[None]
+
+    def timed(fn: Any) -> float:
+        for _ in range(50):
+            fn()
+        t = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            t.append((time.perf_counter() - t0) * 1e3)
+        return statistics.median(t)
+
+    with torch.inference_mode():
+        distance_ms = timed(lambda: model.distance_net(model.normalize(x[:, -1])))
+        speed_ms = timed(lambda: model.speed_net(model.speed_inputs(x)))
+    return {"predict": timed(lambda: model.predict(seq)), "distance_net": distance_ms, "speed_net": speed_ms}
+
+
+def confusion_figure(matrix: np.ndarray, edges: list[float], unit: str, title: str, path: Path) -> Path:
+    """A confusion matrix (row-normalised colours, counts written in) as PNG."""
+    n = len(edges) - 1
+    labels = [f"{edges[k]:g}–{edges[k + 1]:g}" for k in range(n)]
+    norm = matrix / np.maximum(matrix.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(4.8, 4.2))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    for i in range(n):
+        for j in range(n):
+            ax.text(j, i, str(matrix[i, j]), ha="center", va="center", color="white" if norm[i, j] > 0.5 else "black",
+                    fontsize=8)
+    ax.set_xticks(range(n), labels, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(n), labels, fontsize=8)
+    ax.set(xlabel=f"predicted ({unit})", ylabel=f"true ({unit})", title=title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# --- report -------------------------------------------------------------------------------------
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{100 * x:.2f} %"
+
+
+def _delta_sentence(what: str, paper_loss: str, ours: float, plain: float, paper: tuple[float, float] | None) -> str:
+    d = 100 * (ours - plain)
+    verdict = "helped" if d > 0.5 else ("made no material difference" if d > -0.5 else "did not help")
+    s = f"- **{what}**: {paper_loss} {verdict} here: {_pct(ours)} against {_pct(plain)} ({d:+.2f} points)"
+    if paper is not None:
+        s += f"; the paper reports {_pct(paper[0])} against {_pct(paper[1])} ({100 * (paper[0] - paper[1]):+.2f} points)"
+    return s + "."
+
+
+def report_md(r: dict[str, Any]) -> str:
+    """The Markdown report."""
+    det, sd = r["detector"], r["sdsn"]
+    focal, plain = det["focal"], det["plain_bce"]
+    fce, ce = sd["fce"], sd["plain_ce"]
+    lat = det["latency"]
+    lines = [
+        "# MTRS perception: detector and SDSN on held-out simulator data",
+        "",
+        f"Test split: {r['test']['frames']} frames ({r['test']['boxes']} person boxes, "
+        f"{r['test']['difficult_boxes']} difficult, {r['test']['empty_frames']} frames with nobody) from "
+        f"{r['test']['episodes']} episodes never seen in training (dataset seed {r['test']['seed']}); "
+        f"{fce['windows']} SDSN windows. CPU: {r['environment']['cpu']}, torch {r['environment']['torch']}, "
+        f"{r['environment']['threads']} threads.",
+        "",
+        "| metric | paper | ours, paper's loss | ours, plain loss |",
+        "|---|---|---|---|",
+        f"| detector AP@0.5 (VOC, difficult ignored) | {_pct(PAPER['detector_ap50'])} (focal) / "
+        f"{_pct(PAPER['detector_ap50_plain_bce'])} (BCE) | {_pct(focal['ap50'])} (focal BCE) | "
+        f"{_pct(plain['ap50'])} (BCE) |",
+        f"| detector AP@0.5, every box | – | {_pct(focal['ap50_all_boxes'])} | {_pct(plain['ap50_all_boxes'])} |",
+        f"| detector AP@0.75 (difficult ignored) | – | {_pct(focal['ap75'])} | {_pct(plain['ap75'])} |",
+    ]
+    for band in focal["ap50_by_distance_m"]:
+        lines.append(f"| detector AP@0.5, people at {band} m | – | {_pct(focal['ap50_by_distance_m'][band])} | "
+                     f"{_pct(plain['ap50_by_distance_m'][band])} |")
+    lines += [
+        f"| detector recall / false positives per frame at score ≥ 0.25 | – | {_pct(focal['recall'])} / "
+        f"{focal['false_positives_per_frame']:.3f} | {_pct(plain['recall'])} / {plain['false_positives_per_frame']:.3f} |",
+        f"| detector latency per frame (median) | {PAPER['detector_latency_ms']:.0f} ms (their hardware) | "
+        f"{lat['median']:.1f} ms (p90 {lat['p90']:.1f} ms, {lat['frames']} frames) | – |",
+        f"| SDSN distance accuracy | {_pct(PAPER['distance_accuracy'])} (FCE) / "
+        f"{_pct(PAPER['distance_accuracy_plain_ce'])} (CE) | {_pct(fce['distance_accuracy'])} (FCE) | "
+        f"{_pct(ce['distance_accuracy'])} (CE) |",
+        f"| SDSN speed accuracy | {_pct(PAPER['speed_accuracy'])} (FCE) / not given (CE) | "
+        f"{_pct(fce['speed_accuracy'])} (FCE) | {_pct(ce['speed_accuracy'])} (CE) |",
+        f"| distance accuracy, windows ≥ {DISTANCE_MARGIN_M} m from a class edge | – | "
+        f"{_pct(fce['distance_accuracy_away_from_edges'])} | {_pct(ce['distance_accuracy_away_from_edges'])} |",
+        f"| distance accuracy, windows within {DISTANCE_MARGIN_M} m of an edge ({fce['distance_windows_near_edges']}) "
+        f"| – | {_pct(fce['distance_accuracy_near_edges'])} | {_pct(ce['distance_accuracy_near_edges'])} |",
+        f"| speed accuracy, windows ≥ {SPEED_MARGIN_M_S} m/s from a class edge | – | "
+        f"{_pct(fce['speed_accuracy_away_from_edges'])} | {_pct(ce['speed_accuracy_away_from_edges'])} |",
+        f"| speed accuracy, windows within {SPEED_MARGIN_M_S} m/s of an edge ({fce['speed_windows_near_edges']}) | – | "
+        f"{_pct(fce['speed_accuracy_near_edges'])} | {_pct(ce['speed_accuracy_near_edges'])} |",
+        f"| SDSN latency per prediction: distance net | {PAPER['distance_latency_ms']} ms | "
+        f"{sd['latency']['distance_net']:.3f} ms | – |",
+        f"| SDSN latency per prediction: speed net (BiLSTM) | {PAPER['speed_latency_ms']} ms | "
+        f"{sd['latency']['speed_net']:.3f} ms | – |",
+        f"| SDSN latency per prediction: `SDSN.predict` (both nets, numpy in and out) | – | "
+        f"{sd['latency']['predict']:.3f} ms | – |",
+        "",
+        "## Did the paper's losses help?",
+        "",
+        _delta_sentence("Detector", "focal BCE (stage 2)", focal["ap50"], plain["ap50"],
+                        (PAPER["detector_ap50"], PAPER["detector_ap50_plain_bce"])),
+        _delta_sentence("SDSN distance", "FCE", fce["distance_accuracy"], ce["distance_accuracy"],
+                        (PAPER["distance_accuracy"], PAPER["distance_accuracy_plain_ce"])),
+        _delta_sentence("SDSN speed", "FCE", fce["speed_accuracy"], ce["speed_accuracy"], None),
+        "",
+        "Each comparison is one training run per loss (same data, schedule, seed and budget), so "
+        "differences of a point or less are within run-to-run noise.",
+        "",
+        "## Goals",
+        "",
+    ]
+    goals = r["goals"]
+    for key, text in (("ap50", "AP@0.5 ≥ 0.95"), ("distance_accuracy", "distance accuracy ≥ 0.97"),
+                      ("speed_accuracy", "speed accuracy ≥ 0.97"), ("latency", "detector < 25 ms a frame")):
+        lines.append(f"- {text}: {'met' if goals[key] else '**not met**'}")
+    lines += ["", "## Notes", ""] + [f"- {n}" for n in r["notes"]]
+    lines += ["", "Confusion matrices: " + ", ".join(f"`{p}`" for p in r["figures"]), ""]
+    return "\n".join(lines)
+
+
+# --- command ------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("reports/perception"), help="report folder")
+    parser.add_argument("--models", type=Path, default=MODELS_DIR, help="folder of the four checkpoints")
+    parser.add_argument("--data", type=Path, default=Path("data/perception"), help="dataset folder (if it matches)")
+    parser.add_argument("--cache", type=Path, default=Path("data/perception-test"),
+                        help="where a missing test split is regenerated")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads for the latencies")
+    parser.add_argument("--latency-frames", type=int, default=200, help="frames timed (at least 100)")
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or "unknown"
+
+
+def run(args: argparse.Namespace) -> Path:
+    torch.set_num_threads(args.threads)
+    paths = {k: args.models / f for k, f in FILES.items()}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise SystemExit(f"missing checkpoints: {', '.join(missing)} (see models/README.md)")
+    det_meta = load_detector_checkpoint(paths["detector"]).meta
+    folder, cfg = test_data(det_meta, args.data, args.cache)
+    split = load_detector_split(folder, "test")
+    rows = load_sdsn_split(folder, "test")
+    meta = read_meta(folder)
+    print(f"test split from {folder}: {len(split)} frames, {len(split.arrays['boxes'])} boxes", flush=True)
+
+    results: dict[str, Any] = {"detector": {}, "sdsn": {}}
+    focal = detector_metrics(paths["detector"], split)
+    plain = detector_metrics(paths["detector_plain"], split)
+    print(f"detector AP@0.5: focal {focal['ap50']:.4f}, plain BCE {plain['ap50']:.4f}", flush=True)
+    lat = detector_latency_ms(paths["detector"], split.images, max(100, args.latency_frames))
+    print(f"detector latency: median {lat['median']:.2f} ms", flush=True)
+    fce = sdsn_metrics(paths["sdsn"], rows)
+    ce = sdsn_metrics(paths["sdsn_plain"], rows)
+    sd_lat = sdsn_latency_ms(paths["sdsn"], rows)
+    print(f"SDSN: distance {fce['distance_accuracy']:.4f} (CE {ce['distance_accuracy']:.4f}), "
+          f"speed {fce['speed_accuracy']:.4f} (CE {ce['speed_accuracy']:.4f})", flush=True)
+
+    results["detector"] = {
+        "ap50": focal["ap50"], "ap50_plain_bce": plain["ap50"], "latency_ms": lat["median"],
+        "ap50_all_boxes": focal["ap50_all_boxes"], "ap50_all_boxes_plain_bce": plain["ap50_all_boxes"],
+        "focal": focal, "plain_bce": plain, "latency": lat,
+    }
+    results["sdsn"] = {
+        "distance_accuracy": fce["distance_accuracy"], "distance_accuracy_plain_ce": ce["distance_accuracy"],
+        "speed_accuracy": fce["speed_accuracy"], "speed_accuracy_plain_ce": ce["speed_accuracy"],
+        "latency_ms": sd_lat["predict"], "latency": sd_lat, "fce": fce, "plain_ce": ce,
+    }
+    t = meta["splits"]["test"]
+    results["test"] = {**t, "seed": cfg.seed, "folder": str(folder)}
+    results["paper"] = PAPER
+    results["environment"] = {"cpu": _cpu_name(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    results["goals"] = {
+        "ap50": focal["ap50"] >= 0.95,
+        "distance_accuracy": fce["distance_accuracy"] >= 0.97,
+        "speed_accuracy": fce["speed_accuracy"] >= 0.97,
+        "latency": lat["median"] < 25.0,
+    }
+    notes = [
+        "AP is VOC all-point AP over score-ranked detections (score ≥ 0.01); 'difficult' boxes (person beyond "
+        "the lidar's 20 m, box under 12 px tall, or under 30 % of the person's keypoint box visible) neither count "
+        "as misses nor make detections on them false positives; the every-box AP counts them all.",
+        "Latency: `Detector.detect` on a 320×240 camera frame (letterbox to the network input, forward pass with "
+        "BN folded, decoding, NMS) at the deployed score threshold 0.25; median after a 10-frame warm-up, on a "
+        "CPU shared with other work. The paper's 0.022 s was measured on its own hardware.",
+        "SDSN windows: the last t steps of one person's track ending at a step whose (jittered ground-truth) box "
+        "kept scan points, with at least 3 such steps; distance class of the newest step, speed class of the "
+        "window's mean true speed.",
+    ]
+    fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}
+    if simulator_fingerprint() not in fingerprints:
+        notes.append(f"The simulator's sources changed since these weights were trained (fingerprint "
+                     f"{simulator_fingerprint()} now, {det_meta['dataset']['simulator_fingerprint']} then): "
+                     "retrain with the commands in models/README.md if the bodies or the camera changed.")
+    results["notes"] = notes
+    with atomic_dir(args.out) as out:
+        figures = []
+        for key, res in (("fce", fce), ("plain_ce", ce)):
+            figures.append(confusion_figure(res["distance_confusion"], res["distance_edges_m"], "m",
+                                            f"SDSN distance ({key})", out / f"confusion_distance_{key}.png").name)
+            figures.append(confusion_figure(res["speed_confusion"], res["speed_edges_m_s"], "m/s",
+                                            f"SDSN speed ({key})", out / f"confusion_speed_{key}.png").name)
+        results["figures"] = figures
+        write_json(out / "results.json", results)
+        (out / "report.md").write_text(report_md(json.loads((out / "results.json").read_text())))
+    print(f"wrote {args.out}/results.json, report.md and {len(figures)} confusion matrices", file=sys.stderr)
+    return Path(args.out)

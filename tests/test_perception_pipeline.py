@@ -1,0 +1,188 @@
+"""The perception pipeline end to end: the shipped weights on rendered frames, dataset generation,
+and the training commands (run folder, resume, determinism). Tiny sizes; two torch threads."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
+import train as train_cli
+from lidar_pitch_env.actions import encode_sweep
+from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
+from policies.perception import SDSN, load_detector, load_sdsn
+from policies.perception.boxes import box_iou_np
+from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint
+from policies.perception.dataset import (
+    DatasetConfig,
+    load_detector_split,
+    load_sdsn_split,
+    read_meta,
+    scan_ranges_m,
+    write_dataset,
+)
+from policies.perception.pretrained import MODELS_DIR
+
+torch.set_num_threads(2)
+
+# shipped now; detector_plain_bce.pt (the ablation) was not trained in time, see models/README.md
+MODEL_FILES = ("detector.pt", "sdsn.pt", "sdsn_plain_ce.pt")
+
+
+def _standing_person_env(distance_m: float, seed: int = 0) -> gym.Env:
+    person = PersonConfig(motion="static", speed_m_s=0.0, start_xy_m=(distance_m, 0.3), height_m=1.75,
+                          heading_deg=150.0)
+    scenario = ScenarioConfig("one-standing", "outdoor", (person,))
+    return gym.make("LidarPitch-v0", scenario=scenario, camera=True, config=EnvConfig(episode_s=2.0),
+                    disable_env_checker=True)
+
+
+# --- the shipped weights ----------------------------------------------------------------------
+
+
+def test_shipped_models_exist_and_are_small() -> None:
+    sizes = [(MODELS_DIR / f).stat().st_size for f in MODEL_FILES]
+    assert sum(sizes) < 20 * 2**20
+    assert (MODELS_DIR / "README.md").is_file()
+    for f in MODEL_FILES:
+        if f.startswith("detector"):
+            assert load_detector_checkpoint(MODELS_DIR / f).meta["kind"] == "detector"
+        else:
+            assert load_sdsn_checkpoint(MODELS_DIR / f).meta["kind"] == "sdsn"
+
+
+def test_shipped_detector_finds_a_standing_person() -> None:
+    detector = load_detector()
+    env = _standing_person_env(5.0)
+    try:
+        obs, info = env.reset(seed=0)
+        action = encode_sweep(0.0, 0.0, 10.0, env.unwrapped.config.sweep)  # hold the head level
+        for _ in range(3):
+            obs, _, _, _, info = env.step(action)
+        truth = info["ground_truth"][0]["bbox_px"]
+        assert truth is not None
+        dets = detector.detect(obs["image"])
+    finally:
+        env.close()
+    assert dets.dtype == np.float32 and dets.ndim == 2 and dets.shape[1] == 5
+    assert len(dets) >= 1
+    assert float(box_iou_np(dets[:1, :4], np.asarray([truth])).max()) > 0.5
+    assert np.all(dets[:, 4] >= detector.score_threshold)
+
+
+def test_shipped_detector_output_on_an_empty_frame() -> None:
+    dets = load_detector().detect(np.full((240, 320, 3), 120, dtype=np.uint8))
+    assert dets.shape[1] == 5 and dets.dtype == np.float32
+
+
+def test_shipped_sdsn_classifies_a_person_at_a_known_distance() -> None:
+    sdsn = load_sdsn()
+    env = _standing_person_env(4.5, seed=1)
+    try:
+        obs, info = env.reset(seed=1)
+        u = env.unwrapped
+        matrix, angles = u.lidar_to_pixel, u.lidar.beam_angles_rad
+        acl = sdsn.accumulator()
+        action = encode_sweep(-2.0, 2.0, 8.0, u.config.sweep)  # the scan plane stays on the body
+        for _ in range(sdsn.config.sequence_steps + 2):
+            obs, _, _, _, info = env.step(action)
+            box = info["ground_truth"][0]["bbox_px"]
+            assert box is not None
+            pitch = float(obs["pitch"][1]) * np.pi / 2
+            feats = sdsn.step_features(matrix, scan_ranges_m(obs["scan"]), angles, pitch, np.asarray([box]))
+            acl.push(feats[0])
+    finally:
+        env.close()
+    pred = sdsn.predict(acl.sequence())
+    true_class = sdsn.config.distance_classes.class_of(4.5)
+    assert int(pred.distance_class[0]) == true_class
+    lo, hi = sdsn.distance_bounds(int(pred.distance_class[0]))
+    assert lo <= 4.5 < hi
+    assert int(pred.speed_class[0]) == 0  # standing still
+
+
+# --- dataset generation -----------------------------------------------------------------------
+
+TINY = DatasetConfig(seed=3, frames=4, split_fractions=(1.0, 1.0, 0.0), episode_steps=14, frame_every=7,
+                     sweep_every_steps=7)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_dataset(tmp_path_factory.mktemp("data") / "tiny", TINY, ("train", "val"), progress=False)
+
+
+def test_dataset_writes_documented_files(tiny_data: Path) -> None:
+    meta = read_meta(tiny_data)
+    assert json.loads((tiny_data / "meta.json").read_text())["format"] == "lidar-pitch/perception-dataset"
+    assert set(meta["splits"]) == {"train", "val"}
+    for split in ("train", "val"):
+        with np.load(tiny_data / split / "detector.npz", allow_pickle=False) as z:
+            assert z["images"].dtype == np.uint8 and z["images"].shape[1:] == (240, 320, 3)
+            assert z["boxes"].shape[1] == 4 and len(z["box_frame"]) == len(z["boxes"])
+        with np.load(tiny_data / split / "sdsn.npz", allow_pickle=False) as z:
+            assert z["features"].shape[1] == 2 * TINY.num_points + 12
+            assert len(z["scans"]) == meta["splits"][split]["episodes"] * TINY.episode_steps
+    det = load_detector_split(tiny_data, "train")
+    assert len(det) == meta["splits"]["train"]["frames"] == TINY.episodes("train") * TINY.frames_per_episode
+    assert sum(len(b) for b in det.boxes) == meta["splits"]["train"]["boxes"]
+
+
+def test_dataset_same_seed_same_arrays(tiny_data: Path, tmp_path: Path) -> None:
+    again = write_dataset(tmp_path / "again", TINY, ("train",), progress=False)
+    for name in ("detector.npz", "sdsn.npz"):
+        with np.load(tiny_data / "train" / name) as a, np.load(again / "train" / name) as b:
+            assert a.files == b.files
+            for key in a.files:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}:{key}")
+    rows = load_sdsn_split(again, "train")
+    assert rows["episode"].min() == 0
+
+
+# --- training commands ------------------------------------------------------------------------
+
+DETECTOR_ARGS = ["--stage1-epochs", "1", "--stage2-epochs", "1", "--input-size", "64", "--width", "0.375",
+                 "--batch-size", "2", "--anchors", "default", "--no-progress", "--threads", "2"]
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    common = ["detector", "--data", str(tiny_data), "--runs", str(runs), *DETECTOR_ARGS]
+    train_cli.main([*common, "--name", "whole"])
+    whole = runs / "whole-0"
+    for f in ("config.json", "log.jsonl", "state.pt", "model.pt"):
+        assert (whole / f).is_file(), f
+    assert len((whole / "log.jsonl").read_text().splitlines()) == 2
+    assert json.loads((whole / "config.json").read_text())["options"]["loss"] == "focal"
+    # the same run in two pieces: stop after one epoch, then resume
+    train_cli.main([*common, "--name", "pieces", "--stop-after", "1"])
+    pieces = runs / "pieces-0"
+    assert (pieces / "state.pt").is_file() and not (pieces / "model.pt").exists()
+    train_cli.main([*common, "--name", "pieces", "--resume"])
+    a, b = _weights(whole / "model.pt"), _weights(pieces / "model.pt")
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+    assert len((pieces / "log.jsonl").read_text().splitlines()) == 2
+    with pytest.raises(ValueError, match="already holds a run"):
+        train_cli.main([*common, "--name", "whole"])
+
+
+def test_train_sdsn_tiny_run(tiny_data: Path, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    train_cli.main(["sdsn", "--data", str(tiny_data), "--runs", str(runs), "--epochs", "2", "--batch-size", "16",
+                    "--min-valid-steps", "1", "--no-progress", "--loss", "plain"])
+    run = runs / "sdsn-plain-0"
+    ckpt = load_sdsn_checkpoint(run / "model.pt")
+    assert isinstance(ckpt.model, SDSN)
+    assert ckpt.meta["loss"] == "plain" and ckpt.meta["deflation_px"] == TINY.deflation_px
+    assert len((run / "log.jsonl").read_text().splitlines()) == 2
