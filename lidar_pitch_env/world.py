@@ -52,6 +52,7 @@ class SensingWorld:
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False) -> None:
         self.device = device
         self.pose_period_s = pose_period_s
+        self._gui = render_gui
         mode = pb.GUI if render_gui else pb.DIRECT
         self.client = bullet_client.BulletClient(connection_mode=mode)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
@@ -59,7 +60,6 @@ class SensingWorld:
         self.people: list[Person] = []
         self.lighting = DEFAULT_LIGHTING
         self._owner_of_body = np.full(1, STATIC, dtype=np.int64)
-        self._segment_lookup: list[tuple[Person, int]] = []
         self._static_mask: AngularMask | None = None
         self._pose_cache: dict[float, list] = {}
         self._applied: list = []
@@ -70,7 +70,8 @@ class SensingWorld:
         """Rebuild the world for an episode (a fresh simulation: nothing carries over)."""
         c = self.client
         c.resetSimulation()
-        c.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0) if c.getConnectionInfo()["connectionMethod"] == pb.GUI else None
+        if self._gui:
+            c.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0)  # the 3D view only, no side panels
         scene_rng, people_rng, look_rng = rng.spawn(3)
         scenery = build_scene(scenario.scene, c, scene_rng)
         self.caster.ground_id = scenery.ground_id
