@@ -56,8 +56,8 @@ class SpeedModel:
     :param speed_max_rad_s: ``omega_max``.
     """
 
-    k: float = 0.5
-    delta_max_m: float = 13.878
+    k: float = 0.25
+    delta_max_m: float = 5.684
     range_min_m: float = 0.5
     range_max_m: float = 20.0
     speed_min_rad_s: float = math.radians(2.0)
