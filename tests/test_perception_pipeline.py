@@ -30,8 +30,7 @@ from policies.perception.pretrained import MODELS_DIR
 
 torch.set_num_threads(2)
 
-# shipped now; detector_plain_bce.pt (the ablation) was not trained in time, see models/README.md
-MODEL_FILES = ("detector.pt", "sdsn.pt", "sdsn_plain_ce.pt")
+MODEL_FILES = ("detector.pt", "detector_plain_bce.pt", "sdsn.pt", "sdsn_plain_ce.pt")
 
 
 def _standing_person_env(distance_m: float, seed: int = 0) -> gym.Env:
