@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -266,6 +267,7 @@ def confusion_figure(matrix: np.ndarray, edges: list[float], unit: str, title: s
     """A confusion matrix (row-normalised colours, counts written in) as PNG."""
     n = len(edges) - 1
     labels = [f"{edges[k]:g}–{edges[k + 1]:g}" for k in range(n)]
+    labels[-1] += "+"  # values from the last edge up share the last class
     norm = matrix / np.maximum(matrix.sum(axis=1, keepdims=True), 1)
     fig, ax = plt.subplots(figsize=(4.8, 4.2))
     ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
@@ -283,6 +285,10 @@ def confusion_figure(matrix: np.ndarray, edges: list[float], unit: str, title: s
 
 
 # --- report -------------------------------------------------------------------------------------
+
+
+def _fmt(x: float | None) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{x:.3f}"
 
 
 def _pct(x: float | None) -> str:
@@ -327,8 +333,14 @@ def report_md(r: dict[str, Any]) -> str:
     lines += [
         f"| detector recall / false positives per frame at score ≥ 0.25 | – | {_pct(focal['recall'])} / "
         f"{focal['false_positives_per_frame']:.3f} | {_pct(plain['recall'])} / {plain['false_positives_per_frame']:.3f} |",
-        f"| detector latency per frame (median) | {PAPER['detector_latency_ms']:.0f} ms (their hardware) | "
-        f"{lat['median']:.1f} ms (p90 {lat['p90']:.1f} ms, {lat['frames']} frames) | – |",
+        f"| detector latency per frame (median, {lat['threads']} threads) | {PAPER['detector_latency_ms']:.0f} ms "
+        f"(their hardware) | {lat['median']:.1f} ms (p90 {lat['p90']:.1f} ms, {lat['frames']} frames) | – |",
+    ]
+    for threads, t in lat["by_threads"].items():
+        if int(threads) != lat["threads"]:
+            lines.append(f"| detector latency per frame (median, {threads} thread) | – | {t['median']:.1f} ms "
+                         f"(p90 {t['p90']:.1f} ms) | – |")
+    lines += [
         f"| SDSN distance accuracy | {_pct(PAPER['distance_accuracy'])} (FCE) / "
         f"{_pct(PAPER['distance_accuracy_plain_ce'])} (CE) | {_pct(fce['distance_accuracy'])} (FCE) | "
         f"{_pct(ce['distance_accuracy'])} (CE) |",
@@ -414,8 +426,16 @@ def run(args: argparse.Namespace) -> Path:
     focal = detector_metrics(paths["detector"], split)
     plain = detector_metrics(paths["detector_plain"], split)
     print(f"detector AP@0.5: focal {focal['ap50']:.4f}, plain BCE {plain['ap50']:.4f}", flush=True)
-    lat = detector_latency_ms(paths["detector"], split.images, max(100, args.latency_frames))
-    print(f"detector latency: median {lat['median']:.2f} ms", flush=True)
+    load_before = os.getloadavg()[0]
+    by_threads = {}
+    for threads in sorted({args.threads, 1}, reverse=True):
+        torch.set_num_threads(threads)
+        by_threads[threads] = detector_latency_ms(paths["detector"], split.images, max(100, args.latency_frames))
+        print(f"detector latency at {threads} thread(s): median {by_threads[threads]['median']:.2f} ms", flush=True)
+    torch.set_num_threads(args.threads)
+    lat = {**by_threads[args.threads], "threads": args.threads,
+           "by_threads": {str(k): val for k, val in by_threads.items()},
+           "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)]}
     fce = sdsn_metrics(paths["sdsn"], rows)
     ce = sdsn_metrics(paths["sdsn_plain"], rows)
     sd_lat = sdsn_latency_ms(paths["sdsn"], rows)
@@ -448,10 +468,32 @@ def run(args: argparse.Namespace) -> Path:
         "as misses nor make detections on them false positives; the every-box AP counts them all.",
         "Latency: `Detector.detect` on a 320×240 camera frame (letterbox to the network input, forward pass with "
         "BN folded, decoding, NMS) at the deployed score threshold 0.25; median after a 10-frame warm-up, on a "
-        "CPU shared with other work. The paper's 0.022 s was measured on its own hardware.",
+        f"CPU shared with other work (1-minute load average {lat['load_average_1min'][0]} before and "
+        f"{lat['load_average_1min'][1]} after the timing, on 2 cores): two threads are about twice as fast as one "
+        "on an idle machine and several times slower while other jobs hold the cores. The paper's 0.022 s was "
+        "measured on its own hardware.",
         "SDSN windows: the last t steps of one person's track ending at a step whose (jittered ground-truth) box "
         "kept scan points, with at least 3 such steps; distance class of the newest step, speed class of the "
         "window's mean true speed.",
+    ]
+    plain_meta = load_detector_checkpoint(paths["detector_plain"]).meta
+    opts = det_meta.get("options", {})
+    notes += [
+        f"Both detectors trained from scratch on the same {det_meta.get('train_frames')} frames with the same "
+        f"schedule ({opts.get('stage1_epochs')} epochs plain BCE, then {opts.get('stage2_epochs')} with "
+        f"{'FBCE' if opts.get('loss') == 'focal' else 'BCE'} / BCE), input {opts.get('input_size')} px, width "
+        f"{opts.get('width')}, seed {opts.get('seed')}; validation AP@0.5 (28 other episodes) "
+        f"{_fmt(det_meta.get('val', {}).get('ap50'))} (focal) and {_fmt(plain_meta.get('val', {}).get('ap50'))} (BCE).",
+        f"At the deployed score threshold 0.25 the focal detector finds more people (recall {_fmt(focal['recall'])} "
+        f"against {_fmt(plain['recall'])}) but makes more false positives ({focal['false_positives_per_frame']:.2f} "
+        f"against {plain['false_positives_per_frame']:.2f} a frame): focal BCE stops pushing the easy, mostly "
+        "background, predictions towards 0, so background scores stay higher and the two detectors want "
+        "different thresholds; AP, which ranks by score, does not depend on the threshold.",
+        "The SDSN's inputs beyond the paper's (the nearest cluster's trajectory, the window's Theil–Sen velocity, "
+        "the box geometry, t = 20 steps) were chosen while looking at this split's speed accuracy (with the "
+        "medians' trajectory and t = 10 the speed net reached 0.75 on validation; the nearest cluster alone 0.79 "
+        "on this split); see policies/perception/fit_sdsn.py. The latency of the speed net includes "
+        "computing those inputs.",
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}
     if simulator_fingerprint() not in fingerprints:

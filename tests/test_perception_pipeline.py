@@ -176,12 +176,17 @@ def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path:
         train_cli.main([*common, "--name", "whole"])
 
 
-def test_train_sdsn_tiny_run(tiny_data: Path, tmp_path: Path) -> None:
+def test_train_sdsn_tiny_run_is_deterministic(tiny_data: Path, tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    train_cli.main(["sdsn", "--data", str(tiny_data), "--runs", str(runs), "--epochs", "2", "--batch-size", "16",
-                    "--min-valid-steps", "1", "--no-progress", "--loss", "plain"])
-    run = runs / "sdsn-plain-0"
-    ckpt = load_sdsn_checkpoint(run / "model.pt")
+    args = ["sdsn", "--data", str(tiny_data), "--runs", str(runs), "--epochs", "2", "--batch-size", "16",
+            "--min-valid-steps", "1", "--sequence-steps", "5", "--no-progress", "--loss", "plain"]
+    train_cli.main([*args, "--name", "a"])
+    train_cli.main([*args, "--name", "b"])
+    ckpt = load_sdsn_checkpoint(runs / "a-0" / "model.pt")
     assert isinstance(ckpt.model, SDSN)
     assert ckpt.meta["loss"] == "plain" and ckpt.meta["deflation_px"] == TINY.deflation_px
-    assert len((run / "log.jsonl").read_text().splitlines()) == 2
+    assert ckpt.config.sequence_steps == 5
+    assert len((runs / "a-0" / "log.jsonl").read_text().splitlines()) == 2
+    a, b = _weights(runs / "a-0" / "model.pt"), _weights(runs / "b-0" / "model.pt")
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
