@@ -10,7 +10,9 @@ Measures, on the test split of the dataset the shipped weights were trained on
   (beyond the lidar's 20 m, under 12 px tall, or under 30 % visible; see
   :func:`policies.perception.dataset.difficult_boxes`), and over every box; AP by distance band;
 - the detector's latency per 320×240 frame (letterbox, network, decoding, NMS), the median over
-  at least 100 test frames after a warm-up, at ``--threads`` torch threads;
+  at least 100 test frames after a warm-up, at one and at ``--threads`` torch threads (the
+  faster is reported as ``detector.latency_ms``: on two cores shared with other jobs, two
+  threads can be several times slower than one);
 - SDSN distance and speed class accuracy with FCE (``models/sdsn.pt``) and plain CE
   (``models/sdsn_plain_ce.pt``), also split into windows near a class edge and away from it;
   confusion matrices (PNG); latency per prediction (one window, both nets, and each net alone).
@@ -333,12 +335,13 @@ def report_md(r: dict[str, Any]) -> str:
     lines += [
         f"| detector recall / false positives per frame at score ≥ 0.25 | – | {_pct(focal['recall'])} / "
         f"{focal['false_positives_per_frame']:.3f} | {_pct(plain['recall'])} / {plain['false_positives_per_frame']:.3f} |",
-        f"| detector latency per frame (median, {lat['threads']} threads) | {PAPER['detector_latency_ms']:.0f} ms "
+        f"| detector latency per frame (median, {lat['threads']} thread(s), the faster setting) | "
+        f"{PAPER['detector_latency_ms']:.0f} ms "
         f"(their hardware) | {lat['median']:.1f} ms (p90 {lat['p90']:.1f} ms, {lat['frames']} frames) | – |",
     ]
     for threads, t in lat["by_threads"].items():
         if int(threads) != lat["threads"]:
-            lines.append(f"| detector latency per frame (median, {threads} thread) | – | {t['median']:.1f} ms "
+            lines.append(f"| detector latency per frame (median, {threads} thread(s)) | – | {t['median']:.1f} ms "
                          f"(p90 {t['p90']:.1f} ms) | – |")
     lines += [
         f"| SDSN distance accuracy | {_pct(PAPER['distance_accuracy'])} (FCE) / "
@@ -393,7 +396,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, default=Path("data/perception"), help="dataset folder (if it matches)")
     parser.add_argument("--cache", type=Path, default=Path("data/perception-test"),
                         help="where a missing test split is regenerated")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads for the latencies")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (latency is also timed at 1)")
     parser.add_argument("--latency-frames", type=int, default=200, help="frames timed (at least 100)")
 
 
@@ -433,7 +436,8 @@ def run(args: argparse.Namespace) -> Path:
         by_threads[threads] = detector_latency_ms(paths["detector"], split.images, max(100, args.latency_frames))
         print(f"detector latency at {threads} thread(s): median {by_threads[threads]['median']:.2f} ms", flush=True)
     torch.set_num_threads(args.threads)
-    lat = {**by_threads[args.threads], "threads": args.threads,
+    best = min(by_threads, key=lambda k: by_threads[k]["median"])  # the deployable setting right now
+    lat = {**by_threads[best], "threads": best,
            "by_threads": {str(k): val for k, val in by_threads.items()},
            "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)]}
     fce = sdsn_metrics(paths["sdsn"], rows)
@@ -467,7 +471,8 @@ def run(args: argparse.Namespace) -> Path:
         "the lidar's 20 m, box under 12 px tall, or under 30 % of the person's keypoint box visible) neither count "
         "as misses nor make detections on them false positives; the every-box AP counts them all.",
         "Latency: `Detector.detect` on a 320×240 camera frame (letterbox to the network input, forward pass with "
-        "BN folded, decoding, NMS) at the deployed score threshold 0.25; median after a 10-frame warm-up, on a "
+        "BN folded, decoding, NMS) at the deployed score threshold 0.25; median after a 10-frame warm-up, timed at "
+        "one and at `--threads` torch threads, `detector.latency_ms` being the faster of the two, on a "
         f"CPU shared with other work (1-minute load average {lat['load_average_1min'][0]} before and "
         f"{lat['load_average_1min'][1]} after the timing, on 2 cores): two threads are about twice as fast as one "
         "on an idle machine and several times slower while other jobs hold the cores. The paper's 0.022 s was "
