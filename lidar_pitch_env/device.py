@@ -123,6 +123,44 @@ class PitchDevice:
         self.pitch_rad, self.pitch_rate_rad_s = pb.getJointState(body, 0, physicsClientId=cid)[:2]
         self.time_s += self.dt_s
 
+    def run(self, n: int, command_v: float, controller=None, t0_s: float = 0.0) -> tuple[list[float], list[float]]:
+        """Run ``n`` physics steps; return the true pitches and encoder readings, ``n + 1`` each
+        (the first before the first step).
+
+        With ``controller`` (a callable ``(encoder_rad, t_s) -> volts``, an MCU's update) the
+        voltage of step ``j`` is its answer to the reading before that step at
+        ``t0_s + j dt``; without it ``command_v`` is held. The same physics as :meth:`step`, in
+        one loop with its constants bound locally: this is the simulator's innermost loop.
+        """
+        motor_step = self.motor.step
+        set_torque, step_sim, joint_state = pb.setJointMotorControl2, pb.stepSimulation, pb.getJointState
+        cid, body, h = self._cid, self.body_id, self.dt_s
+        lo, hi = self._limits_rad
+        stop_k, bearing = self._stop_k, self._bearing
+        q, off = self._quantum_rad, self._encoder_offset_rad
+        floor = math.floor
+        theta, omega = self.pitch_rad, self.pitch_rate_rad_s
+        reading = (floor((theta + off) / q) + 0.5) * q
+        pitch, enc = [theta], [reading]
+        volts = command_v
+        for j in range(n):
+            if controller is not None:
+                volts = controller(reading, t0_s + j * h)
+            tau = motor_step(volts, theta, omega) - bearing * omega
+            if theta < lo:
+                tau += stop_k * (lo - theta) - 0.5 * omega
+            elif theta > hi:
+                tau += stop_k * (hi - theta) - 0.5 * omega
+            set_torque(body, 0, _TORQUE, force=tau, physicsClientId=cid)
+            step_sim(physicsClientId=cid)
+            theta, omega = joint_state(body, 0, physicsClientId=cid)[:2]
+            reading = (floor((theta + off) / q) + 0.5) * q
+            pitch.append(theta)
+            enc.append(reading)
+        self.pitch_rad, self.pitch_rate_rad_s = theta, omega
+        self.time_s += n * h
+        return pitch, enc
+
     # -- measurement ------------------------------------------------------------------------
     def encode(self, pitch_rad: float | np.ndarray) -> float | np.ndarray:
         """What the encoder reads at a true pitch: zero offset, then quantised to a count's centre."""

@@ -239,16 +239,7 @@ class LidarPitchEnv(gym.Env):
         else:
             volts = float(act[0]) * self.device_config.motor.supply_v
         # Python floats in the loop (numpy scalars make the MCU's scalar math several times slower)
-        theta, reading = dev.pitch_rad, dev.encoder_rad
-        pitch, enc = [theta], [reading]
-        step, update, h = dev.step, ctrl.update, self._h
-        for j in range(self._n_sub):
-            if sweep:
-                volts = update(reading, t0 + j * h)
-            step(volts)
-            reading = dev.encoder_rad
-            pitch.append(dev.pitch_rad)
-            enc.append(reading)
+        pitch, enc = dev.run(self._n_sub, 0.0 if sweep else volts, ctrl.update if sweep else None, t0)
         self._pitch_hist[:] = pitch
         self._enc_hist[:] = enc
 
@@ -258,10 +249,12 @@ class LidarPitchEnv(gym.Env):
         scans, beams, times = lidar.rays_between(t0, t1)
         rel_t = times - t0
         pitch = np.interp(rel_t, self._sub_times, self._pitch_hist)
-        hits = self.world.cast(times, lidar.origins(pitch), lidar.directions(beams, pitch), t0, t1)
-        noise = self._noise_rng.normal(0.0, lcfg.noise_sigma_m, len(times))
-        measured = hits.distance_m + noise + self._range_bias_m
-        valid = np.isfinite(hits.distance_m) & (measured >= lcfg.range_min_m) & (measured <= lcfg.range_max_m)
+        hits = self.world.cast(times, *lidar.rays(beams, pitch), t0, t1)
+        # statistical noise on the rays that hit something (the others return nothing anyway)
+        measured = hits.distance_m + self._range_bias_m
+        finite = np.flatnonzero(np.isfinite(measured))
+        measured[finite] += self._noise_rng.normal(0.0, lcfg.noise_sigma_m, len(finite))
+        valid = (measured >= lcfg.range_min_m) & (measured <= lcfg.range_max_m)
         self._fill_scans(scans, beams, np.where(valid, measured, np.inf), t0)
         enc_pitch = self.device.encode(pitch[valid])
         owner = hits.owner[valid]
@@ -280,13 +273,17 @@ class LidarPitchEnv(gym.Env):
 
         Rays come sorted by (scan, beam), so each scan's rays are one contiguous slice.
         """
-        r_max = self.device_config.lidar.range_max_m
-        values = np.where(np.isfinite(ranges), ranges / r_max, 1.0).astype(np.float32)
-        last = self.lidar.num_beams - 1
         if not len(scans):
             return
-        cuts = np.flatnonzero(np.diff(scans)) + 1
-        for a, b in zip(np.concatenate(([0], cuts)).tolist(), np.concatenate((cuts, [len(scans)])).tolist()):
+        values = ranges / self.device_config.lidar.range_max_m  # inf / r_max stays inf
+        values[~np.isfinite(values)] = 1.0
+        values = values.astype(np.float32)
+        last = self.lidar.num_beams - 1
+        first_scan, last_scan = int(scans[0]), int(scans[-1])
+        # scans are consecutive integers, sorted: each one's first ray by a search, not a diff
+        cuts = [0] if first_scan == last_scan else [0, *np.searchsorted(scans, np.arange(first_scan + 1, last_scan + 1)).tolist()]
+        cuts.append(len(scans))
+        for a, b in zip(cuts[:-1], cuts[1:]):
             k = int(scans[a])
             if k != self._partial_index:
                 self._partial_scan[:] = 1.0

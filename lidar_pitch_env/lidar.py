@@ -74,23 +74,35 @@ class LidarModel:
 
     def directions(self, beams: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
         """World directions (K, 3) of beams fired at pitches ``pitch_rad`` (Eq. 1)."""
-        ca = self._cos_a[beams]
-        ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
-        return np.stack([ca * ct, self._sin_a[beams], ca * st], axis=1)
+        return self.rays(beams, pitch_rad)[1]
 
     def origins(self, pitch_rad: np.ndarray) -> np.ndarray:
         """World optical centres (K, 3) at pitches ``pitch_rad`` (pivot plus the rotated lever arm)."""
+        return self.rays(np.zeros(len(pitch_rad), dtype=np.int64), pitch_rad)[0]
+
+    def rays(self, beams: np.ndarray, pitch_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(origins, directions)``, both (K, 3), of beams fired at pitches ``pitch_rad``: the
+        optical centre (pivot plus the rotated lever arm) and the unit direction (Eq. 1)."""
         rx, ry, rz = self.lever_arm_m
         ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
-        out = np.empty((len(pitch_rad), 3))
-        out[:, 0] = rx * ct - rz * st
-        out[:, 1] = ry
-        out[:, 2] = rx * st + rz * ct + self.pivot_m[2]
-        return out
+        k = len(pitch_rad)
+        origins = np.empty((k, 3))
+        origins[:, 0] = rx * ct - rz * st
+        origins[:, 1] = ry
+        origins[:, 2] = rx * st + rz * ct + self.pivot_m[2]
+        directions = np.empty((k, 3))
+        ca = self._cos_a[beams]
+        np.multiply(ca, ct, out=directions[:, 0])
+        directions[:, 1] = self._sin_a[beams]
+        np.multiply(ca, st, out=directions[:, 2])
+        return origins, directions
 
     def assemble(self, beams: np.ndarray, ranges_m: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
         """Points (K, 3) as an assembler places them from ranges and (measured) pitches: Eq. 1."""
-        return self.origins(pitch_rad) + self.directions(beams, pitch_rad) * ranges_m[:, None]
+        origins, directions = self.rays(beams, pitch_rad)
+        directions *= ranges_m[:, None]
+        directions += origins
+        return directions
 
     def lidar_frame_points(self, beams: np.ndarray, ranges_m: np.ndarray) -> np.ndarray:
         """Points (K, 3) in the lidar's own frame (scan plane z = 0)."""

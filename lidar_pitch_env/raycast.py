@@ -92,19 +92,33 @@ class AngularMask:
         self.cells[cols, e0:e1] = True
 
     def contains(self, az: np.ndarray, el: np.ndarray) -> np.ndarray:
-        ai = ((az + math.pi) * (_AZ_BINS / (2.0 * math.pi))).astype(np.int64) % _AZ_BINS
-        ei = np.clip(((el + math.pi / 2) * (_EL_BINS / math.pi)).astype(np.int64), 0, _EL_BINS - 1)
-        return self.cells[ai, ei]
+        # az in [-pi, pi], el in [-pi/2, pi/2]: only the top edge needs folding back, and folding
+        # az = pi into the last cell instead of the first is safe (boxes mark a cell either side)
+        ai = ((az + math.pi) * (_AZ_BINS / (2.0 * math.pi))).astype(np.int64)
+        np.minimum(ai, _AZ_BINS - 1, out=ai)
+        ei = ((el + math.pi / 2) * (_EL_BINS / math.pi)).astype(np.int64)
+        np.minimum(ei, _EL_BINS - 1, out=ei)
+        ai *= _EL_BINS
+        ai += ei
+        return self.cells.ravel()[ai]
 
 
 def inside_bounds(az: np.ndarray, el: np.ndarray, bounds, margin_rad: float = 0.0) -> np.ndarray:
-    """Which directions fall inside one box's angular bounds (see :func:`angular_bounds`)."""
+    """Which directions (``az`` in ``[-pi, pi]``) fall inside one box's angular bounds (see
+    :func:`angular_bounds`), widened by ``margin_rad``."""
     if bounds is None:
         return np.ones(len(az), dtype=bool)
     az_lo, az_hi, el_lo, el_hi = bounds
-    width = az_hi - az_lo
-    rel = (az - az_lo + margin_rad) % (2.0 * math.pi)
-    return (rel <= width + 2 * margin_rad) & (el >= el_lo - margin_rad) & (el <= el_hi + margin_rad)
+    inside = (el >= el_lo - margin_rad) & (el <= el_hi + margin_rad)
+    lo, hi = az_lo - margin_rad, az_hi + margin_rad
+    if hi - lo >= 2.0 * math.pi:
+        return inside
+    # the interval as one or two pieces within [-pi, pi] (plain comparisons, no modulo)
+    lo = _wrap(lo)
+    hi = lo + (hi - (az_lo - margin_rad))
+    if hi <= math.pi:
+        return inside & (az >= lo) & (az <= hi)
+    return inside & ((az >= lo) | (az <= hi - 2.0 * math.pi))
 
 
 class RayCaster:
@@ -123,6 +137,30 @@ class RayCaster:
         self.rays_cast = 0  # rays sent to Bullet (for the benchmark)
         self.rays_total = 0
 
+    def bullet(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One ``rayTestBatch`` of full-length rays: ``(body_id, link_index, fraction)``, the
+        fraction ``inf`` (and the ids ``NO_HIT``) where nothing is hit."""
+        self.rays_cast += len(origins)
+        if not len(origins):
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+        results = pb.rayTestBatch(origins, origins + directions * self.max_range_m,
+                                  numThreads=self.threads, physicsClientId=self._cid)
+        columns = tuple(zip(*results))  # (body, link, fraction, position, normal) per ray
+        body = np.array(columns[0], dtype=np.int64)
+        frac = np.array(columns[2], dtype=float)
+        frac[body < 0] = np.inf
+        return body, np.array(columns[1], dtype=np.int64), frac
+
+    def ground_into(self, rays: np.ndarray, origins: np.ndarray, directions: np.ndarray, body: np.ndarray,
+                    dist: np.ndarray) -> None:
+        """Answer the masked ``rays`` analytically: the ground plane z = 0 if within range."""
+        dz = directions[:, 2]
+        down = np.flatnonzero(rays & (dz < 0.0))
+        t_ground = origins[down, 2] / -dz[down]
+        within = t_ground <= self.max_range_m
+        dist[down[within]] = t_ground[within]
+        body[down[within]] = self.ground_id
+
     def cast(self, origins: np.ndarray, directions: np.ndarray, need_bullet: np.ndarray):
         """Cast rays; ``need_bullet`` marks those that may meet something besides the ground.
 
@@ -130,31 +168,13 @@ class RayCaster:
         the distance ``inf`` where nothing is within range.
         """
         k = len(origins)
-        dist = np.full(k, np.inf)
         body = np.full(k, NO_HIT, dtype=np.int64)
         link = np.full(k, NO_HIT, dtype=np.int64)
-        # ground plane z = 0: t = -o_z / d_z for rays that point down
-        dz = directions[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_ground = np.where(dz < 0.0, -origins[:, 2] / dz, np.inf)
-        ground = (~need_bullet) & (t_ground <= self.max_range_m)
-        dist[ground] = t_ground[ground]
-        body[ground] = self.ground_id
+        dist = np.full(k, np.inf)
         idx = np.flatnonzero(need_bullet)
-        if len(idx):
-            o = origins[idx]
-            to = o + directions[idx] * self.max_range_m
-            results = pb.rayTestBatch(o, to, numThreads=self.threads, physicsClientId=self._cid)
-            columns = tuple(zip(*results))  # (body, link, fraction, position, normal) per ray
-            hit_body = np.array(columns[0], dtype=np.int64)
-            hit_link = np.array(columns[1], dtype=np.int64)
-            frac = np.array(columns[2], dtype=float)
-            hit = hit_body >= 0
-            sel = idx[hit]
-            dist[sel] = frac[hit] * self.max_range_m
-            body[sel] = hit_body[hit]
-            link[sel] = hit_link[hit]
-        self.rays_cast += len(idx)
+        b, lk, f = self.bullet(origins[idx], directions[idx])
+        body[idx], link[idx], dist[idx] = b, lk, f * self.max_range_m
+        self.ground_into(~need_bullet, origins, directions, body, dist)
         self.rays_total += k
         position = origins + directions * np.where(np.isfinite(dist), dist, 0.0)[:, None]
         return dist, body, link, position

@@ -94,7 +94,7 @@ class ScanScorer:
         self.max_sweep_s = max_sweep_s
         self.complete_fraction = complete_fraction
         self._buffer = _Buffer()
-        self._fast = True  # vectorised check for steps without a reversal (tests compare both paths)
+        self._fast = True  # whole-step check for steps without a reversal (tests compare both paths)
         self._dir = 0
         self._start_s = 0.0
         self._start_angle = None
@@ -132,13 +132,19 @@ class ScanScorer:
             self._extreme = self._start_angle
             self._start_s = float(times_s[0])
         if self._fast and self._dir != 0 and float(times_s[-1]) - self._start_s < self.max_sweep_s:
-            # fast path (most steps): no reversal and no time-out within these samples
-            signed = self._dir * measured_rad
-            running = np.maximum.accumulate(np.concatenate(([self._dir * self._extreme], signed)))[1:]
-            if not np.any(running - signed > h):
-                k = int(np.argmax(signed))
-                if signed[k] > self._dir * self._extreme:
-                    self._extreme, self._extreme_s = float(measured_rad[k]), float(times_s[k])
+            # fast path (most steps): no reversal and no time-out within these samples; a plain
+            # loop over a step's 50 samples beats numpy's per-call overhead
+            d = self._dir
+            values = measured_rad.tolist()
+            best, k_best = d * self._extreme, -1
+            for k, a in enumerate(values):
+                if d * a > best:
+                    best, k_best = d * a, k
+                elif best - d * a > h:
+                    break  # a reversal: the general path below
+            else:
+                if k_best >= 0:
+                    self._extreme, self._extreme_s = values[k_best], float(times_s[k_best])
                 self.elapsed_s = float(times_s[-1])
                 return finished
         for t, a in zip(times_s.tolist(), measured_rad.tolist()):

@@ -17,7 +17,7 @@ from pybullet_utils import bullet_client
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
 from lidar_pitch_env.config import DeviceConfig, ScenarioConfig
 from lidar_pitch_env.people import Person
-from lidar_pitch_env.raycast import AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
+from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
 from lidar_pitch_env.scene import build_scene
 
 GROUND = -2  # owner code of ground returns
@@ -64,6 +64,7 @@ class SensingWorld:
         self._pose_cache: dict[float, list] = {}
         self._applied: list = []
         self.pivot_m = np.array([0.0, 0.0, device.head.pivot_height_m])
+        self._pivot = self.pivot_m.tolist()
 
     # -- episode ----------------------------------------------------------------------------
     def reset(self, scenario: ScenarioConfig, rng: np.random.Generator) -> None:
@@ -132,50 +133,63 @@ class SensingWorld:
         # every other ray provably misses every person, whatever pose the bodies hold.
         dt = t1_s - t0_s
         for p0, p1, now in zip(poses0, poses1, self._applied):
-            v = max(float(np.linalg.norm(p0.velocity)), float(np.linalg.norm(p1.velocity)))
+            v = max(math.hypot(*p0.velocity.tolist()), math.hypot(*p1.velocity.tolist()))
             margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
-            lo = np.minimum(np.minimum(p0.aabb[0], p1.aabb[0]) - margin, now.aabb[0])
-            hi = np.maximum(np.maximum(p0.aabb[1], p1.aabb[1]) + margin, now.aabb[1])
-            person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self.pivot_m), margin_rad=0.01)
+            (lo0, hi0), (lo1, hi1), (lo2, hi2) = p0.aabb, p1.aabb, now.aabb
+            lo = np.minimum(np.minimum(lo0, lo1) - margin, lo2).tolist()
+            hi = np.maximum(np.maximum(hi0, hi1) + margin, hi2).tolist()
+            person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self._pivot), margin_rad=0.01)
         if not cull:
             person_rays[:] = True
-        hits = RayHits(np.full(k, np.inf), np.zeros((k, 3)), np.full(k, STATIC, dtype=np.int64),
-                       np.full(k, -1, dtype=np.int64), np.zeros((k, 3)))
-        # rays that may meet a person: one batch per pose slot, people posed at the slot's centre
+        body = np.full(k, NO_HIT, dtype=np.int64)
+        link = np.full(k, NO_HIT, dtype=np.int64)
+        frac = np.full(k, np.inf)
+        # Bullet batches: one per pose slot of the rays that may meet a person, people posed at
+        # the slot's centre. The rays that may meet only static bodies join the first batch:
+        # they provably miss every person in any pose within the step, so its pose is as good.
+        static_only = need_static & ~person_rays
+        batches: list[tuple[np.ndarray, list | None]] = []
         if person_rays.any():
             slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
-            for s in np.unique(slot[person_rays]).tolist():
+            for n, s in enumerate(np.unique(slot[person_rays]).tolist()):
                 sel = person_rays & (slot == s)
+                if n == 0:
+                    sel |= static_only
                 t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
                 applied = [person.pose(t_pose) for person in self.people]
                 for person, pose in zip(self.people, applied):
                     person.apply(pose)
                 self._applied = applied
-                self._cast_into(hits, np.flatnonzero(sel), origins, directions, None, applied)
-        # the other rays: one batch (they cannot meet a person, so the people's poses don't matter)
-        plain = ~person_rays
-        if plain.any():
-            self._cast_into(hits, np.flatnonzero(plain), origins, directions, need_static[plain], self._applied)
-        return hits
+                batches.append((np.flatnonzero(sel), applied))
+                self._bullet_into(batches[-1][0], origins, directions, body, link, frac)
+        elif static_only.any():
+            idx = np.flatnonzero(static_only)
+            self._bullet_into(idx, origins, directions, body, link, frac)
+        # every other ray meets the ground (z = 0) or nothing: answered analytically
+        dist = frac * self.caster.max_range_m
+        self.caster.ground_into(~(need_static | person_rays), origins, directions, body, dist)
+        self.caster.rays_total += k
+        position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
+        position += origins
+        hit = body >= 0
+        owner = np.full(k, STATIC, dtype=np.int64)
+        owner[hit] = self._owner_of_body[body[hit]]
+        segment = np.full(k, -1, dtype=np.int64)
+        local = np.zeros((k, 3))
+        on_person = owner >= 0
+        if on_person.any():
+            for idx, poses in batches:
+                for j, (person, pose) in enumerate(zip(self.people, poses)):
+                    sub = idx[owner[idx] == j]
+                    if len(sub):
+                        seg = person.segment_of(body[sub], link[sub])
+                        segment[sub] = seg
+                        local[sub] = person.to_local(pose, seg, position[sub])
+        return RayHits(dist, position, owner, segment, local)
 
-    def _cast_into(self, hits: RayHits, idx: np.ndarray, origins, directions, need_bullet, poses) -> None:
-        """Cast rays ``idx`` and attribute their hits (owner, segment, segment-frame point)."""
-        if need_bullet is None:
-            need_bullet = np.ones(len(idx), dtype=bool)
-        dist, body, link, pos = self.caster.cast(origins[idx], directions[idx], need_bullet)
-        owner = np.full(len(idx), STATIC, dtype=np.int64)
-        known = (body >= 0) & (body < len(self._owner_of_body))
-        owner[known] = self._owner_of_body[body[known]]
-        hits.distance_m[idx] = dist
-        hits.position_m[idx] = pos
-        hits.owner[idx] = owner
-        for k, (person, pose) in enumerate(zip(self.people, poses)):
-            mine = owner == k
-            if mine.any():
-                seg = person.segment_of(body[mine], link[mine])
-                sub = idx[mine]
-                hits.segment[sub] = seg
-                hits.local_m[sub] = person.to_local(pose, seg, pos[mine])
+    def _bullet_into(self, idx, origins, directions, body, link, frac) -> None:
+        b, lk, f = self.caster.bullet(origins[idx], directions[idx])
+        body[idx], link[idx], frac[idx] = b, lk, f
 
     # -- camera -----------------------------------------------------------------------------
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:

@@ -33,7 +33,7 @@ def test_a_triangle_wave_gives_one_sweep_per_pass():
     assert ends[:4] == [1.0, 2.0, 3.0, 4.0]
 
 
-def test_vectorised_and_sample_by_sample_segmentation_agree():
+def test_whole_step_and_sample_by_sample_segmentation_agree():
     rng = np.random.default_rng(0)
     q = 2 * math.pi / 4096
     for _ in range(5):

@@ -106,6 +106,22 @@ def _bound_points(shapes: tuple[Shape, ...]) -> tuple[np.ndarray, np.ndarray, np
 _SHAPES = build_shapes(person_skeleton())
 _KEYPOINT_SEGMENT, _KEYPOINT_OFFSET = _keypoint_table()
 _BOUND_SEGMENT, _BOUND_POINT, _BOUND_RADIUS = _bound_points(_SHAPES)
+
+
+def _bound_table(segment: np.ndarray, point: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bound points per segment, padded by repeating a point: ``(S, 3, P)`` points (as
+    columns, ready for one batched matmul) and ``(S, 1, P)`` radii."""
+    n = np.bincount(segment, minlength=NUM_SEGMENTS).max()
+    pts = np.zeros((NUM_SEGMENTS, n, 3))
+    rad = np.zeros((NUM_SEGMENTS, 1, n))
+    for s in range(NUM_SEGMENTS):
+        mine = np.flatnonzero(segment == s)
+        take = np.resize(mine, n)  # repeats the segment's own points to fill the pad
+        pts[s], rad[s, 0] = point[take], radius[take]
+    return np.ascontiguousarray(pts.transpose(0, 2, 1)), rad
+
+
+_BOUND_COLUMNS, _BOUND_RADII = _bound_table(_BOUND_SEGMENT, _BOUND_POINT, _BOUND_RADIUS)
 _SHOULDER_WIDTH_M = shoulder_width_m(person_skeleton())
 
 
@@ -157,9 +173,11 @@ class PersonPose:
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lo (3,), hi (3,))``: bounds of all collision shapes plus ``AABB_MARGIN_M`` (m)."""
         if self._aabb is None:
-            centres = self._transform(_BOUND_SEGMENT, self._scale * _BOUND_POINT)
-            r = (self._scale * _BOUND_RADIUS + AABB_MARGIN_M)[:, None]
-            self._aabb = ((centres - r).min(axis=0), (centres + r).max(axis=0))
+            k = self._scale
+            centres = self.matrices @ (k * _BOUND_COLUMNS)  # (S, 3, P): every bound point
+            centres += self.positions[:, :, None]
+            r = k * _BOUND_RADII + AABB_MARGIN_M
+            self._aabb = ((centres - r).min(axis=(0, 2)), (centres + r).max(axis=(0, 2)))
         return self._aabb
 
     @property
