@@ -26,6 +26,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     policy = load_policy("cascade")
+    policy.camera_frame_rate_hz = None  # a frame every step: every decision runs the detector
     run_episode(policy, args.scenario, 0, args.steps * policy.dt_s)
     print(f"cascade on {args.scenario}, {args.steps} decisions, torch threads {args.threads}")
     print(f"{'stage':10s}{'median ms':>12s}{'mean ms':>10s}{'p90 ms':>9s}")

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
-from lidar_pitch_env.config import EnvConfig
+from lidar_pitch_env.config import DeviceConfig, EnvConfig
 from policies.base import Policy
 
 SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
@@ -44,6 +44,10 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
                 keep_env: bool = False, **env_kwargs) -> EpisodeResult:
     """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores."""
     camera = camera or policy.requires_camera
+    rate = getattr(policy, "camera_frame_rate_hz", None)
+    if camera and rate is not None and "device" not in env_kwargs:  # the camera rate the policy is run with
+        dev = DeviceConfig()
+        env_kwargs["device"] = replace(dev, camera=replace(dev.camera, frame_rate_hz=float(rate)))
     env = make_env(scenario, episode_s, camera=camera, action_type=policy.action_type, **env_kwargs)
     try:
         obs, info = env.reset(seed=seed)

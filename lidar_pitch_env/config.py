@@ -223,6 +223,10 @@ class CameraConfig:
     :param near_m: near clipping plane.
     :param far_m: far clipping plane.
     :param min_box_pixels: a person is "in view" with at least this many visible pixels.
+    :param frame_rate_hz: frames per second. A frame is taken at reset and then at the end of
+        every step at which one is due (at most one a step); between frames ``obs["image"]``
+        holds the last one and ``obs["image_age_s"]`` says how old it is. The default, the
+        control rate, gives a new frame every step.
     """
 
     width_px: int = 320
@@ -231,6 +235,7 @@ class CameraConfig:
     near_m: float = 0.1
     far_m: float = 40.0
     min_box_pixels: int = 20
+    frame_rate_hz: float = 20.0
 
     def __post_init__(self) -> None:
         for name in ("width_px", "height_px", "min_box_pixels"):
@@ -239,6 +244,7 @@ class CameraConfig:
         v.require(0 < self.horizontal_fov_deg < 170, "horizontal_fov_deg", "must lie in (0, 170)")
         v.ordered(self.near_m, self.far_m, "near_m/far_m")
         v.require(self.near_m > 0, "near_m", "must be > 0")
+        v.positive(self.frame_rate_hz, "frame_rate_hz")
 
 
 @dataclass(frozen=True)
@@ -356,24 +362,30 @@ class RewardConfig:
     """Reward weights (see :class:`lidar_pitch_env.env.LidarPitchEnv`, section Rewards).
 
     Per step: ``density_weight * (returns on targets this step) / density_norm_points``.
-    At each sweep's end, per target in reach: ``+acquired_bonus`` if acquired, else
-    ``-missed_penalty``; ``+complete_bonus`` if the sweep captured it completely.
+    At each sweep's end, per target in reach, in proportion to the sweep's duration ``T`` (s):
+    ``+acquired_bonus_per_s * T`` if acquired, else ``-missed_penalty_per_s * T``, and
+    ``+complete_bonus_per_s * T`` if the sweep captured it completely.
+
+    The sweep terms are paid per second of sweeping, not per sweep: a flat bonus per sweep
+    paid a policy for splitting its time into many short sweeps that each clip the target
+    (a PPO agent found exactly that: the highest reward and the thinnest clouds). Paid per
+    second, the sweep terms are the time-weighted TAP and integrity, whatever the sweep rate.
 
     :param density_weight: weight of the per-step returns on targets.
     :param density_norm_points: returns that count as 1 (about a dense sweep of a person).
-    :param acquired_bonus: bonus per acquired (sweep, target) pair.
-    :param missed_penalty: penalty per in-reach (sweep, target) pair that was missed.
-    :param complete_bonus: bonus per complete (sweep, target) pair.
+    :param acquired_bonus_per_s: bonus per second of an acquired (sweep, target) pair.
+    :param missed_penalty_per_s: penalty per second of an in-reach (sweep, target) pair missed.
+    :param complete_bonus_per_s: bonus per second of a complete (sweep, target) pair.
     """
 
     density_weight: float = 1.0
     density_norm_points: float = 200.0
-    acquired_bonus: float = 1.0
-    missed_penalty: float = 2.0
-    complete_bonus: float = 1.0
+    acquired_bonus_per_s: float = 1.0
+    missed_penalty_per_s: float = 2.0
+    complete_bonus_per_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("density_weight", "acquired_bonus", "missed_penalty", "complete_bonus"):
+        for name in ("density_weight", "acquired_bonus_per_s", "missed_penalty_per_s", "complete_bonus_per_s"):
             v.non_negative(getattr(self, name), name)
         v.positive(self.density_norm_points, "density_norm_points")
 

@@ -58,15 +58,17 @@ class LidarPitchEnv(gym.Env):
     | ``scan`` | (541,) or (1081,) | float32 | the latest complete scan's ranges / 20 m; 1.0 = no return |
     | ``pitch`` | (2,) | float32 | encoder angle now, and at the scan's mid time, each / (pi/2) |
     | ``encoder`` | (50,) | float32 | the encoder's counts at each 1 ms sample of the last step (what the MCU reads) |
-    | ``image`` | (240, 320, 3) | uint8 | the head camera (only with ``camera=True``) |
+    | ``image`` | (240, 320, 3) | uint8 | the head camera's latest frame (only with ``camera=True``) |
+    | ``image_age_s`` | (1,) | float32 | how old that frame is, s (0: taken at this step; ``CameraConfig.frame_rate_hz``) |
 
     Only what the real device measures: no target positions, no true pitch.
 
     ## Rewards
     Per step ``density_weight * returns_on_people / density_norm_points``; at each sweep's end,
-    for every person in reach, ``+acquired_bonus`` if the sweep caught it else ``-missed_penalty``,
-    and ``+complete_bonus`` if the catch spanned 90 % of its height. Weights in
-    :class:`~lidar_pitch_env.config.RewardConfig`.
+    for every person in reach, ``+acquired_bonus_per_s * T`` if the sweep (of duration ``T``)
+    caught it else ``-missed_penalty_per_s * T``, and ``+complete_bonus_per_s * T`` if the catch
+    spanned 90 % of its height: paid per second of sweeping, so many short sweeps earn no more
+    than few long ones. Weights in :class:`~lidar_pitch_env.config.RewardConfig`.
 
     ## Starting State
     The head at rest at ``initial_pitch_deg`` (0) with the rotor against the gear flank that
@@ -81,7 +83,7 @@ class LidarPitchEnv(gym.Env):
     ``useful_ratio``, ``deformation`` (m) (None until defined), ``sweeps`` (finished so far),
     ``sweeps_finished`` (this step), and ``ground_truth``: one dict per person with
     ``position_m``, ``velocity_m_s``, ``height_m`` and, with the camera, ``bbox_px``
-    ([x1, y1, x2, y2] or None). Ground truth is for training data and oracle policies only.
+    ([x1, y1, x2, y2] or None, in the latest frame). Ground truth is for training data and oracle policies only.
 
     ## Arguments
     ``gym.make("LidarPitch-v0", scenario="paper-3ms", camera=False, action_type="sweep",
@@ -135,6 +137,7 @@ class LidarPitchEnv(gym.Env):
         self.control_config = replace(control or ControlConfig(),
                                       encoder_counts_per_turn=self.device_config.encoder.counts_per_turn)
         self.camera_enabled = bool(camera)
+        self._frame_period_s = 1.0 / self.device_config.camera.frame_rate_hz
         self.render_mode = render_mode
         self.dt = cfg.control_period_s  # seconds per step
         self._h = 1.0 / cfg.physics_hz
@@ -155,6 +158,7 @@ class LidarPitchEnv(gym.Env):
         if self.camera_enabled:
             c = dev.camera
             obs["image"] = spaces.Box(0, 255, (c.height_px, c.width_px, 3), np.uint8)
+            obs["image_age_s"] = spaces.Box(0.0, np.inf, (1,), np.float32)
         self.observation_space = spaces.Dict(obs)
         dim = 3 if cfg.action_type == "sweep" else 1
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
@@ -201,6 +205,7 @@ class LidarPitchEnv(gym.Env):
             max_sweep_s=self.config.max_sweep_s,
         )
         self._last_boxes = None
+        self._image_time_s = 0.0
         if self.camera_enabled:
             self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, 0.0)
         return self._observation(), self._info([])
@@ -220,8 +225,10 @@ class LidarPitchEnv(gym.Env):
         returns_on_people, finished = self._scan_step(t0, t1)
         self._steps += 1
         self._time_s = self._steps * self.dt  # no drift from summing dt
-        if self.camera_enabled:
+        # a frame when one is due (1 us of slack: step times are multiples of dt, not sums)
+        if self.camera_enabled and self._time_s - self._image_time_s >= self._frame_period_s - 1e-6:
             self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, self._time_s)
+            self._image_time_s = self._time_s
         reward = self._reward(returns_on_people, finished)
         truncated = self._steps >= self._max_steps
         if self.render_mode == "human":
@@ -298,10 +305,11 @@ class LidarPitchEnv(gym.Env):
         w = self.config.reward
         r = w.density_weight * returns_on_people / w.density_norm_points
         for sweep in finished:
+            span_s = sweep.end_s - sweep.start_s
             for reach, acq, comp in zip(sweep.in_reach, sweep.acquired, sweep.complete):
                 if reach:
-                    r += w.acquired_bonus if acq else -w.missed_penalty
-                    r += w.complete_bonus if comp else 0.0
+                    r += span_s * (w.acquired_bonus_per_s if acq else -w.missed_penalty_per_s)
+                    r += span_s * w.complete_bonus_per_s if comp else 0.0
         return float(r)
 
     def _observation(self) -> dict[str, np.ndarray]:
@@ -310,6 +318,7 @@ class LidarPitchEnv(gym.Env):
         obs = {"scan": self._scan.copy(), "pitch": np.clip(pitch, -1.0, 1.0), "encoder": counts}
         if self.camera_enabled:
             obs["image"] = self._image
+            obs["image_age_s"] = np.array([self._time_s - self._image_time_s], dtype=np.float32)
         return obs
 
     def _info(self, finished) -> dict[str, Any]:

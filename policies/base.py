@@ -26,6 +26,7 @@ class Policy:
     name = "policy"
     uses_ground_truth = False  # reads info["ground_truth"] (an oracle, named so)
     requires_camera = False  # needs obs["image"] (the env must be made with camera=True)
+    camera_frame_rate_hz: float | None = None  # the camera rate it is run with (None: the env's default)
 
     def __init__(self, action_type: str = "sweep", sweep: SweepLimits | None = None, dt_s: float = 0.05) -> None:
         if action_type not in ("sweep", "voltage"):

@@ -55,6 +55,10 @@ class CascadeConfig:
     :param track_iou: least IoU that continues a track from the last step's box.
     :param fixed_speed_deg_s: if set, the range model with this fixed speed
         (``fixed-range-matched``), no speed model.
+    :param camera_frame_rate_hz: the camera rate the cascade is run with (``evaluate.py`` makes
+        its env so): the detector runs on each new frame (``obs["image_age_s"]`` 0) and the
+        step's box selection reuses the last frame's boxes in between. 10 Hz by default: the
+        paper's whole strategy took 0.15 s a decision, so its perception ran at under 7 Hz.
     """
 
     range_model: RangeModel = field(default_factory=RangeModel)
@@ -64,6 +68,7 @@ class CascadeConfig:
     score_threshold: float = 0.4
     track_iou: float = 0.2
     fixed_speed_deg_s: float | None = None
+    camera_frame_rate_hz: float = 10.0
 
 
 @dataclass
@@ -204,10 +209,12 @@ class CascadePolicy(_CascadeBase):
         self._r_max = self.device.lidar.range_max_m
         if self.config.fixed_speed_deg_s is not None:
             self.name = "fixed-range-matched"
+        self.camera_frame_rate_hz = self.config.camera_frame_rate_hz
 
     def reset(self) -> None:
         super().reset()
         self._tracks: list[_Track] = []
+        self._boxes = np.zeros((0, 5), dtype=np.float32)  # the last frame's detections
 
     def _associate(self, boxes: np.ndarray) -> list[_Track]:
         """Match this step's boxes to live tracks (greedy by IoU); new tracks for the rest."""
@@ -235,9 +242,14 @@ class CascadePolicy(_CascadeBase):
         return out
 
     def perceive(self, observation, start: float):
-        boxes = self.detector.detect(observation["image"])
-        boxes = boxes[boxes[:, 4] >= self.config.score_threshold] if len(boxes) else boxes
-        t = self._timed("detect", start)
+        age = observation.get("image_age_s")
+        if age is None or float(age[0]) < 0.5 * self.dt_s:  # a new frame: detect
+            boxes = self.detector.detect(observation["image"])
+            self._boxes = boxes[boxes[:, 4] >= self.config.score_threshold] if len(boxes) else boxes
+            t = self._timed("detect", start)
+        else:  # the frame is the last one: its boxes select this step's scan
+            t = time.perf_counter()
+        boxes = self._boxes
         scan = observation["scan"].astype(np.float64)
         ranges = np.where(scan < 1.0, scan * self._r_max, np.inf)
         pitch = float(observation["pitch"][1]) * math.pi / 2

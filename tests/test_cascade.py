@@ -69,3 +69,25 @@ def test_named_policies():
         assert name in policy_names()
     with pytest.raises(ValueError, match="fixed-12"):
         load_policy("fixed-13")
+
+
+def test_cascade_detects_on_new_frames_only():
+    """At its 10 Hz camera the cascade runs the detector on every other step (each new frame) and
+    selects each step's scan with the last frame's boxes."""
+    from experiments.episodes import run_episode
+
+    class CountingDetector:
+        def __init__(self):
+            self.calls = 0
+
+        def detect(self, image):
+            self.calls += 1
+            return np.array([[140.0, 60.0, 180.0, 200.0, 0.9]], dtype=np.float32)
+
+    detector = CountingDetector()
+    policy = load_policy("cascade", detector=detector)
+    assert policy.camera_frame_rate_hz == 10.0
+    result = run_episode(policy, "paper-1ms", 0, episode_s=1.0)
+    assert result.steps == 20
+    assert detector.calls == 10  # steps 0, 2, ..., 18 see a new frame
+    assert len(policy.latency_s["select"]) == 20  # every step selects its scan
