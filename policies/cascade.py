@@ -254,6 +254,13 @@ class CascadePolicy(_CascadeBase):
         ranges = np.where(scan < 1.0, scan * self._r_max, np.inf)
         pitch = float(observation["pitch"][1]) * math.pi / 2
         tracks = self._associate(boxes) if len(boxes) else []
+        # a live track unseen this step gets the zero row the SDSN's training windows hold for a
+        # step without a box (its ACL window stays aligned with the steps, as in training)
+        seen = {id(track) for track in tracks}
+        self._tracks = [tr for tr in self._tracks if self._t_s - tr.last_seen_s <= self.config.memory_s]
+        for track in self._tracks:
+            if id(track) not in seen:
+                track.acl.push(np.zeros(track.acl.feature_dim, dtype=np.float32))
         feats = self.sdsn.step_features(self._matrix, ranges, self._angles, pitch, boxes[:, :4]) if tracks else None
         valid_index = 2 * self.sdsn.config.num_points  # the "valid" summary feature
         live = []

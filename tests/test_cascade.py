@@ -91,3 +91,26 @@ def test_cascade_detects_on_new_frames_only():
     assert result.steps == 20
     assert detector.calls == 10  # steps 0, 2, ..., 18 see a new frame
     assert len(policy.latency_s["select"]) == 20  # every step selects its scan
+
+
+def test_an_unseen_live_track_gets_the_training_windows_zero_rows():
+    """The SDSN learned on windows with a zero row for each step without a box: a track that the
+    detector loses keeps one ACL row a step (zeros) while it is remembered, then is dropped."""
+    from experiments.episodes import run_episode
+
+    class OnceDetector:
+        calls = 0
+
+        def detect(self, image):
+            self.calls += 1
+            if self.calls == 1:
+                return np.array([[140.0, 60.0, 180.0, 200.0, 0.9]], dtype=np.float32)
+            return np.zeros((0, 5), dtype=np.float32)
+
+    policy = load_policy("cascade", detector=OnceDetector())
+    run_episode(policy, "paper-1ms", 0, episode_s=0.5)  # 10 decisions, within the 1 s memory
+    (track,) = policy._tracks
+    assert track.acl._count == 10  # 2 steps with the (held) box, 8 zero rows
+    assert not track.acl.sequence()[-8:].any()
+    run_episode(policy, "paper-1ms", 0, episode_s=2.0)  # 40 decisions: forgotten after memory_s
+    assert policy._tracks == []
