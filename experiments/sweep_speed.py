@@ -7,10 +7,13 @@ ratio and deformation are measured. The **combined score** is
 ``TAP x integrity x density / (1 + deformation / 0.1 m)``: a target caught, whole, densely and
 undistorted; its best pitch speed is compared with the matching speed model's omega*.
 
-The model's constants (``k``, ``delta_max``, models.md §3) are chosen here: a grid search over
-(k, delta_max) for the pair whose omega* lands, for every target speed, inside the band of pitch
-speeds whose combined score is within 10 % of the best measured (ties broken by the summed
-distance of omega* to the best pitch speed); the report states the pick.
+The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, models.md §3) are
+chosen here: a grid search over (k, delta_max, omega_min) for the triple whose omega* lands, for
+every target speed, inside the band of pitch speeds whose combined score is within 10 % of the
+best measured (ties broken by the summed distance of omega* to the best pitch speed); the report
+states the pick. ``omega_min`` is searched because the two needs of the model are both linear in
+the target's speed, while the measured best speed is not: a slow target's best sweep is set by
+the scan's own density/coverage trade-off, a floor, not by the target.
 
     python evaluate.py sweep-speed --out reports/sweep-speed [--seeds 4] [--workers 2]
 """
@@ -37,6 +40,7 @@ DEFORMATION_REF_M = 0.1
 BAND = 0.10  # within 10 % of the best
 K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 DELTA_GRID_M = tuple(round(0.25 * 1.25**i, 3) for i in range(20))  # 0.25 m to 17 m, 25 % apart
+OMEGA_MIN_GRID_DEG_S = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)  # 2 deg/s: the sweep action's own floor
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -140,8 +144,9 @@ def _omega_star_samples(v: float, seeds: int, seconds: float, model=None) -> lis
     return samples
 
 
-def omega_star(samples, k: float, delta_m: float, device=None) -> float:
-    """The mean omega* (deg/s) the model commands over the sampled targets, for (k, delta_max)."""
+def omega_star(samples, k: float, delta_m: float, device=None, omega_min_deg_s: float | None = None) -> float:
+    """The mean omega* (deg/s) the model commands over the sampled targets, for (k, delta_max,
+    omega_min; the model's default floor when ``omega_min_deg_s`` is None)."""
     from lidar_pitch_env.config import DeviceConfig, SweepLimits
     from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
 
@@ -151,6 +156,8 @@ def omega_star(samples, k: float, delta_m: float, device=None) -> float:
     limits = tuple(math.radians(a) for a in head.pitch_limits_deg)
     full = tuple(math.radians(a) for a in SweepLimits().pitch_range_deg)
     model = replace(SpeedModel(), k=k, delta_max_m=delta_m)
+    if omega_min_deg_s is not None:
+        model = replace(model, speed_min_rad_s=math.radians(omega_min_deg_s))
     rm = RangeModel()
     out = []
     for d_lo, v_hi in samples:
@@ -187,19 +194,19 @@ def band(table: dict[float, float]) -> tuple[float, float, float]:
 
 
 def choose_constants(samples: dict[float, list], tables: dict[float, dict[float, float]]):
-    """Grid search for (k, delta_max): omega* inside every band, then closest to the best speeds."""
+    """Grid search for (k, delta_max, omega_min): omega* inside every band, then closest to the best speeds."""
     results = []
-    for k in K_GRID:
-        for delta in DELTA_GRID_M:
-            stars = {v: omega_star(samples[v], k, delta) for v in samples}
-            inside = 0
-            distance = 0.0
-            for v, star in stars.items():
-                best, lo, hi = band(tables[v])
-                # the band is measured at discrete speeds: between two neighbours inside it counts
-                inside += int(lo - 1e-9 <= star <= hi + 1e-9)
-                distance += abs(math.log(star / best))
-            results.append({"k": k, "delta_max_m": delta, "inside": inside, "log_distance": distance, "omega_star": stars})
+    for k, delta, floor in ((k, d, f) for k in K_GRID for d in DELTA_GRID_M for f in OMEGA_MIN_GRID_DEG_S):
+        stars = {v: omega_star(samples[v], k, delta, omega_min_deg_s=floor) for v in samples}
+        inside = 0
+        distance = 0.0
+        for v, star in stars.items():
+            best, lo, hi = band(tables[v])
+            # the band is measured at discrete speeds: between two neighbours inside it counts
+            inside += int(lo - 1e-9 <= star <= hi + 1e-9)
+            distance += abs(math.log(star / best))
+        results.append({"k": k, "delta_max_m": delta, "omega_min_deg_s": floor, "inside": inside,
+                        "log_distance": distance, "omega_star": stars})
     results.sort(key=lambda r: (-r["inside"], r["log_distance"]))
     return results[0], results
 
@@ -234,7 +241,8 @@ def run(args: argparse.Namespace) -> Path:
     pick, grid = choose_constants(samples, tables)
     with atomic_dir(args.out) as out:
         results = {"combined_score": "TAP x integrity x density / (1 + deformation / 0.1 m)",
-                   "constants": {"k": pick["k"], "delta_max_m": pick["delta_max_m"]}, "per_target_speed": {}}
+                   "constants": {"k": pick["k"], "delta_max_m": pick["delta_max_m"],
+                                 "omega_min_deg_s": pick["omega_min_deg_s"]}, "per_target_speed": {}}
         for v in TARGET_SPEEDS_M_S:
             best, lo, hi = band(tables[v])
             star = pick["omega_star"][v]
@@ -243,7 +251,8 @@ def run(args: argparse.Namespace) -> Path:
                 "omega_star_in_band": bool(lo - 1e-9 <= star <= hi + 1e-9),
                 "scores": {f"{w:g}": score_tables[v][w] for w in speeds},
             }
-        results["grid"] = [{k: g[k] for k in ("k", "delta_max_m", "inside", "log_distance")} for g in grid]
+        results["grid"] = [{k: g[k] for k in ("k", "delta_max_m", "omega_min_deg_s", "inside", "log_distance")}
+                           for g in grid]
         results["deskew"] = _deskew_summary(rows)
         write_json(out / "results.json", results)
         _write_rows(out / "episodes.csv", rows)
@@ -369,8 +378,9 @@ def _report(out: Path, results, speeds, args) -> None:
         "",
         f"Combined score: {results['combined_score']}.",
         "",
-        f"**Constants chosen:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, by a grid search over "
-        f"k in {list(K_GRID)} and delta_max in {list(DELTA_GRID_M)} m for the pair whose omega* (averaged over the "
+        f"**Constants chosen:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, omega_min = "
+        f"{c['omega_min_deg_s']:g} deg/s, by a grid search over k in {list(K_GRID)}, delta_max in "
+        f"{list(DELTA_GRID_M)} m and omega_min in {list(OMEGA_MIN_GRID_DEG_S)} deg/s for the triple whose omega* (averaged over the "
         "targets the cascade-oracle plans for) lies inside the within-10 %-of-best band for the most target speeds, "
         "ties broken by the summed |log(omega*/best)|.",
         "",

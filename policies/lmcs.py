@@ -42,11 +42,14 @@ class RangeModel:
 class SpeedModel:
     """Constants of the minimum matching speed model (models.md §3).
 
-    ``k`` and ``delta_max_m`` are chosen from the simulator's pitch-speed study
-    (``python evaluate.py sweep-speed``: a grid search for the pair whose omega* lies in the band of
-    pitch speeds within 10 % of the best combined score for the most target speeds; see its
-    report). The large ``delta_max`` says what the study found: the combined score peaks at speeds
-    where a moving target is smeared by metres, because a faster sweep thins it even more.
+    ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are chosen from the simulator's
+    pitch-speed study (``python evaluate.py sweep-speed --seeds 24``: a grid search for the triple
+    whose omega* lies in the band of pitch speeds within 10 % of the best combined score for the
+    most target speeds, all three here; see its report). The large ``delta_max`` says what the
+    study found: the combined score peaks at speeds where a moving target is smeared by metres,
+    because a faster sweep thins it even more. The 4 deg/s floor: below it even a 1 m/s walker's
+    sweeps lose integrity and smear faster than they gain density (at 2 deg/s, integrity 0.32
+    and 1.07 m of deformation against 0.73 and 0.72 m at 4 deg/s).
 
     :param k: sweeps of the target's band wanted before it can leave reach.
     :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
@@ -56,11 +59,11 @@ class SpeedModel:
     :param speed_max_rad_s: ``omega_max``.
     """
 
-    k: float = 0.25
-    delta_max_m: float = 5.684
+    k: float = 0.5
+    delta_max_m: float = 11.102
     range_min_m: float = 0.5
     range_max_m: float = 20.0
-    speed_min_rad_s: float = math.radians(2.0)
+    speed_min_rad_s: float = math.radians(4.0)
     speed_max_rad_s: float = math.radians(60.0)
 
     def __post_init__(self) -> None:
