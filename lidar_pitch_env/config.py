@@ -369,7 +369,8 @@ class RewardConfig:
     The sweep terms are paid per second of sweeping, not per sweep: a flat bonus per sweep
     paid a policy for splitting its time into many short sweeps that each clip the target
     (a PPO agent found exactly that: the highest reward and the thinnest clouds). Paid per
-    second, the sweep terms are the time-weighted TAP and integrity, whatever the sweep rate.
+    second, the sweep terms are the time-weighted TAP and integrity, whatever the sweep rate;
+    the cascade and the fixed sweeps then out-earn the dithering agent (``evaluate.py``).
 
     :param density_weight: weight of the per-step returns on targets.
     :param density_norm_points: returns that count as 1 (about a dense sweep of a person).
