@@ -370,7 +370,8 @@ class RewardConfig:
     paid a policy for splitting its time into many short sweeps that each clip the target
     (a PPO agent found exactly that: the highest reward and the thinnest clouds). Paid per
     second, the sweep terms are the time-weighted TAP and integrity, whatever the sweep rate;
-    the cascade and the fixed sweeps then out-earn the dithering agent (``evaluate.py``).
+    the cascade, fixed-12, fixed-24 and fixed-range-matched then out-earn the dithering
+    agent (``evaluate.py``).
 
     :param density_weight: weight of the per-step returns on targets.
     :param density_norm_points: returns that count as 1 (about a dense sweep of a person).
