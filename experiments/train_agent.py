@@ -231,9 +231,36 @@ def _norm_keys(camera: bool) -> list[str]:
     return ["scan", "pitch", "encoder"]  # the image (uint8) is scaled by the policy, not normalised
 
 
-def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any]:
-    """The training and the evaluation VecEnvs, each base -> VecNormalize -> VecFrameStack (-> transpose)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+#: Algorithms whose chain stacks before it normalises. An off-policy algorithm stores
+#: ``VecNormalize.get_original_obs()`` in its replay buffer, so VecNormalize must see the stacked
+#: observation (the replay buffer's shape); PPO keeps the normalise-then-stack order it shipped with.
+STACK_FIRST = ("sac",)
+
+
+def wrapper_order(algo: str) -> str:
+    """``"stack_then_normalize"`` (off-policy) or ``"normalize_then_stack"``: saved in ``agent.pt``."""
+    return "stack_then_normalize" if algo in STACK_FIRST else "normalize_then_stack"
+
+
+def wrap_chain(base: Any, args: AgentArgs, training: bool) -> tuple[Any, Any]:
+    """``(the env the model sees, its VecNormalize)`` over a base VecEnv, in the algorithm's order:
+    base -> VecNormalize -> VecFrameStack (-> transpose), or base -> VecFrameStack (-> transpose)
+    -> VecNormalize for :data:`STACK_FIRST` algorithms."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    keys = _norm_keys(args.camera)
+    kwargs = {"norm_obs": True, "norm_reward": training, "norm_obs_keys": keys}
+    kwargs.update({"gamma": args.gamma} if training else {"training": False})
+    if wrapper_order(args.algo) == "stack_then_normalize":
+        norm = VecNormalize(wrap_stack(base, args.n_stack, args.camera), **kwargs)
+        return norm, norm
+    norm = VecNormalize(base, **kwargs)
+    return wrap_stack(norm, args.n_stack, args.camera), norm
+
+
+def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any, Any]:
+    """The training and the evaluation base VecEnvs, and the env's (unstacked) observation space."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     (run / "monitor").mkdir(parents=True, exist_ok=True)
     train_fns = [partial(make_monitored_env, args.scenario_list, args.episode_seconds, args.camera,
@@ -245,10 +272,7 @@ def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any]:
     eval_fns = [partial(make_monitored_env, [s], args.episode_seconds, args.camera, None, False)
                 for s in args.eval_scenario_list]
     eval_base = DummyVecEnv(eval_fns)
-    keys = _norm_keys(args.camera)
-    train = VecNormalize(base, norm_obs=True, norm_reward=True, norm_obs_keys=keys, gamma=args.gamma)
-    evaluation = VecNormalize(eval_base, norm_obs=True, norm_reward=False, training=False, norm_obs_keys=keys)
-    return train, evaluation
+    return base, eval_base, base.observation_space
 
 
 def wrap_stack(venv: Any, n_stack: int, camera: bool) -> Any:
@@ -343,6 +367,7 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
         "algo": args.algo,
         "policy_kwargs": policy_kwargs(args),
         "frame_stack": args.n_stack,
+        "wrapper_order": wrapper_order(args.algo),
         "frame_observation_space": describe_space(frame_space),
         "observation_space": describe_space(model.policy.observation_space),
         "action_space": describe_space(model.action_space),
@@ -513,13 +538,14 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
                                   "command": command, "at": time.strftime("%Y-%m-%d %H:%M:%S")})
         config["args"]["timesteps"] = args.timesteps
 
-    train_norm, eval_norm = build_vec_envs(args, run, append=resume_from is not None)
+    base, eval_base, frame_space = build_vec_envs(args, run, append=resume_from is not None)
+    train_env, train_norm = wrap_chain(base, args, training=True)
+    eval_env, _ = wrap_chain(eval_base, args, training=False)
     if resume_from:
-        train_norm = VecNormalize.load(str(resume_from[1]), train_norm.venv)
-        train_norm.training, train_norm.norm_reward = True, True
-    frame_space = train_norm.observation_space
-    train_env = wrap_stack(train_norm, args.n_stack, args.camera)
-    eval_env = wrap_stack(eval_norm, args.n_stack, args.camera)
+        loaded = VecNormalize.load(str(resume_from[1]), train_norm.venv)
+        loaded.training, loaded.norm_reward = True, True
+        train_env = loaded if train_env is train_norm else wrap_stack(loaded, args.n_stack, args.camera)
+        train_norm = loaded
     tb_dir = run / "tb"
     done_steps = resume_from[2] if resume_from else 0
     curve = read_curve(run / "learning_curve.csv", up_to=done_steps) if resume_from else []

@@ -194,9 +194,10 @@ class Sb3Agent(Policy):
     """A trained Stable-Baselines3 agent (PPO, SAC or RecurrentPPO) from a self-contained ``agent.pt``.
 
     Takes the env's raw observations, one (unbatched) or a batch (a leading env axis), and
-    does what the training wrappers did: normalise (saved ``VecNormalize`` statistics, clipped),
-    stack the last ``frame_stack`` frames (zeros before the episode's first), transpose camera
-    images to channels first; then predicts with the rebuilt SB3 policy.
+    does what the training wrappers did, in their order (``wrapper_order``): normalise (saved
+    ``VecNormalize`` statistics, clipped) and stack the last ``frame_stack`` frames (zeros
+    before the episode's first), transposing camera images to channels first; then predicts
+    with the rebuilt SB3 policy.
 
     :param path: the checkpoint (default ``models/agent.pt``). A missing file raises
         ``FileNotFoundError``; a file of another format ``ValueError``.
@@ -217,6 +218,9 @@ class Sb3Agent(Policy):
         self.path = Path(path or DEFAULT_PATH)
         self.config = cfg
         self.frame_stack = int(cfg["frame_stack"])
+        # the training chain's order (experiments.train_agent.wrapper_order); agents saved before
+        # the key existed were all normalise-then-stack
+        self.stack_first = cfg.get("wrapper_order", "normalize_then_stack") == "stack_then_normalize"
         self.transpose_keys = tuple(cfg.get("transpose_keys", ()))
         self.clip_obs = float(payload["clip_obs"])
         self.epsilon = float(payload["epsilon"])
@@ -285,8 +289,10 @@ class Sb3Agent(Policy):
             starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)).copy()
         if self._stacks is None:
             starts[:] = True
-        frames = {k: self._normalise(k, x) for k, x in frames.items()}
-        stacked = self._stack(frames, starts)
+        if self.stack_first:  # base -> stack -> normalise (the statistics are of stacked frames)
+            stacked = {k: self._normalise(k, x) for k, x in self._stack(frames, starts).items()}
+        else:  # base -> normalise -> stack
+            stacked = self._stack({k: self._normalise(k, x) for k, x in frames.items()}, starts)
         net_state = self._state if self.recurrent else None
         actions, new_state = self.net.predict(stacked, state=net_state, episode_start=starts,
                                               deterministic=deterministic)

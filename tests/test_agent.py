@@ -18,7 +18,7 @@ from experiments.train_agent import (
     agent_config,
     make_model,
     train,
-    wrap_stack,
+    wrap_chain,
 )
 from policies import load_policy, policy_names
 from policies.sb3_agent import Sb3Agent, save_checkpoint
@@ -120,30 +120,57 @@ def test_checkpoint_round_trip(run_dir: Path) -> None:
 
 @pytest.mark.parametrize("algo", ["sac", "recurrent-ppo"])
 def test_round_trip_other_algorithms(tmp_path: Path, algo: str) -> None:
-    """SAC and RecurrentPPO rebuild from agent.pt too (untrained weights: the plumbing is what is tested)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    """SAC and RecurrentPPO rebuild from agent.pt too, each from its own wrapper chain (SAC's
+    stacks before it normalises); untrained weights: the plumbing is what is tested."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
     from experiments.episodes import make_env
 
+    class Tap(VecEnvWrapper):  # keeps the raw observation the env gave, under every wrapper
+        def reset(self):
+            self.last = self.venv.reset()
+            return self.last
+
+        def step_wait(self):
+            self.last, *rest = self.venv.step_wait()
+            return (self.last, *rest)
+
     args = AgentArgs(algo=algo, net_arch="16,16", buffer_size=200, frame_stack=2 if algo == "sac" else 0)
-    norm = VecNormalize(DummyVecEnv([lambda: make_env("paper-3ms", 0.5)]), norm_obs_keys=["scan", "pitch", "encoder"])
-    norm.seed(0)
-    norm.reset()
+    tap = Tap(DummyVecEnv([lambda: make_env("paper-3ms", 0.5)]))
+    venv, norm = wrap_chain(tap, args, training=True)
+    if algo == "sac":
+        assert norm is venv  # the stack is under the normalisation
+    venv.seed(0)
+    venv.reset()
     for _ in range(5):  # statistics that are not the identity
-        norm.step(np.zeros((1, 3), np.float32))
+        venv.step(np.zeros((1, 3), np.float32))
     norm.training = False
-    venv = wrap_stack(norm, args.n_stack, camera=False)
     model = make_model(args, venv, tmp_path / "tb")
-    save_checkpoint(tmp_path / "agent.pt", model.policy, agent_config(args, model, norm.observation_space, 0), norm)
+    save_checkpoint(tmp_path / "agent.pt", model.policy, agent_config(args, model, tap.observation_space, 0), norm)
     agent = Sb3Agent(tmp_path / "agent.pt")
     venv.seed(1)
     obs = venv.reset()
     state, start = None, np.array([True])
     for _ in range(15):
         action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
-        mine, _ = agent.predict({k: x[0] for k, x in norm.get_original_obs().items()}, episode_start=start[0])
+        mine, _ = agent.predict({k: x[0] for k, x in tap.last.items()}, episode_start=start[0])
         np.testing.assert_allclose(mine, action[0], atol=1e-5)
         obs, _, start, _ = venv.step(action)
+
+
+def test_sac_trains_and_ships_an_agent(tmp_path: Path) -> None:
+    """A tiny SAC run end to end (replay buffer behind VecNormalize and the frame stack), and the
+    shipped checkpoint acts in an episode."""
+    proc = _train(tmp_path, 96, "--algo", "sac", "--learning-starts", "32", "--buffer-size", "500",
+                  "--train-freq", "8", "--gradient-steps", "1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = tmp_path / "LidarPitch-v0__sac__1"
+    cfg = torch.load(run / "agent.pt", weights_only=True)["config"]
+    assert cfg["algo"] == "sac" and cfg["wrapper_order"] == "stack_then_normalize"
+    from experiments.episodes import run_episode
+
+    result = run_episode(load_policy("sb3", path=run / "agent.pt"), "paper-3ms", 0, episode_s=0.5)
+    assert result.steps == 10
 
 
 def test_sb3_is_registered_and_missing_weights_are_reported(tmp_path: Path) -> None:
