@@ -348,7 +348,10 @@ class Person:
         positions = row[poses.POS].reshape(NUM_SEGMENTS, 3) @ to_world.T
         positions[:, 0] += x
         positions[:, 1] += y
-        rot = row[poses.ROT].reshape(NUM_SEGMENTS, 4) @ quat.left_matrix(quat.yaw(heading)).T
+        # quat.left_matrix(quat.yaw(heading)), written out from Python floats (a hot path)
+        ch, sh = math.cos(0.5 * heading), math.sin(0.5 * heading)
+        yaw_left = np.array([[ch, -sh, 0.0, 0.0], [sh, ch, 0.0, 0.0], [0.0, 0.0, ch, sh], [0.0, 0.0, -sh, ch]])
+        rot = row[poses.ROT].reshape(NUM_SEGMENTS, 4) @ yaw_left.T
         orientations = rot / np.sqrt(np.einsum("ij,ij->i", rot, rot))[:, None]
         velocity = np.array([speed * c, speed * sn, 0.0])
         return PersonPose(t_s, positions, orientations, velocity, k)
