@@ -190,3 +190,23 @@ def test_train_sdsn_tiny_run_is_deterministic(tiny_data: Path, tmp_path: Path) -
     a, b = _weights(runs / "a-0" / "model.pt"), _weights(runs / "b-0" / "model.pt")
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+
+
+@pytest.mark.parametrize("kind", ["detector", "sdsn"])
+def test_training_clis_share_the_run_options(kind):
+    """Both trainings take the same run-folder, seed, thread, export and resume options."""
+    import argparse
+
+    from policies.perception import fit_detector, fit_sdsn
+
+    module = fit_detector if kind == "detector" else fit_sdsn
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    args = parser.parse_args(["--data", "d", "--runs", "r", "--seed", "3", "--threads", "1", "--export", "x.pt",
+                              "--no-progress", "--resume", "--stop-after", "2", "--loss", "plain"])
+    opts = module.options_from_args(args)
+    assert (opts.data, opts.runs, opts.seed, opts.threads, opts.export, opts.progress, opts.loss) == (
+        "d", "r", 3, 1, "x.pt", False, "plain")
+    assert args.resume and args.stop_after == 2 and args.name is None
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--loss", "nonsense"])

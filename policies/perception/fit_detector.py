@@ -59,6 +59,9 @@ from policies.perception.metrics import average_precision
 from policies.perception.runs import (
     RunFolder,
     ScalarWriter,
+    add_resume_arguments,
+    add_run_arguments,
+    add_run_control_arguments,
     append_log,
     environment_info,
     epoch_seed,
@@ -407,11 +410,7 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``python train.py detector`` (:class:`DetectorOptions`)."""
     d = DetectorOptions()
-    parser.add_argument("--data", default=d.data, help="dataset folder (python train.py dataset)")
-    parser.add_argument("--runs", default=d.runs, help="folder of run folders")
-    parser.add_argument("--name", default=None, help="run name (default detector-<loss>)")
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--loss", choices=LOSSES, default=d.loss, help="focal: FBCE in stage 2; plain: BCE throughout")
+    add_run_arguments(parser, d, "detector", "focal: FBCE in stage 2; plain: BCE throughout", LOSSES)
     parser.add_argument("--tau", type=float, default=d.tau, help="focal coefficient of stage 2")
     parser.add_argument("--input-size", type=int, default=d.input_size, help="network input side (px, multiple of 32)")
     parser.add_argument("--width", type=float, default=d.width, help="filter-count multiplier")
@@ -427,16 +426,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first N training frames")
     parser.add_argument("--no-photometric", action="store_false", dest="photometric")
     parser.add_argument("--no-hflip", action="store_false", dest="hflip")
-    parser.add_argument("--threads", type=int, default=d.threads)
     parser.add_argument("--val-every", type=int, default=d.val_every, help="validation AP every N epochs")
-    parser.add_argument("--tensorboard", action="store_true")
-    parser.add_argument("--export", default=None, help="copy the final checkpoint to this path")
+    add_run_control_arguments(parser, d)
     parser.add_argument("--export-dtype", choices=("float16", "float32"), default=d.export_dtype,
                         help="weights' precision of the exported copy")
-    parser.add_argument("--no-progress", action="store_false", dest="progress")
-    parser.add_argument("--resume", action="store_true", help="continue runs/<name>-<seed> from its state.pt")
-    parser.add_argument("--stop-after", type=int, default=None, metavar="N",
-                        help="stop after N epochs of this call (continue later with --resume)")
+    add_resume_arguments(parser)
 
 
 def options_from_args(args: argparse.Namespace) -> DetectorOptions:

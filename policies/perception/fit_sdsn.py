@@ -54,6 +54,9 @@ from policies.perception.losses import fce_loss
 from policies.perception.runs import (
     RunFolder,
     ScalarWriter,
+    add_resume_arguments,
+    add_run_arguments,
+    add_run_control_arguments,
     append_log,
     environment_info,
     epoch_seed,
@@ -353,11 +356,7 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``python train.py sdsn`` (:class:`SdsnOptions`)."""
     d = SdsnOptions()
-    parser.add_argument("--data", default=d.data, help="dataset folder (python train.py dataset)")
-    parser.add_argument("--runs", default=d.runs, help="folder of run folders")
-    parser.add_argument("--name", default=None, help="run name (default sdsn-<loss>)")
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--loss", choices=LOSSES, default=d.loss, help="fce: the paper's FCE; plain: cross entropy")
+    add_run_arguments(parser, d, "sdsn", "fce: the paper's FCE; plain: cross entropy", LOSSES)
     parser.add_argument("--mu", type=float, default=d.mu, help="FCE's uniform-mixing coefficient")
     parser.add_argument("--tau", type=float, default=d.tau, help="FCE's focal coefficient")
     parser.add_argument("--epochs", type=int, default=d.epochs)
@@ -377,13 +376,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-velocity-channels", action="store_false", dest="velocity_channels")
     parser.add_argument("--no-box-features", action="store_false", dest="box_features")
     parser.add_argument("--no-mirror", action="store_false", dest="mirror")
-    parser.add_argument("--threads", type=int, default=d.threads)
-    parser.add_argument("--tensorboard", action="store_true")
-    parser.add_argument("--export", default=None, help="copy the final checkpoint to this path")
-    parser.add_argument("--no-progress", action="store_false", dest="progress")
-    parser.add_argument("--resume", action="store_true", help="continue runs/<name>-<seed> from its state.pt")
-    parser.add_argument("--stop-after", type=int, default=None, metavar="N",
-                        help="stop after N epochs of this call (continue later with --resume)")
+    add_run_control_arguments(parser, d)
+    add_resume_arguments(parser)
 
 
 def options_from_args(args: argparse.Namespace) -> SdsnOptions:

@@ -197,3 +197,27 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, float]:
         elif isinstance(val, (int, float)) and not isinstance(val, bool):
             out[key] = float(val)
     return out
+
+
+def add_run_arguments(parser, defaults: Any, kind: str, loss_help: str, losses: tuple[str, ...]) -> None:
+    """The options every perception training shares (data, run folder, seed, loss), first."""
+    parser.add_argument("--data", default=defaults.data, help="dataset folder (python train.py dataset)")
+    parser.add_argument("--runs", default=defaults.runs, help="folder of run folders")
+    parser.add_argument("--name", default=None, help=f"run name (default {kind}-<loss>)")
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--loss", choices=losses, default=defaults.loss, help=loss_help)
+
+
+def add_run_control_arguments(parser, defaults: Any) -> None:
+    """The options every perception training shares (threads, logs, export, progress, resume), last."""
+    parser.add_argument("--threads", type=int, default=defaults.threads)
+    parser.add_argument("--tensorboard", action="store_true")
+    parser.add_argument("--export", default=None, help="copy the final checkpoint to this path")
+
+
+def add_resume_arguments(parser) -> None:
+    """``--no-progress``, ``--resume`` and ``--stop-after``."""
+    parser.add_argument("--no-progress", action="store_false", dest="progress")
+    parser.add_argument("--resume", action="store_true", help="continue runs/<name>-<seed> from its state.pt")
+    parser.add_argument("--stop-after", type=int, default=None, metavar="N",
+                        help="stop after N epochs of this call (continue later with --resume)")
