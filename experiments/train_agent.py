@@ -242,20 +242,23 @@ def wrapper_order(algo: str) -> str:
     return "stack_then_normalize" if algo in STACK_FIRST else "normalize_then_stack"
 
 
-def wrap_chain(base: Any, args: AgentArgs, training: bool) -> tuple[Any, Any]:
+def wrap_chain(base: Any, args: AgentArgs, training: bool, load_from: Path | None = None) -> tuple[Any, Any]:
     """``(the env the model sees, its VecNormalize)`` over a base VecEnv, in the algorithm's order:
     base -> VecNormalize -> VecFrameStack (-> transpose), or base -> VecFrameStack (-> transpose)
-    -> VecNormalize for :data:`STACK_FIRST` algorithms."""
+    -> VecNormalize for :data:`STACK_FIRST` algorithms. ``load_from``: a saved VecNormalize
+    (``--resume``; training goes on with its statistics)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    keys = _norm_keys(args.camera)
-    kwargs = {"norm_obs": True, "norm_reward": training, "norm_obs_keys": keys}
-    kwargs.update({"gamma": args.gamma} if training else {"training": False})
-    if wrapper_order(args.algo) == "stack_then_normalize":
-        norm = VecNormalize(wrap_stack(base, args.n_stack, args.camera), **kwargs)
-        return norm, norm
-    norm = VecNormalize(base, **kwargs)
-    return wrap_stack(norm, args.n_stack, args.camera), norm
+    stack_first = wrapper_order(args.algo) == "stack_then_normalize"
+    inner = wrap_stack(base, args.n_stack, args.camera) if stack_first else base
+    if load_from is not None:
+        norm = VecNormalize.load(str(load_from), inner)
+        norm.training, norm.norm_reward = training, training
+    else:
+        kwargs = {"norm_obs": True, "norm_reward": training, "norm_obs_keys": _norm_keys(args.camera)}
+        kwargs.update({"gamma": args.gamma} if training else {"training": False})
+        norm = VecNormalize(inner, **kwargs)
+    return (norm if stack_first else wrap_stack(norm, args.n_stack, args.camera)), norm
 
 
 def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any, Any]:
@@ -508,7 +511,6 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
     """Train (or resume) one run; return its folder."""
     import torch
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import VecNormalize
 
     from policies.sb3_agent import save_checkpoint
 
@@ -539,13 +541,8 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
         config["args"]["timesteps"] = args.timesteps
 
     base, eval_base, frame_space = build_vec_envs(args, run, append=resume_from is not None)
-    train_env, train_norm = wrap_chain(base, args, training=True)
+    train_env, train_norm = wrap_chain(base, args, training=True, load_from=resume_from[1] if resume_from else None)
     eval_env, _ = wrap_chain(eval_base, args, training=False)
-    if resume_from:
-        loaded = VecNormalize.load(str(resume_from[1]), train_norm.venv)
-        loaded.training, loaded.norm_reward = True, True
-        train_env = loaded if train_env is train_norm else wrap_stack(loaded, args.n_stack, args.camera)
-        train_norm = loaded
     tb_dir = run / "tb"
     done_steps = resume_from[2] if resume_from else 0
     curve = read_curve(run / "learning_curve.csv", up_to=done_steps) if resume_from else []

@@ -107,21 +107,7 @@ class PitchDevice:
 
     def step(self, command_v: float) -> None:
         """Advance one physics step with the motor driver commanded to ``command_v``."""
-        theta = self.pitch_rad
-        omega = self.pitch_rate_rad_s
-        tau = self.motor.step(command_v, theta, omega) - self._bearing * omega
-        lo, hi = self._limits_rad
-        if theta < lo:
-            tau += self._stop_k * (lo - theta) - 0.5 * omega
-        elif theta > hi:
-            tau += self._stop_k * (hi - theta) - 0.5 * omega
-        # raw pybullet calls with the client id: BulletClient's wrapper costs more than the physics
-        cid = self._cid
-        body = self.body_id
-        pb.setJointMotorControl2(body, 0, _TORQUE, force=tau, physicsClientId=cid)
-        pb.stepSimulation(physicsClientId=cid)
-        self.pitch_rad, self.pitch_rate_rad_s = pb.getJointState(body, 0, physicsClientId=cid)[:2]
-        self.time_s += self.dt_s
+        self.run(1, command_v)
 
     def run(self, n: int, command_v: float, controller=None, t0_s: float = 0.0) -> tuple[list[float], list[float]]:
         """Run ``n`` physics steps; return the true pitches and encoder readings, ``n + 1`` each
@@ -129,8 +115,9 @@ class PitchDevice:
 
         With ``controller`` (a callable ``(encoder_rad, t_s) -> volts``, an MCU's update) the
         voltage of step ``j`` is its answer to the reading before that step at
-        ``t0_s + j dt``; without it ``command_v`` is held. The same physics as :meth:`step`, in
-        one loop with its constants bound locally: this is the simulator's innermost loop.
+        ``t0_s + j dt``; without it ``command_v`` is held (:meth:`step` is ``run(1, command_v)``).
+        One loop with its constants bound locally: this is the simulator's innermost loop (raw
+        pybullet calls with the client id: BulletClient's wrapper costs more than the physics).
         """
         motor_step = self.motor.step
         set_torque, step_sim, joint_state = pb.setJointMotorControl2, pb.stepSimulation, pb.getJointState

@@ -239,14 +239,11 @@ class LidarPitchEnv(gym.Env):
     def _run_motor(self, act: np.ndarray, t0: float) -> None:
         """Run the physics substeps of one control period, recording pitch and encoder."""
         dev, ctrl = self.device, self.controller
-        sweep = self.config.action_type == "sweep"
-        if sweep:
-            lo, hi, speed = decode_sweep(act, self.config.sweep)
-            ctrl.set_command(lo, hi, speed)
-        else:
-            volts = float(act[0]) * self.device_config.motor.supply_v
-        # Python floats in the loop (numpy scalars make the MCU's scalar math several times slower)
-        pitch, enc = dev.run(self._n_sub, 0.0 if sweep else volts, ctrl.update if sweep else None, t0)
+        if self.config.action_type == "sweep":  # the onboard MCU turns the sweep into volts
+            ctrl.set_command(*decode_sweep(act, self.config.sweep))
+            pitch, enc = dev.run(self._n_sub, 0.0, ctrl.update, t0)
+        else:  # a Python float: numpy scalars make the loop's scalar math several times slower
+            pitch, enc = dev.run(self._n_sub, float(act[0]) * self.device_config.motor.supply_v)
         self._pitch_hist[:] = pitch
         self._enc_hist[:] = enc
 
@@ -263,15 +260,17 @@ class LidarPitchEnv(gym.Env):
         measured[finite] += self._noise_rng.normal(0.0, lcfg.noise_sigma_m, len(finite))
         valid = (measured >= lcfg.range_min_m) & (measured <= lcfg.range_max_m)
         self._fill_scans(scans, beams, np.where(valid, measured, np.inf), t0)
-        enc_pitch = self.device.encode(pitch[valid])
-        owner = hits.owner[valid]
-        assembled = lidar.assemble(beams[valid], measured[valid], enc_pitch)
+        # the returns, each selected once
+        idx = np.flatnonzero(valid)
+        v_time, v_pitch, v_beam, v_range = times[idx], pitch[idx], beams[idx], measured[idx]
+        v_true, owner = hits.position_m[idx], hits.owner[idx]
+        enc_pitch = self.device.encode(v_pitch)
+        assembled = lidar.assemble(v_beam, v_range, enc_pitch)
         self.cloud.append(
-            xyz=assembled, true_xyz=hits.position_m[valid], time_s=times[valid], pitch_rad=pitch[valid],
-            encoder_rad=enc_pitch, beam=beams[valid], range_m=measured[valid], owner=owner,
+            xyz=assembled, true_xyz=v_true, time_s=v_time, pitch_rad=v_pitch,
+            encoder_rad=enc_pitch, beam=v_beam, range_m=v_range, owner=owner,
         )
-        self.scorer.add_returns(times[valid], owner, hits.segment[valid], hits.position_m[valid, 2],
-                                hits.local_m[valid], assembled)
+        self.scorer.add_returns(v_time, owner, hits.segment[idx], v_true[:, 2], hits.local_m[idx], assembled)
         finished = self.scorer.add_pitch(t0 + self._sub_times[1:], self._enc_hist[1:])
         return int((owner >= 0).sum()), finished
 

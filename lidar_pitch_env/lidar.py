@@ -78,19 +78,22 @@ class LidarModel:
 
     def origins(self, pitch_rad: np.ndarray) -> np.ndarray:
         """World optical centres (K, 3) at pitches ``pitch_rad`` (pivot plus the rotated lever arm)."""
-        return self.rays(np.zeros(len(pitch_rad), dtype=np.int64), pitch_rad)[0]
+        return self._origins(np.cos(pitch_rad), np.sin(pitch_rad))
+
+    def _origins(self, ct: np.ndarray, st: np.ndarray) -> np.ndarray:
+        rx, ry, rz = self.lever_arm_m
+        origins = np.empty((len(ct), 3))
+        origins[:, 0] = rx * ct - rz * st
+        origins[:, 1] = ry
+        origins[:, 2] = rx * st + rz * ct + self.pivot_m[2]
+        return origins
 
     def rays(self, beams: np.ndarray, pitch_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(origins, directions)``, both (K, 3), of beams fired at pitches ``pitch_rad``: the
         optical centre (pivot plus the rotated lever arm) and the unit direction (Eq. 1)."""
-        rx, ry, rz = self.lever_arm_m
         ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
-        k = len(pitch_rad)
-        origins = np.empty((k, 3))
-        origins[:, 0] = rx * ct - rz * st
-        origins[:, 1] = ry
-        origins[:, 2] = rx * st + rz * ct + self.pivot_m[2]
-        directions = np.empty((k, 3))
+        origins = self._origins(ct, st)
+        directions = np.empty((len(ct), 3))
         ca = self._cos_a[beams]
         np.multiply(ca, ct, out=directions[:, 0])
         directions[:, 1] = self._sin_a[beams]

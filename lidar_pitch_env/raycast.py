@@ -110,12 +110,12 @@ def inside_bounds(az: np.ndarray, el: np.ndarray, bounds, margin_rad: float = 0.
         return np.ones(len(az), dtype=bool)
     az_lo, az_hi, el_lo, el_hi = bounds
     inside = (el >= el_lo - margin_rad) & (el <= el_hi + margin_rad)
-    lo, hi = az_lo - margin_rad, az_hi + margin_rad
-    if hi - lo >= 2.0 * math.pi:
+    width = az_hi - az_lo + 2.0 * margin_rad
+    if width >= 2.0 * math.pi:
         return inside
     # the interval as one or two pieces within [-pi, pi] (plain comparisons, no modulo)
-    lo = _wrap(lo)
-    hi = lo + (hi - (az_lo - margin_rad))
+    lo = _wrap(az_lo - margin_rad)
+    hi = lo + width
     if hi <= math.pi:
         return inside & (az >= lo) & (az <= hi)
     return inside & ((az >= lo) | (az <= hi - 2.0 * math.pi))
@@ -158,8 +158,9 @@ class RayCaster:
         down = np.flatnonzero(rays & (dz < 0.0))
         t_ground = origins[down, 2] / -dz[down]
         within = t_ground <= self.max_range_m
-        dist[down[within]] = t_ground[within]
-        body[down[within]] = self.ground_id
+        ground = down[within]
+        dist[ground] = t_ground[within]
+        body[ground] = self.ground_id
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, need_bullet: np.ndarray):
         """Cast rays; ``need_bullet`` marks those that may meet something besides the ground.

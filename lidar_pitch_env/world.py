@@ -148,7 +148,7 @@ class SensingWorld:
         # the slot's centre. The rays that may meet only static bodies join the first batch:
         # they provably miss every person in any pose within the step, so its pose is as good.
         static_only = need_static & ~person_rays
-        batches: list[tuple[np.ndarray, list | None]] = []
+        batches: list[tuple[np.ndarray, list]] = []  # (rays, the people's poses they met)
         if person_rays.any():
             slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
             for n, s in enumerate(np.unique(slot[person_rays]).tolist()):
@@ -160,11 +160,11 @@ class SensingWorld:
                 for person, pose in zip(self.people, applied):
                     person.apply(pose)
                 self._applied = applied
-                batches.append((np.flatnonzero(sel), applied))
-                self._bullet_into(batches[-1][0], origins, directions, body, link, frac)
+                idx = np.flatnonzero(sel)
+                batches.append((idx, applied))
+                self._bullet_into(idx, origins, directions, body, link, frac)
         elif static_only.any():
-            idx = np.flatnonzero(static_only)
-            self._bullet_into(idx, origins, directions, body, link, frac)
+            self._bullet_into(np.flatnonzero(static_only), origins, directions, body, link, frac)
         # every other ray meets the ground (z = 0) or nothing: answered analytically
         dist = frac * self.caster.max_range_m
         self.caster.ground_into(~(need_static | person_rays), origins, directions, body, dist)

@@ -217,9 +217,8 @@ class CascadePolicy(_CascadeBase):
         self._boxes = np.zeros((0, 5), dtype=np.float32)  # the last frame's detections
 
     def _associate(self, boxes: np.ndarray) -> list[_Track]:
-        """Match this step's boxes to live tracks (greedy by IoU); new tracks for the rest."""
+        """Match this step's boxes to the live tracks (greedy by IoU); new tracks for the rest."""
         now = self._t_s
-        self._tracks = [t for t in self._tracks if now - t.last_seen_s <= self.config.memory_s]
         assigned: dict[int, _Track] = {}
         if self._tracks:
             iou = _iou(boxes[:, :4], np.stack([t.box for t in self._tracks]))
@@ -253,11 +252,12 @@ class CascadePolicy(_CascadeBase):
         scan = observation["scan"].astype(np.float64)
         ranges = np.where(scan < 1.0, scan * self._r_max, np.inf)
         pitch = float(observation["pitch"][1]) * math.pi / 2
+        # forget tracks unseen for memory_s, then match this step's boxes to the rest
+        self._tracks = [tr for tr in self._tracks if self._t_s - tr.last_seen_s <= self.config.memory_s]
         tracks = self._associate(boxes) if len(boxes) else []
         # a live track unseen this step gets the zero row the SDSN's training windows hold for a
         # step without a box (its ACL window stays aligned with the steps, as in training)
         seen = {id(track) for track in tracks}
-        self._tracks = [tr for tr in self._tracks if self._t_s - tr.last_seen_s <= self.config.memory_s]
         for track in self._tracks:
             if id(track) not in seen:
                 track.acl.push(np.zeros(track.acl.feature_dim, dtype=np.float32))

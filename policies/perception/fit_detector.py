@@ -59,7 +59,6 @@ from policies.perception.metrics import average_precision
 from policies.perception.runs import (
     RunFolder,
     ScalarWriter,
-    add_resume_arguments,
     add_run_arguments,
     add_run_control_arguments,
     append_log,
@@ -430,7 +429,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_control_arguments(parser, d)
     parser.add_argument("--export-dtype", choices=("float16", "float32"), default=d.export_dtype,
                         help="weights' precision of the exported copy")
-    add_resume_arguments(parser)
 
 
 def options_from_args(args: argparse.Namespace) -> DetectorOptions:

@@ -54,7 +54,6 @@ from policies.perception.losses import fce_loss
 from policies.perception.runs import (
     RunFolder,
     ScalarWriter,
-    add_resume_arguments,
     add_run_arguments,
     add_run_control_arguments,
     append_log,
@@ -377,7 +376,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-box-features", action="store_false", dest="box_features")
     parser.add_argument("--no-mirror", action="store_false", dest="mirror")
     add_run_control_arguments(parser, d)
-    add_resume_arguments(parser)
 
 
 def options_from_args(args: argparse.Namespace) -> SdsnOptions:

@@ -213,10 +213,6 @@ def add_run_control_arguments(parser, defaults: Any) -> None:
     parser.add_argument("--threads", type=int, default=defaults.threads)
     parser.add_argument("--tensorboard", action="store_true")
     parser.add_argument("--export", default=None, help="copy the final checkpoint to this path")
-
-
-def add_resume_arguments(parser) -> None:
-    """``--no-progress``, ``--resume`` and ``--stop-after``."""
     parser.add_argument("--no-progress", action="store_false", dest="progress")
     parser.add_argument("--resume", action="store_true", help="continue runs/<name>-<seed> from its state.pt")
     parser.add_argument("--stop-after", type=int, default=None, metavar="N",
