@@ -219,8 +219,17 @@ def sdsn_metrics(path: Path, rows: dict[str, np.ndarray]) -> dict[str, Any]:
     def acc(ok: np.ndarray, sel: np.ndarray) -> float:
         return float(ok[sel].mean()) if sel.any() else float("nan")
 
+    # the rules the speed net is fed: the class of the window's Theil–Sen |v| (lidar alone; and
+    # the camera-and-lidar track with box_track), as a yardstick of what the LSTM adds
+    with torch.inference_mode():
+        x = torch.from_numpy(np.asarray(seq, dtype=np.float32))
+        rules = {"lidar_velocity": model.window_velocity(x)[:, 2].numpy()}
+        if cfg.box_track:
+            rules["camera_lidar_velocity"] = model.camera_velocity(x)[:, 2].numpy()
+    rule_acc = {name: float((cfg.speed_classes.classes_of(est) == s_true).mean()) for name, est in rules.items()}
     return {
         "windows": len(idx),
+        "speed_rule_accuracy": rule_acc,
         "distance_accuracy": float(d_ok.mean()),
         "speed_accuracy": float(s_ok.mean()),
         "distance_accuracy_away_from_edges": acc(d_ok, ~d_near),
@@ -349,6 +358,14 @@ def report_md(r: dict[str, Any]) -> str:
         f"{_pct(ce['distance_accuracy'])} (CE) |",
         f"| SDSN speed accuracy | {_pct(PAPER['speed_accuracy'])} (FCE) / not given (CE) | "
         f"{_pct(fce['speed_accuracy'])} (FCE) | {_pct(ce['speed_accuracy'])} (CE) |",
+    ]
+    rule_names = {"lidar_velocity": "the lidar track's Theil–Sen |v|",
+                  "camera_lidar_velocity": "the camera-and-lidar track's Theil–Sen |v|"}
+    for key, name in rule_names.items():
+        if key in fce.get("speed_rule_accuracy", {}):
+            lines.append(f"| speed accuracy of a rule, the class of {name} (no learning; an input of the speed net) "
+                         f"| – | {_pct(fce['speed_rule_accuracy'][key])} | – |")
+    lines += [
         f"| distance accuracy, windows ≥ {DISTANCE_MARGIN_M} m from a class edge | – | "
         f"{_pct(fce['distance_accuracy_away_from_edges'])} | {_pct(ce['distance_accuracy_away_from_edges'])} |",
         f"| distance accuracy, windows within {DISTANCE_MARGIN_M} m of an edge ({fce['distance_windows_near_edges']}) "
@@ -410,6 +427,25 @@ def _cpu_name() -> str:
     import platform
 
     return platform.processor() or "unknown"
+
+
+def _sdsn_inputs_note(cfg: Any) -> str:
+    """What the shipped SDSN reads beyond the paper's step features, from its configuration."""
+    extra = [f"the {cfg.motion_position} cluster's trajectory" if cfg.motion_position == "nearest"
+             else "the kept points' medians' trajectory"]
+    if cfg.velocity_channels:
+        extra.append("the window's Theil–Sen velocity")
+    if cfg.box_features:
+        extra.append("the box geometry on every step with a box and the camera-and-lidar velocity" if cfg.box_track
+                     else "the box geometry")
+    if getattr(cfg, "distance_context", False):
+        extra.append("the track's distance channels for the distance net")
+    return (f"The SDSN's inputs beyond the paper's ({', '.join(extra)}; t = {cfg.sequence_steps} steps) are "
+            "documented in policies/perception/sdsn.py, and how each was chosen (the first ones while looking "
+            "at the test split, the box track, distance context and t = 40 on validation data only) in "
+            "policies/perception/fit_sdsn.py. The speed-rule rows classify the Theil–Sen |v| that the speed "
+            "net reads: the net fits its training tracks far better than that rule does but does not beat it "
+            "on held-out ones (measured in policies/perception/fit_sdsn.py). The latency of the speed net includes computing those inputs.")
 
 
 def run(args: argparse.Namespace) -> Path:
@@ -483,22 +519,20 @@ def run(args: argparse.Namespace) -> Path:
     ]
     plain_meta = load_detector_checkpoint(paths["detector_plain"]).meta
     opts = det_meta.get("options", {})
+    val_episodes = det_meta.get("dataset", {}).get("splits", {}).get("val", {}).get("episodes", "?")
+    augment = f", random zoom ±{opts['zoom']:g}" if opts.get("zoom") else ""
     notes += [
         f"Both detectors trained from scratch on the same {det_meta.get('train_frames')} frames with the same "
         f"schedule ({opts.get('stage1_epochs')} epochs plain BCE, then {opts.get('stage2_epochs')} with "
         f"{'FBCE' if opts.get('loss') == 'focal' else 'BCE'} / BCE), input {opts.get('input_size')} px, width "
-        f"{opts.get('width')}, seed {opts.get('seed')}; validation AP@0.5 (28 other episodes) "
+        f"{opts.get('width')}{augment}, seed {opts.get('seed')}; validation AP@0.5 ({val_episodes} other episodes) "
         f"{_fmt(det_meta.get('val', {}).get('ap50'))} (focal) and {_fmt(plain_meta.get('val', {}).get('ap50'))} (BCE).",
         f"At the deployed score threshold 0.25 the focal detector finds more people (recall {_fmt(focal['recall'])} "
         f"against {_fmt(plain['recall'])}) but makes more false positives ({focal['false_positives_per_frame']:.2f} "
         f"against {plain['false_positives_per_frame']:.2f} a frame): focal BCE stops pushing the easy, mostly "
         "background, predictions towards 0, so background scores stay higher and the two detectors want "
         "different thresholds; AP, which ranks by score, does not depend on the threshold.",
-        "The SDSN's inputs beyond the paper's (the nearest cluster's trajectory, the window's Theil–Sen velocity, "
-        "the box geometry, t = 20 steps) were chosen while looking at this split's speed accuracy (with the "
-        "medians' trajectory and t = 10 the speed net reached 0.75 on validation; the nearest cluster alone 0.79 "
-        "on this split); see policies/perception/fit_sdsn.py. The latency of the speed net includes "
-        "computing those inputs.",
+        _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config),
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}
     if simulator_fingerprint() not in fingerprints:

@@ -560,3 +560,168 @@ def test_dataset_from_camera_images_letterboxes() -> None:
     data = DetectionDataset.from_images([image], [np.array([[100.0, 40.0, 160.0, 200.0]])], 256)
     assert data.images.shape == (1, 3, 256, 256) and data.images.dtype == torch.uint8
     torch.testing.assert_close(data.boxes[0], torch.tensor([[80.0, 64.0, 128.0, 192.0, 0.0]]))
+
+
+# --- augmentation, box track, distance context --------------------------------------------------
+
+
+def test_random_zoom_moves_boxes_with_the_image() -> None:
+    from policies.perception.train import random_zoom
+
+    size = 64
+    x = torch.full((6, 3, size, size), 0.5)
+    x[:, :, 10:30, 20:28] = 1.0  # a bright "person" exactly inside the box
+    boxes = [torch.tensor([[20.0, 10.0, 28.0, 30.0, 0.0]]) for _ in range(6)]
+    out, moved = random_zoom(x, boxes, torch.Generator().manual_seed(1), 0.3, 0.5)
+    for img, b in zip(out, moved, strict=True):
+        assert len(b) == 1
+        rows, cols = np.nonzero(img[0].numpy() > 0.75)
+        x1, y1, x2, y2 = b[0, :4].tolist()
+        # the bright pixels (centres) lie inside the moved box and fill it to within a pixel
+        assert x1 - 1 <= cols.min() and cols.max() + 1 <= x2 + 1
+        assert y1 - 1 <= rows.min() and rows.max() + 1 <= y2 + 1
+        assert abs((cols.max() + 1 - cols.min()) - (x2 - x1)) <= 1.5
+        assert abs((rows.max() + 1 - rows.min()) - (y2 - y1)) <= 1.5
+        assert float(img[0, 0, 0]) == pytest.approx(0.5) and float(img[0, -1, -1]) == pytest.approx(0.5)
+    same, kept = random_zoom(x, boxes, torch.Generator().manual_seed(1), 0.0, 0.5)
+    assert same is x and kept is boxes
+
+
+def test_random_zoom_drops_boxes_pushed_out_of_the_canvas() -> None:
+    from policies.perception.train import random_zoom
+
+    size = 64
+    x = torch.zeros((64, 3, size, size))
+    # a box hugging the corner: a zoom-in pushes most of it out, a zoom-out keeps it whole
+    boxes = [torch.tensor([[0.0, 0.0, 6.0, 6.0, 0.0]]) for _ in range(64)]
+    _, moved = random_zoom(x, boxes, torch.Generator().manual_seed(0), 0.9, 0.5, min_kept=0.3)
+    counts = [len(b) for b in moved]
+    assert 0 in counts and 1 in counts
+    for b in moved:
+        if len(b):
+            assert (b[:, :4] >= 0).all() and (b[:, :4] <= size).all()
+
+
+def _track_sequence(config: SdsnConfig, path, valid_steps: list[int]) -> np.ndarray:
+    """One window of a target on ``path(t) -> (x, y)`` (m, ``t`` in s, 0 at the newest step):
+    its box on every step, scan points (at its range and bearing) only on ``valid_steps``."""
+    from policies.perception.sdsn import with_box_features
+
+    t, k, f = config.sequence_steps, config.num_points, config.focal_px
+    w, h = config.image_size_px
+    feats = np.zeros((t, 2 * k + len(SUMMARY_FEATURES)), dtype=np.float32)
+    boxes = np.zeros((t, 4))
+    for j in range(t):
+        x, y = path((j - (t - 1)) * config.step_s)
+        u = w / 2 + f * y / x  # pinhole: u − c_x = f tan(bearing)
+        boxes[j] = (u - 10, h / 2 - 40, u + 10, h / 2 + 40)
+        if j in valid_steps:
+            bearing = math.atan2(y, x)
+            feats[j] = encode_step(bearing + np.array([-0.01, 0.0, 0.01]), np.full(3, math.hypot(x, y)), 0.0, k)
+    return with_box_features(feats, boxes, config)
+
+
+def _sideways(speed_m_s: float, distance_m: float = 8.0):
+    """Across the line of sight, reaching it at the newest step."""
+    return lambda t: (distance_m, speed_m_s * t)
+
+
+def _away(speed_m_s: float, distance_m: float = 8.0, bearing_rad: float = 0.2):
+    """Straight away from the scanner along a bearing (all radial)."""
+    return lambda t: ((distance_m + speed_m_s * t) * math.cos(bearing_rad), (distance_m + speed_m_s * t) * math.sin(bearing_rad))
+
+
+def test_box_track_keeps_the_box_on_steps_without_points() -> None:
+    from policies.perception.sdsn import BOX_FEATURES, with_box_features
+
+    base = SdsnConfig(num_points=4, box_features=True)
+    track = SdsnConfig(num_points=4, box_features=True, box_track=True)
+    assert track.feature_dim == base.feature_dim + 1
+    feats = np.zeros((2, base.feature_dim - len(BOX_FEATURES)), dtype=np.float32)
+    feats[0] = encode_step(np.array([0.0, 0.1]), np.array([5.0, 5.1]), 0.0, 4)  # step 0 kept points
+    boxes = np.array([[10.0, 20.0, 50.0, 120.0], [12.0, 20.0, 52.0, 120.0]])
+    b0 = 2 * 4 + len(SUMMARY_FEATURES)
+    old = with_box_features(feats, boxes, base)
+    assert old[0, b0:].any() and not old[1, b0:].any()  # box_features alone: only with points
+    new = with_box_features(feats, boxes, track)
+    np.testing.assert_allclose(new[1, b0 : b0 + 6], [12 / 320, 20 / 240, 52 / 320, 120 / 240, 40 / 320, 100 / 240],
+                               rtol=1e-6)
+    np.testing.assert_array_equal(new[:, -1], [1.0, 1.0])  # box_seen
+    none = with_box_features(feats, np.full((2, 4), np.nan), track)
+    assert not none[:, b0:].any()  # no box: zeros and box_seen = 0
+    with pytest.raises(ValueError, match="box_track"):
+        SdsnConfig(box_track=True)
+
+
+def test_camera_velocity_recovers_lateral_and_radial_speed() -> None:
+    cfg = SdsnConfig(num_points=4, sequence_steps=20, box_features=True, box_track=True)
+    model = SDSN(cfg)
+    valid = [2, 3, 4, 17, 18, 19]  # the scan plane crossed the target twice
+    seq = np.stack([_track_sequence(cfg, _sideways(1.5), valid), _track_sequence(cfg, _away(2.0), valid),
+                    _track_sequence(cfg, _sideways(-3.0), [17, 18, 19])])
+    v = model.camera_velocity(torch.from_numpy(seq)).numpy()
+    # sideways: the box's bearing on all 20 steps; away: the valid steps' distances
+    np.testing.assert_allclose(v[0], [0.0, 1.5, 1.5], atol=0.03)
+    np.testing.assert_allclose(v[1], [2.0 * math.cos(0.2), 2.0 * math.sin(0.2), 2.0], atol=0.01)
+    # three valid steps at the end: the range is taken as constant before them (it grew to
+    # 8.5 m), so the speed comes out a few per cent low but the sign and size hold
+    assert v[2, 1] < -2.7 and v[2, 2] == pytest.approx(3.0, rel=0.05)
+    # the three channels reach the speed net, after the box_seen column
+    plain = SDSN(SdsnConfig(num_points=4, sequence_steps=20, box_features=True))
+    assert model.speed_net.lstm.input_size == plain.speed_net.lstm.input_size + 1 + 3
+
+
+def test_mirror_with_box_track_flips_boxes_on_every_seen_step() -> None:
+    from policies.perception.fit_sdsn import mirror_sequences
+
+    cfg = SdsnConfig(num_points=4, sequence_steps=20, box_features=True, box_track=True)
+    seq = torch.from_numpy(_track_sequence(cfg, _sideways(1.5), valid_steps=[18, 19])[None])
+    flipped = mirror_sequences(seq, torch.tensor([True]), cfg)
+    b0 = 2 * 4 + len(SUMMARY_FEATURES)
+    torch.testing.assert_close(flipped[0, :, b0], 1.0 - seq[0, :, b0 + 2])
+    torch.testing.assert_close(flipped[0, :, b0 + 2], 1.0 - seq[0, :, b0])
+    lat = SDSN(cfg).camera_velocity(torch.cat([seq, flipped]))[:, 1]
+    assert float(lat[0]) == pytest.approx(-float(lat[1]), rel=1e-3)  # the mirror moves the other way
+    torch.testing.assert_close(mirror_sequences(flipped, torch.tensor([True]), cfg), seq)
+
+
+def test_distance_context_carries_the_track_to_the_newest_step() -> None:
+    cfg = SdsnConfig(num_points=4, sequence_steps=20, box_features=True, box_track=True, distance_context=True)
+    model = SDSN(cfg)
+    seq = _track_sequence(cfg, _away(2.0, bearing_rad=0.0), valid_steps=[0, 1, 2, 3, 19])
+    x = model.distance_inputs(torch.from_numpy(seq[None]))
+    assert x.shape == (1, cfg.feature_dim + 4)
+    track, newest_minus_track, radial, valid_fraction = x[0, -4:].tolist()
+    assert track * 10.0 == pytest.approx(8.0, abs=0.01)  # every valid step carried forward to t = 0
+    assert newest_minus_track == pytest.approx(0.0, abs=0.01)
+    assert radial * 5.0 == pytest.approx(2.0, abs=0.01)
+    assert valid_fraction == pytest.approx(5 / 20)
+    dl, sl = model(torch.from_numpy(seq[None]))
+    assert dl.shape == (1, cfg.distance_classes.num_classes) and sl.shape == (1, cfg.speed_classes.num_classes)
+
+
+def test_velocity_head_feeds_the_velocity_channels_to_the_output_layer(tmp_path) -> None:
+    cfg = SdsnConfig(num_points=4, sequence_steps=20, box_features=True, box_track=True, velocity_head=True,
+                     distance_context=True, lstm_hidden=8, distance_hidden=(16,))
+    torch.manual_seed(0)
+    model = SDSN(cfg)
+    assert model.speed_net.fc.in_features == 2 * 8 + 6  # lidar v_x, v_y, |v| and the camera's three
+    seqs = np.stack([_track_sequence(cfg, _sideways(v), [2, 3, 4, 17, 18, 19]) for v in (0.0, 1.0, 3.0, 5.0)])
+    x = torch.from_numpy(seqs)
+    head = model.speed_inputs(x)[:, -1, -6:]
+    torch.testing.assert_close(head[:, :3] * 5.0, model.window_velocity(x))
+    torch.testing.assert_close(head[:, 3:] * 5.0, model.camera_velocity(x))
+    # the head's weights on |v| alone order the classes: logits linear in |v| cut it into intervals
+    with torch.no_grad():
+        model.speed_net.fc.weight.zero_()
+        model.speed_net.fc.bias.copy_(torch.tensor([0.0, -0.5, -2.5, -6.5]))  # edges 0.5, 2, 4 m/s
+        model.speed_net.fc.weight[:, -1] = torch.tensor([0.0, 1.0, 2.0, 3.0]) * 5.0  # per m/s of camera |v|
+    np.testing.assert_array_equal(model.predict(seqs).speed_class, [0, 1, 2, 3])
+    with pytest.raises(ValueError, match="velocity_head"):
+        SdsnConfig(velocity_channels=False, velocity_head=True)
+    # the options survive a checkpoint
+    model.fit_normalizer(x)
+    save_sdsn(tmp_path / "s.pt", model, meta={"kind": "sdsn"})
+    again = load_sdsn_checkpoint(tmp_path / "s.pt")
+    assert again.config == cfg
+    torch.testing.assert_close(again.model(x)[1], model(x)[1])

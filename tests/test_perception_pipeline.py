@@ -143,6 +143,21 @@ def test_dataset_same_seed_same_arrays(tiny_data: Path, tmp_path: Path) -> None:
     assert rows["episode"].min() == 0
 
 
+def test_dataset_workers_give_the_same_arrays() -> None:
+    """Episodes simulated in two processes and put together in order: the same arrays as one."""
+    from policies.perception.dataset import generate_split
+
+    one = generate_split(TINY, "val", 3, progress=False)
+    two = generate_split(TINY, "val", 3, progress=False, workers=2)
+    for name, a, b in zip(("detector", "sdsn"), one, two, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}:{key}")
+    assert len(set(one[0]["frame_episode"].tolist())) == 3 and one[1]["scan_row"].max() == 3 * TINY.episode_steps - 1
+    with pytest.raises(ValueError, match="workers"):
+        generate_split(TINY, "val", 1, progress=False, workers=0)
+
+
 # --- training commands ------------------------------------------------------------------------
 
 DETECTOR_ARGS = ["--stage1-epochs", "1", "--stage2-epochs", "1", "--input-size", "64", "--width", "0.375",

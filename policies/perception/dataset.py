@@ -27,7 +27,8 @@ them at many heights.
 Episode ``i`` of split ``s`` draws everything from ``SeedSequence([seed, s, i])`` (``s`` = 0, 1,
 2 for train, validation, test): the splits never share an episode, and the first ``n`` episodes
 of a split are the same whatever the split's size (a smaller test set is a prefix of a larger
-one).
+one). ``--workers N`` simulates ``N`` episodes at once in their own processes and puts them
+together in order: the files are the same for any ``N``.
 
 ## Files (``OUT/``)
 
@@ -158,9 +159,9 @@ class DatasetConfig:
     """
 
     seed: int = 0
-    frames: int = 2800
+    frames: int = 5600
     split_fractions: tuple[float, float, float] = (0.85, 0.05, 0.10)
-    episode_steps: int = 60
+    episode_steps: int = 120
     frame_every: int = 12
     sweep_every_steps: int = 40
     deflation_px: float = 2.0
@@ -584,8 +585,24 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def _episode_buffers(cfg: DatasetConfig, split_index: int, episode: int) -> _SplitBuffers:
+    """One episode's frames and rows on their own (a worker's unit of :func:`generate_split`)."""
+    buf = _SplitBuffers()
+    run_episode(cfg, split_index, episode, buf)
+    return buf
+
+
+def _append(buf: _SplitBuffers, part: _SplitBuffers) -> None:
+    """Append one episode's buffers, moving its frame and scan indices past those already in ``buf``."""
+    frames, scans = len(buf.det["frame_step"]), len(buf.sdsn["scans"])
+    for key, values in part.det.items():
+        buf.det[key].extend([x + frames for x in values] if key == "box_frame" else values)
+    for key, values in part.sdsn.items():
+        buf.sdsn[key].extend([x + scans for x in values] if key == "scan_row" else values)
+
+
 def generate_split(
-    cfg: DatasetConfig, split: str, episodes: int | None = None, *, progress: bool = True
+    cfg: DatasetConfig, split: str, episodes: int | None = None, *, progress: bool = True, workers: int = 1
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The arrays of one split (``detector.npz``, ``sdsn.npz``) from its first ``episodes`` episodes.
 
@@ -593,17 +610,42 @@ def generate_split(
     :param split: ``train``, ``val`` or ``test``.
     :param episodes: how many (default ``cfg.episodes(split)``); fewer gives a prefix.
     :param progress: a tqdm bar over episodes.
+    :param workers: processes simulating episodes at once. Every episode draws from its own
+        seed and the episodes are put together in order, so the arrays are the same for any
+        number of workers.
     """
     v.one_of(split, SPLITS, "split")
     n = cfg.episodes(split) if episodes is None else episodes
     v.require(isinstance(n, int) and n >= 0, "episodes", f"must be an integer >= 0, got {n!r}")
+    v.require(isinstance(workers, int) and workers >= 1, "workers", f"must be a positive integer, got {workers!r}")
     buf = _SplitBuffers()
     i_split = SPLITS.index(split)
-    for episode in tqdm(range(n), desc=f"{split} episodes", disable=not progress, unit="ep", file=sys.stderr):
-        run_episode(cfg, i_split, episode, buf)
+    bar = tqdm(total=n, desc=f"{split} episodes", disable=not progress, unit="ep", file=sys.stderr)
+    if workers == 1 or n <= 1:
+        for episode in range(n):
+            run_episode(cfg, i_split, episode, buf)
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        # spawn: each worker starts its own PyBullet clients, nothing is inherited from this process
+        with mp.get_context("spawn").Pool(min(workers, n), initializer=_worker_init) as pool:
+            jobs = [(cfg, i_split, episode) for episode in range(n)]
+            for part in pool.imap(_episode_job, jobs, chunksize=1):
+                _append(buf, part)
+                bar.update(1)
+    bar.close()
     camera = lidar_pitch_env.DeviceConfig().camera
     n_beams = lidar_pitch_env.DeviceConfig().lidar.num_beams
     return _arrays(buf, cfg, n_beams, (camera.height_px, camera.width_px))
+
+
+def _worker_init() -> None:
+    torch.set_num_threads(1)
+
+
+def _episode_job(job: tuple[DatasetConfig, int, int]) -> _SplitBuffers:
+    return _episode_buffers(*job)
 
 
 def _split_counts(det: dict[str, np.ndarray], sd: dict[str, np.ndarray], episodes: int) -> dict[str, int]:
@@ -655,6 +697,7 @@ def write_dataset(
     episodes: dict[str, int] | None = None,
     progress: bool = True,
     command: str | None = None,
+    workers: int = 1,
 ) -> Path:
     """Generate the splits and write them under ``out`` (module docstring); returns ``out``.
 
@@ -664,6 +707,8 @@ def write_dataset(
     :param episodes: per split, a number of episodes overriding ``cfg.episodes(split)``.
     :param progress: tqdm bars.
     :param command: the command line, recorded in ``meta.json``.
+    :param workers: processes simulating episodes at once (:func:`generate_split`; the data
+        do not depend on it).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -692,7 +737,7 @@ def write_dataset(
     for split in splits:
         n = (episodes or {}).get(split, cfg.episodes(split))
         t0 = time.perf_counter()
-        det, sd = generate_split(cfg, split, n, progress=progress)
+        det, sd = generate_split(cfg, split, n, progress=progress, workers=workers)
         _save_npz(out / split / "detector.npz", det)
         _save_npz(out / split / "sdsn.npz", sd)
         meta["splits"][split] = {**_split_counts(det, sd, n), "seconds": round(time.perf_counter() - t0, 1)}
@@ -796,7 +841,7 @@ def window_sequences(rows: dict[str, np.ndarray], idx: np.ndarray, config: SdsnC
               f"num_points={config.num_points} does not match the data's features ({feats.shape[1]} columns)")
     safe = np.clip(idx, 0, None)
     seq = np.where((idx >= 0)[..., None], feats[safe], 0.0).astype(np.float32)
-    boxes = np.where((idx >= 0)[..., None], rows["box_px"][safe], 0.0)
+    boxes = np.where((idx >= 0)[..., None], rows["box_px"][safe], np.nan)  # padding: no box
     return with_box_features(seq, boxes, config)
 
 
@@ -843,6 +888,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-points", type=int, default=d.num_points, help="K points per step feature")
     parser.add_argument("--box-jitter", type=float, default=d.box_jitter, help="SDSN box jitter (fraction of size)")
     parser.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS, help="which splits to write")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes simulating episodes at once (the data are the same for any number)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -866,7 +913,8 @@ def run(args: argparse.Namespace) -> Path:
         flush=True,
     )
     t0 = time.perf_counter()
-    out = write_dataset(args.out, cfg, args.splits, progress=not args.no_progress, command=" ".join(sys.argv))
+    out = write_dataset(args.out, cfg, args.splits, progress=not args.no_progress, command=" ".join(sys.argv),
+                        workers=args.workers)
     meta = read_meta(out)
     for split in args.splits:
         print(f"{split}: {meta['splits'][split]}")

@@ -31,7 +31,10 @@ the anchors are k-means clusters of the training boxes (``--anchors kmeans``, th
 the colleague's person anchors (``--anchors default``). Each batch is mirrored left–right at
 random (half the images) and, with ``--photometric`` (default on), given a random brightness
 (gain 0.35–1.5, log-uniform: dark scenes included), contrast (0.7–1.3) and colour balance
-(±10 % per channel). Validation AP@0.5 (VOC, difficult boxes ignored) on ``DATA/val`` is logged
+(±10 % per channel); with ``--zoom J`` each image is also zoomed about its centre by a factor
+drawn from ``[1 − J, 1 + J]`` and shifted within what keeps the frame over the canvas's centre,
+its boxes with it (:func:`~policies.perception.train.random_zoom`: people come out at sizes and
+places the frames do not have, which the detector's few thousand boxes otherwise fix). Validation AP@0.5 (VOC, difficult boxes ignored) on ``DATA/val`` is logged
 each epoch; the final weights are those of the last epoch (no selection on validation).
 """
 
@@ -78,6 +81,7 @@ from policies.perception.train import (
     _cosine,
     _hflip,
     _optimizer,
+    random_zoom,
 )
 from policies.perception.yolo import FREEZE_PARTS, YoloConfig, YoloV3Tiny, kmeans_anchors, mean_best_iou
 from policies.perception.yolo_loss import YoloLossConfig, yolo_loss
@@ -113,6 +117,8 @@ class DetectorOptions:
     :param max_frames: use only the first this many training frames (tiny runs, tests).
     :param photometric: random brightness, contrast and colour balance per image.
     :param hflip: random left–right mirroring.
+    :param zoom: half-range of a random zoom about the centre with a shift, per image
+        (:func:`~policies.perception.train.random_zoom`; 0: none).
     :param threads: torch threads (the same count is needed for bit-identical weights).
     :param val_every: validation AP every this many epochs (and after the last).
     :param tensorboard: also write TensorBoard scalars.
@@ -128,11 +134,11 @@ class DetectorOptions:
     seed: int = 0
     loss: str = "focal"
     tau: float = 2.0
-    input_size: int = 224
+    input_size: int = 320
     width: float = 0.5
     anchors: str = "kmeans"
-    stage1_epochs: int = 5
-    stage2_epochs: int = 15
+    stage1_epochs: int = 3
+    stage2_epochs: int = 8
     stage1_freeze: str = "none"
     learning_rate: float = 1e-3
     final_lr_fraction: float = 0.05
@@ -141,6 +147,7 @@ class DetectorOptions:
     max_frames: int | None = None
     photometric: bool = True
     hflip: bool = True
+    zoom: float = 0.25
     threads: int = 2
     val_every: int = 3
     tensorboard: bool = False
@@ -160,6 +167,7 @@ class DetectorOptions:
             v.require(isinstance(val, int) and val >= 0, name, f"must be an integer >= 0, got {val!r}")
         v.require(self.stage1_epochs + self.stage2_epochs >= 1, "stage2_epochs", "needs at least one epoch in all")
         v.require(self.max_frames is None or self.max_frames >= 1, "max_frames", "must be >= 1")
+        v.require(0.0 <= self.zoom < 1.0, "zoom", f"must lie in [0, 1), got {self.zoom!r}")
 
     @property
     def run_name(self) -> str:
@@ -288,6 +296,7 @@ def _epoch(
         boxes = [data.boxes[i] for i in idx.tolist()]
         if opts.hflip:
             x, boxes = _hflip(x, boxes, torch.rand(len(idx), generator=gen) < 0.5)
+        x, boxes = random_zoom(x, boxes, gen, opts.zoom, PAD_VALUE)
         if opts.photometric:
             x = photometric(x, gen)
         terms = yolo_loss(model(x), boxes, model.config, loss_cfg, anchor_masks=model.anchor_masks,
@@ -425,6 +434,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first N training frames")
     parser.add_argument("--no-photometric", action="store_false", dest="photometric")
     parser.add_argument("--no-hflip", action="store_false", dest="hflip")
+    parser.add_argument("--zoom", type=float, default=d.zoom, help="random zoom half-range (0: none)")
     parser.add_argument("--val-every", type=int, default=d.val_every, help="validation AP every N epochs")
     add_run_control_arguments(parser, d)
     parser.add_argument("--export-dtype", choices=("float16", "float32"), default=d.export_dtype,

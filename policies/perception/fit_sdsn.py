@@ -22,6 +22,23 @@ unless said; validation / test split of the shipped dataset): speed accuracy 0.7
 was looked at during these choices.) A plain rule, "the class of the smallest kept range +
 0.15 m", already reaches 0.95 on distance.
 
+Then (session 3; selected on validation only: the 28 validation episodes of the dataset and a
+larger validation set of 168 episodes of 60 steps, ``--frames 16800 --splits val``, written
+apart): the box on every step with one, the camera-and-lidar velocity and the distance net's
+track channels (``--no-box-track``, ``--no-distance-context`` turn them off), ``t = 40`` steps
+(2 s; the default was 20) and the dataset's 120-step episodes (its default was 60: a third of
+the windows then held less than half a track). Speed / distance accuracy on the 168 episodes:
+0.876 / 0.953 (the weights shipped before) → 0.879 / 0.949 (+ box track) → 0.878 / 0.954
+(+ distance context) → 0.889 / 0.955 (``t = 40``) → 0.900 / 0.957 (trained on the 120-step
+episodes); on the dataset's own validation split the last reaches 0.952 / 0.974. Tried and
+left off: ``--velocity-head`` (0.905 / 0.957; 0.950 / 0.974: the same within noise) and more
+dropout with a smaller LSTM (0.910 / 0.941). What bounds the speed: the plain rule "the class of
+the window's Theil–Sen ``|v|``" (the lidar's own track, an input of the speed net) scores 0.910
+on the 168 episodes and 0.954 on the validation split, as well as the net; the net reaches 0.986
+on its training windows, 0.905 for the rule, so it learns the tracks it saw rather than a better
+estimate. A window whose scan plane crossed the target on a few adjacent steps only holds too
+little of the target's range to tell 3.5 from 4.5 m/s.
+
 Both nets train at once on the sum of their losses: FCE (paper §3.2.2, ``μ``, ``τ``) with
 ``--loss fce``, the plain cross entropy (``μ = τ = 0``) with ``--loss plain``; everything else is
 the same. AdamW on a cosine-decaying learning rate; the feature normalisation is fitted on the
@@ -99,6 +116,10 @@ class SdsnOptions:
     :param cluster_m: range band of the nearest cluster.
     :param velocity_channels: feed the speed net the window's Theil–Sen velocity.
     :param box_features: append each step's box geometry to its features.
+    :param box_track: keep the box on every step with one (not only those with scan points)
+        and read the camera's lateral velocity (:class:`~policies.perception.sdsn.SdsnConfig`).
+    :param velocity_head: the speed net's output layer also reads the velocity channels.
+    :param distance_context: the distance net also reads the window's track channels.
     :param mirror: mirror half the windows of each batch left–right (module docstring).
     :param threads: torch threads.
     :param tensorboard: also write TensorBoard scalars.
@@ -118,7 +139,7 @@ class SdsnOptions:
     learning_rate: float = 3e-3
     final_lr_fraction: float = 0.05
     weight_decay: float = 1e-4
-    sequence_steps: int = 20
+    sequence_steps: int = 40
     min_valid_steps: int = 3
     distance_edges: tuple[float, ...] = DEFAULT_DISTANCE_EDGES_M
     speed_edges: tuple[float, ...] = DEFAULT_SPEED_EDGES_M_S
@@ -129,6 +150,9 @@ class SdsnOptions:
     cluster_m: float = 0.5
     velocity_channels: bool = True
     box_features: bool = True
+    box_track: bool = True
+    velocity_head: bool = False
+    distance_context: bool = True
     mirror: bool = True
     threads: int = 2
     tensorboard: bool = False
@@ -157,8 +181,10 @@ class SdsnOptions:
         """``(μ, τ)`` of the loss (``(0, 0)``: plain cross entropy)."""
         return (self.mu, self.tau) if self.loss == "fce" else (0.0, 0.0)
 
-    def model_config(self, num_points: int, image_size_px: tuple[int, int] = (320, 240)) -> SdsnConfig:
-        """The network's configuration for data with ``K = num_points`` and images of that size."""
+    def model_config(
+        self, num_points: int, image_size_px: tuple[int, int] = (320, 240), horizontal_fov_deg: float = 70.0
+    ) -> SdsnConfig:
+        """The network's configuration for data with ``K = num_points`` and that camera's images."""
         return SdsnConfig(
             distance_classes=ClassEdges(self.distance_edges),
             speed_classes=ClassEdges(self.speed_edges),
@@ -171,7 +197,11 @@ class SdsnOptions:
             cluster_m=self.cluster_m,
             velocity_channels=self.velocity_channels,
             box_features=self.box_features,
+            box_track=self.box_track,
+            velocity_head=self.velocity_head,
+            distance_context=self.distance_context,
             image_size_px=image_size_px,
+            horizontal_fov_deg=horizontal_fov_deg,
         )
 
     def training_options(self) -> dict[str, Any]:
@@ -204,16 +234,16 @@ def accuracies(model: SDSN, data: SdsnDataset, batch_size: int = 4096) -> dict[s
     return {"distance_accuracy": d_ok / len(data), "speed_accuracy": s_ok / len(data)}
 
 
-def mirror_sequences(seq: torch.Tensor, flip: torch.Tensor, num_points: int, box: bool = False) -> torch.Tensor:
+def mirror_sequences(seq: torch.Tensor, flip: torch.Tensor, config: SdsnConfig) -> torch.Tensor:
     """Mirror flagged windows left–right (``α → −α``, ``y → −y``): distance and speed are unchanged.
 
     On the step layout of :func:`~policies.perception.sdsn.encode_step`: the ``K`` angles become
     ``−α`` in reverse order (still sorted), the ranges are reversed with them, ``angle_min`` and
     ``angle_max`` swap and change sign, ``angle_median`` and ``y_median`` change sign; with
-    ``box`` (box features after the summary) ``u₁/W, u₂/W`` become ``1 − u₂/W, 1 − u₁/W``. Zero
-    rows (no points) stay zero.
+    ``config.box_features`` ``u₁/W, u₂/W`` become ``1 − u₂/W, 1 − u₁/W`` on the steps that carry
+    a box (``valid``, or ``box_seen`` with ``box_track``). Zero rows (no points) stay zero.
     """
-    k = num_points
+    k = config.num_points
     m = seq.clone()
     f = seq[flip]
     g = f.clone()
@@ -224,11 +254,12 @@ def mirror_sequences(seq: torch.Tensor, flip: torch.Tensor, num_points: int, box
     g[..., base + 7] = -f[..., base + 6]  # angle_max' = −angle_min
     g[..., base + 8] = -f[..., base + 8]  # angle_median
     g[..., base + 10] = -f[..., base + 10]  # y_median
-    if box:
+    if config.box_features:
         b = base + 12
-        valid = (f[..., base] > 0.5).to(f.dtype)
-        g[..., b] = (1.0 - f[..., b + 2]) * valid  # u1' = W − u2
-        g[..., b + 2] = (1.0 - f[..., b]) * valid  # u2' = W − u1
+        flag = b + 6 if config.box_track else base  # box_seen, or valid
+        has_box = (f[..., flag] > 0.5).to(f.dtype)
+        g[..., b] = (1.0 - f[..., b + 2]) * has_box  # u1' = W − u2
+        g[..., b + 2] = (1.0 - f[..., b]) * has_box  # u2' = W − u1
     m[flip] = g
     return m
 
@@ -252,8 +283,7 @@ def _epoch(
             g["lr"] = lr
         x = data.sequences[idx]
         if opts.mirror:
-            x = mirror_sequences(x, torch.rand(len(idx), generator=gen) < 0.5, model.config.num_points,
-                                 model.config.box_features)
+            x = mirror_sequences(x, torch.rand(len(idx), generator=gen) < 0.5, model.config)
         dl, sl = model(x)
         ld = fce_loss(dl, data.distance_class[idx], mu, tau)
         ls = fce_loss(sl, data.speed_class[idx], mu, tau)
@@ -278,7 +308,8 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
     meta = read_meta(opts.data)
     feat_cfg = meta["config"]
     cam = meta["camera"]
-    model_cfg = opts.model_config(int(feat_cfg["num_points"]), (int(cam["width_px"]), int(cam["height_px"])))
+    model_cfg = opts.model_config(int(feat_cfg["num_points"]), (int(cam["width_px"]), int(cam["height_px"])),
+                                  float(cam["horizontal_fov_deg"]))
     train_data = split_dataset(opts.data, "train", model_cfg, opts.min_valid_steps)
     val_data = split_dataset(opts.data, "val", model_cfg, opts.min_valid_steps)
     v.require(len(train_data) > 0, "data", f"{opts.data} has no training windows")
@@ -374,6 +405,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cluster-m", type=float, default=d.cluster_m)
     parser.add_argument("--no-velocity-channels", action="store_false", dest="velocity_channels")
     parser.add_argument("--no-box-features", action="store_false", dest="box_features")
+    parser.add_argument("--no-box-track", action="store_false", dest="box_track",
+                        help="the box only on steps with scan points, no camera velocity")
+    parser.add_argument("--no-distance-context", action="store_false", dest="distance_context",
+                        help="the distance net reads the newest step only (the paper's)")
+    parser.add_argument("--velocity-head", action="store_true",
+                        help="the speed net's output layer also reads the window's velocity channels")
     parser.add_argument("--no-mirror", action="store_false", dest="mirror")
     add_run_control_arguments(parser, d)
 

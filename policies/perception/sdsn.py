@@ -63,6 +63,35 @@ kept no point). The paper's features are the points and the pitch only; the box 
 image knows about the target's distance (its size, and where its feet are at that pitch), which
 tells apart the target's points from those of someone in front of it inside the same box.
 
+## Box track and the camera's velocity (optional)
+
+With ``box_track`` the box's geometry stays on every step the target has a box, not only on
+the steps whose scan kept points, and a ``box_seen`` flag follows it (:data:`BOX_TRACK_FEATURES`;
+zero rows stay zero). The scan plane crosses a target for a few steps per sweep, the camera sees
+it on every step: with ``velocity_channels`` the speed net then also reads the window's
+camera-and-lidar velocity (:meth:`SDSN.camera_velocity`): the lidar's valid steps give the
+target's horizontal distance and its rate (:meth:`SDSN.track`), the box centre's bearing
+``atan((u − W/2) / f)`` on every box step places the target at that distance, and the Theil–Sen
+slopes of those positions give ``v_x, v_y`` and ``|v|``. In the simulator's held-out data the
+lidar's own trajectory misjudges the speed most when the scan plane met the target on only a
+few, adjacent steps; the bearing is what the camera measures best (a box's centre moves little
+with its jitter).
+
+With ``velocity_head`` the speed net's fully connected layer also reads those velocity channels
+(the same on every step) directly, beside the LSTM's last states: a softmax over logits linear in
+``|v|`` already cuts ``|v|`` into ordered classes, which the LSTM otherwise has to learn to carry
+through its gates from a few thousand tracks.
+
+## Distance context (optional)
+
+The paper's distance net reads one step. With ``distance_context`` it also reads four track
+channels (:data:`DISTANCE_CONTEXT`): the track's distance carried to the newest step (the median
+over the window's valid steps of each step's nearest-cluster distance moved on by the track's
+radial speed, over :data:`DISTANCE_SCALE_M`), the newest step's distance minus it (m), that
+radial speed (over :data:`VELOCITY_SCALE_M_S`) and the window's fraction of valid steps. A step
+whose kept points are mostly background (the scan plane passed through the legs, or beside the
+body inside the box) then still has the steps before it.
+
 ## Classes
 
 A :class:`ClassEdges` ``e₀ < e₁ < … < e_n`` makes ``n`` classes ``[e_k, e_{k+1})``; values below
@@ -116,8 +145,17 @@ MOTION_POSITIONS: tuple[str, ...] = ("nearest", "median")
 #: The velocity channels are divided by this (m/s).
 VELOCITY_SCALE_M_S = 5.0
 
+#: The distance net's track channels (``distance_context``) divide distances by this (m).
+DISTANCE_SCALE_M = 10.0
+
+#: The distance net's track channels with ``distance_context`` (module docstring).
+DISTANCE_CONTEXT: tuple[str, ...] = ("track_distance", "newest_minus_track", "radial_speed", "valid_fraction")
+
 #: Box features appended after the summary with ``box_features`` (module docstring).
 BOX_FEATURES: tuple[str, ...] = ("box_u1", "box_v1", "box_u2", "box_v2", "box_width", "box_height")
+
+#: With ``box_track`` a flag follows the box features: 1 on a step with a box (module docstring).
+BOX_TRACK_FEATURES: tuple[str, ...] = ("box_seen",)
 
 
 @dataclass(frozen=True)
@@ -186,7 +224,16 @@ class SdsnConfig:
     :param velocity_channels: also feed the speed net the window's Theil–Sen velocity.
     :param step_s: time between two steps of a window (the control period, s).
     :param box_features: append the box's geometry to each step (module docstring).
+    :param box_track: keep the box's geometry on every step with a box, not only on steps that
+        kept scan points, with a ``box_seen`` flag, and (with ``velocity_channels``) give the
+        speed net the camera's lateral velocity (module docstring). Needs ``box_features``.
+    :param velocity_head: the speed net's fully connected layer also reads the window's
+        velocity channels directly, beside the LSTM's states (module docstring).
+    :param distance_context: the distance net also reads the window's track channels
+        (:data:`DISTANCE_CONTEXT`, module docstring), not only the newest step.
     :param image_size_px: ``(W, H)`` of the camera image the boxes are in.
+    :param horizontal_fov_deg: the camera's horizontal field of view (its focal length in
+        pixels is ``W / 2 / tan(fov / 2)``; the principal point is the image's centre).
     """
 
     distance_classes: ClassEdges = field(default_factory=lambda: ClassEdges(DEFAULT_DISTANCE_EDGES_M))
@@ -202,7 +249,11 @@ class SdsnConfig:
     velocity_channels: bool = True
     step_s: float = 0.05
     box_features: bool = False
+    box_track: bool = False
+    velocity_head: bool = False
+    distance_context: bool = False
     image_size_px: tuple[int, int] = (320, 240)
+    horizontal_fov_deg: float = 70.0
 
     def __post_init__(self) -> None:
         for name in ("distance_classes", "speed_classes"):
@@ -219,11 +270,25 @@ class SdsnConfig:
         v.positive(self.step_s, "step_s")
         object.__setattr__(self, "image_size_px", tuple(int(x) for x in self.image_size_px))
         v.require(len(self.image_size_px) == 2 and min(self.image_size_px) >= 1, "image_size_px", "needs (W, H) > 0")
+        v.require(not self.box_track or self.box_features, "box_track", "needs box_features")
+        v.require(not self.velocity_head or self.velocity_channels, "velocity_head", "needs velocity_channels")
+        v.require(0.0 < self.horizontal_fov_deg < 180.0, "horizontal_fov_deg",
+                  f"must lie in (0, 180), got {self.horizontal_fov_deg!r}")
+
+    @property
+    def focal_px(self) -> float:
+        """The camera's focal length in pixels, from its width and horizontal field of view."""
+        return self.image_size_px[0] / 2 / math.tan(math.radians(self.horizontal_fov_deg) / 2)
+
+    @property
+    def box_dim(self) -> int:
+        """Columns after the summary: 0, 6 (``box_features``) or 7 (and ``box_track``)."""
+        return (len(BOX_FEATURES) if self.box_features else 0) + (len(BOX_TRACK_FEATURES) if self.box_track else 0)
 
     @property
     def feature_dim(self) -> int:
-        """``F = 2K + 12`` (``+ 6`` with ``box_features``)."""
-        return 2 * self.num_points + len(SUMMARY_FEATURES) + (len(BOX_FEATURES) if self.box_features else 0)
+        """``F = 2K + 12`` (``+ 6`` with ``box_features``, ``+ 7`` with ``box_track``)."""
+        return 2 * self.num_points + len(SUMMARY_FEATURES) + self.box_dim
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict for checkpoints."""
@@ -305,7 +370,8 @@ def box_step_features(
 
 
 def box_features(boxes: np.ndarray, valid: np.ndarray, image_size_px: tuple[int, int]) -> np.ndarray:
-    """``float32 (B, 6)`` :data:`BOX_FEATURES` of corner boxes (zero rows where not ``valid``)."""
+    """``float32 (B, 6)`` :data:`BOX_FEATURES` of corner boxes (zero rows where not ``valid``;
+    ``NaN`` boxes, no box, give zeros)."""
     b = np.nan_to_num(np.asarray(boxes, dtype=np.float64).reshape(-1, 4))
     w, h = image_size_px
     out = np.stack([b[:, 0] / w, b[:, 1] / h, b[:, 2] / w, b[:, 3] / h, (b[:, 2] - b[:, 0]) / w,
@@ -314,13 +380,25 @@ def box_features(boxes: np.ndarray, valid: np.ndarray, image_size_px: tuple[int,
 
 
 def with_box_features(step_features: np.ndarray, boxes: np.ndarray, config: SdsnConfig) -> np.ndarray:
-    """Step features as ``config`` wants them: :func:`box_features` appended if configured."""
+    """Step features as ``config`` wants them: :func:`box_features` appended if configured.
+
+    :param step_features: ``(..., 2K + 12)`` :func:`encode_step` rows.
+    :param boxes: ``(..., 4)`` the steps' boxes (pixels; ``NaN`` where a step had no box).
+    :param config: ``box_features`` keeps the box on steps that kept points (``valid``);
+        ``box_track`` on every step with a box, followed by the ``box_seen`` flag.
+    """
     f = np.asarray(step_features, dtype=np.float32)
     if not config.box_features:
         return f
-    valid = f[..., 2 * config.num_points + SUMMARY_FEATURES.index("valid")] > 0.5
-    flat = box_features(np.asarray(boxes).reshape(-1, 4), valid.reshape(-1), config.image_size_px)
-    return np.concatenate([f, flat.reshape(*f.shape[:-1], len(BOX_FEATURES))], axis=-1)
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if config.box_track:
+        keep = np.isfinite(b).all(axis=1)
+    else:
+        keep = f[..., 2 * config.num_points + SUMMARY_FEATURES.index("valid")].reshape(-1) > 0.5
+    flat = box_features(b, keep, config.image_size_px)
+    if config.box_track:
+        flat = np.concatenate([flat, keep[:, None].astype(np.float32)], axis=1)
+    return np.concatenate([f, flat.reshape(*f.shape[:-1], config.box_dim)], axis=-1)
 
 
 class AccumulationLayer:
@@ -387,10 +465,12 @@ class SpeedNet(nn.Module):
     """Bidirectional LSTM, dropout, fully connected → speed logits, on ``(B, t, F)`` sequences.
 
     The logits read the last hidden state of both directions (forward: after the newest step,
-    backward: after the oldest).
+    backward: after the oldest) and, with ``head_inputs > 0``, ``(B, head_inputs)`` window-level
+    values passed to :meth:`forward` beside the sequence.
     """
 
-    def __init__(self, feature_dim: int, hidden: int, layers: int, num_classes: int, dropout: float) -> None:
+    def __init__(self, feature_dim: int, hidden: int, layers: int, num_classes: int, dropout: float,
+                 head_inputs: int = 0) -> None:
         super().__init__()
         self.lstm = nn.LSTM(
             feature_dim,
@@ -401,12 +481,15 @@ class SpeedNet(nn.Module):
             dropout=dropout if layers > 1 else 0.0,
         )
         self.dropout = nn.Dropout(dropout)
-        self.fc = nn.Linear(2 * hidden, num_classes)
+        self.head_inputs = head_inputs
+        self.fc = nn.Linear(2 * hidden + head_inputs, num_classes)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, head: torch.Tensor | None = None) -> torch.Tensor:
         _, (h, _) = self.lstm(x)
-        last = torch.cat([h[-2], h[-1]], dim=1)  # the top layer's forward and backward states
-        return self.fc(self.dropout(last))
+        last = self.dropout(torch.cat([h[-2], h[-1]], dim=1))  # the top layer's forward and backward states
+        if self.head_inputs:
+            last = torch.cat([last, head], dim=1)
+        return self.fc(last)
 
 
 @dataclass(frozen=True)
@@ -446,10 +529,14 @@ class SDSN(nn.Module):
         base = 2 * c.num_points
         self._valid_index = base + SUMMARY_FEATURES.index("valid")
         self._motion_index = [base + SUMMARY_FEATURES.index(n) for n in MOTION_FEATURES]
-        self.distance_net = DistanceNet(c.feature_dim, c.distance_hidden, c.distance_classes.num_classes, c.dropout)
-        extra = len(MOTION_FEATURES) + (3 if c.velocity_channels else 0)
+        self._box_index = base + len(SUMMARY_FEATURES)
+        self._camera_velocity = c.box_track and c.velocity_channels
+        d_in = c.feature_dim + (len(DISTANCE_CONTEXT) if c.distance_context else 0)
+        self.distance_net = DistanceNet(d_in, c.distance_hidden, c.distance_classes.num_classes, c.dropout)
+        velocity = (3 if c.velocity_channels else 0) + (3 if self._camera_velocity else 0)
         self.speed_net = SpeedNet(
-            c.feature_dim + extra, c.lstm_hidden, c.lstm_layers, c.speed_classes.num_classes, c.dropout
+            c.feature_dim + len(MOTION_FEATURES) + velocity, c.lstm_hidden, c.lstm_layers,
+            c.speed_classes.num_classes, c.dropout, head_inputs=velocity if c.velocity_head else 0,
         )
 
     @torch.no_grad()
@@ -511,7 +598,21 @@ class SDSN(nn.Module):
             f"must be (B, t, {self.config.feature_dim}), got {tuple(seq.shape)}",
         )
         x = self.normalize(seq)
-        return self.distance_net(x[:, -1]), self.speed_net(self.speed_inputs(seq, x))
+        speed_in = self.speed_inputs(seq, x)
+        head = speed_in[:, -1, -self.speed_net.head_inputs :] if self.speed_net.head_inputs else None
+        return self.distance_net(self.distance_inputs(seq, x)), self.speed_net(speed_in, head)
+
+    def distance_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+        """What the distance net reads: the newest step's normalised features and, with
+        ``distance_context``, the track channels (module docstring), ``(B, F [+ 4])``."""
+        x = self.normalize(seq) if normalized is None else normalized
+        if not self.config.distance_context:
+            return x[:, -1]
+        rho, valid, radial, track = self.track(seq)
+        newest = torch.where(valid[:, -1], rho[:, -1], track)
+        context = torch.stack([track / DISTANCE_SCALE_M, newest - track, radial / VELOCITY_SCALE_M_S,
+                               valid.to(seq.dtype).mean(dim=1)], dim=1)
+        return torch.cat([x[:, -1], context], dim=1)
 
     def speed_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
         """What the speed net reads: normalised features, motion channels and, if configured,
@@ -521,20 +622,61 @@ class SDSN(nn.Module):
         if self.config.velocity_channels:
             vel = self.window_velocity(seq) / VELOCITY_SCALE_M_S
             parts.append(vel[:, None, :].expand(-1, seq.shape[1], -1))
+        if self._camera_velocity:
+            vel = self.camera_velocity(seq) / VELOCITY_SCALE_M_S
+            parts.append(vel[:, None, :].expand(-1, seq.shape[1], -1))
         return torch.cat(parts, dim=2)
 
     def window_velocity(self, seq: torch.Tensor) -> torch.Tensor:
         """``(B, 3)``: Theil–Sen ``v_x, v_y`` (m/s) of the window's trajectory and ``|v|``."""
-        t = seq.shape[1]
         valid = seq[..., self._valid_index] > 0.5
-        p = self.positions(seq)[..., :2]
-        i, j = torch.triu_indices(t, t, offset=1)
-        dt = (j - i).to(seq.dtype) * self.config.step_s
-        slopes = (p[:, j] - p[:, i]) / dt[None, :, None]  # (B, pairs, 2)
-        ok = (valid[:, i] & valid[:, j])[..., None].expand_as(slopes)
-        v = torch.nanmedian(torch.where(ok, slopes, torch.full_like(slopes, float("nan"))), dim=1).values
-        v = torch.nan_to_num(v, nan=0.0)
+        p = self.positions(seq)
+        v = torch.stack([_theil_sen(p[..., 0], valid, self.config.step_s),
+                         _theil_sen(p[..., 1], valid, self.config.step_s)], dim=1)
         return torch.cat([v, torch.linalg.vector_norm(v, dim=1, keepdim=True)], dim=1)
+
+    def track(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The window's radial track from its valid steps: ``(rho, valid, radial, now)``.
+
+        ``rho (B, t)``: each step's horizontal distance of the nearest cluster (``√(x² + y²)``,
+        meaningless on invalid steps); ``radial (B,)``: its Theil–Sen slope over the valid steps
+        (m/s); ``now (B,)``: the median over the valid steps of ``rho`` carried to the newest step
+        with that slope (0 without valid steps).
+        """
+        valid = seq[..., self._valid_index] > 0.5
+        p = self.positions(seq)
+        rho = torch.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2)
+        radial = _theil_sen(rho, valid, self.config.step_s)
+        carried = torch.where(valid, rho + radial[:, None] * self._lag(seq), torch.full_like(rho, float("nan")))
+        now = torch.nan_to_num(torch.nanmedian(carried, dim=1).values, nan=0.0)
+        return rho, valid, radial, now
+
+    def _lag(self, seq: torch.Tensor) -> torch.Tensor:
+        """``(t,)`` time from each step of a window to its newest (s)."""
+        t = seq.shape[1]
+        return (t - 1 - torch.arange(t, dtype=seq.dtype)) * self.config.step_s
+
+    def camera_velocity(self, seq: torch.Tensor) -> torch.Tensor:
+        """``(B, 3)`` with ``box_track``: ``v_x, v_y`` (m/s) of the camera-and-lidar track, and ``|v|``.
+
+        On every step with a box (every camera step, not only those the scan plane crossed the
+        target on) the box centre's bearing ``β = atan((u − W/2) / f)`` and the :meth:`track`'s
+        distance at that step, ``ρ(t) = now − radial · lag``, place the target at
+        ``(ρ cos β, ρ sin β)``; the velocities are the Theil–Sen slopes of those positions over the
+        steps with a box. The lidar gives the range, the camera the bearing on every step (a
+        speed is 0 where a window has fewer than two such steps).
+        """
+        c = self.config
+        b = self._box_index
+        seen = seq[..., b + len(BOX_FEATURES)] > 0.5
+        w = c.image_size_px[0]
+        u = (seq[..., b] + seq[..., b + 2]) * (w / 2)  # box centre (px)
+        bearing = torch.atan((u - w / 2) / c.focal_px)
+        _, _, radial, now = self.track(seq)
+        rho_t = now[:, None] - radial[:, None] * self._lag(seq)[None, :]
+        vx = _theil_sen(rho_t * torch.cos(bearing), seen, c.step_s)
+        vy = _theil_sen(rho_t * torch.sin(bearing), seen, c.step_s)
+        return torch.stack([vx, vy, torch.sqrt(vx**2 + vy**2)], dim=1)
 
     def predict(self, sequences: np.ndarray) -> SdsnPrediction:
         """Classes and probabilities for ``(t, F)`` or ``(B, t, F)`` feature sequences (eval mode).
@@ -564,6 +706,21 @@ class SDSN(nn.Module):
 def _std_or_one(x: torch.Tensor) -> torch.Tensor:
     std = x.std(dim=0, unbiased=False)
     return torch.where(std > 1e-6, std, torch.ones_like(std))
+
+
+def _theil_sen(values: torch.Tensor, ok: torch.Tensor, step_s: float) -> torch.Tensor:
+    """``(B,)`` Theil–Sen slopes (per second) of ``(B, t)`` equally spaced values.
+
+    The median over all pairs ``i < j`` of steps flagged ``ok`` of ``(x_j − x_i) / ((j − i) step_s)``;
+    0 where fewer than two steps are flagged.
+    """
+    t = values.shape[1]
+    i, j = torch.triu_indices(t, t, offset=1)
+    dt = (j - i).to(values.dtype) * step_s
+    slopes = (values[:, j] - values[:, i]) / dt[None, :]
+    pair_ok = ok[:, i] & ok[:, j]
+    med = torch.nanmedian(torch.where(pair_ok, slopes, torch.full_like(slopes, float("nan"))), dim=1).values
+    return torch.nan_to_num(med, nan=0.0)
 
 
 def combine_targets(distance_classes: Sequence[int], speed_classes: Sequence[int]) -> tuple[int, int] | None:

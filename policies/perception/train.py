@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from lidar_pitch_env import _validate as v
@@ -90,6 +91,59 @@ def _hflip(x: torch.Tensor, boxes: list[torch.Tensor], flip: torch.Tensor) -> tu
             b[:, [0, 2]] = size - b[:, [2, 0]]
         out.append(b)
     return x, out
+
+
+def random_zoom(
+    x: torch.Tensor,
+    boxes: list[torch.Tensor],
+    gen: torch.Generator,
+    jitter: float,
+    pad_value: float,
+    min_kept: float = 0.3,
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Zoom each image about its centre by ``s ~ U(1 − jitter, 1 + jitter)`` and shift it, boxes with it.
+
+    The shift is uniform within what keeps the zoomed frame over the canvas's centre
+    (``|t| ≤ |1 − s| / 2`` of the side, so a zoomed-out frame stays inside the canvas and a
+    zoomed-in one still covers it); uncovered pixels get ``pad_value`` (the letterbox's grey).
+    A box maps to ``x' = s (x − S/2) + S/2 + t_x S`` (same for ``y``), is clipped to the canvas and
+    dropped when less than ``min_kept`` of its area (or under 2 px of width or height) is left.
+
+    :param x: ``float (B, 3, S, S)`` images in ``[0, 1]``.
+    :param boxes: per image, ``(n, 5)`` rows ``[x1, y1, x2, y2, class]`` in input pixels.
+    :param gen: the random generator (the draws are ``3 B`` uniforms, in a fixed order).
+    :param jitter: the zoom's half-range (0 returns the inputs unchanged).
+    :param pad_value: value of uncovered pixels.
+    :param min_kept: smallest kept fraction of a clipped box's area.
+    """
+    if jitter <= 0.0:
+        return x, boxes
+    b, size = x.shape[0], x.shape[-1]
+    u = torch.rand(b, 3, generator=gen, dtype=torch.float64)
+    scale = 1.0 - jitter + 2.0 * jitter * u[:, 0]
+    room = (scale - 1.0).abs() / 2.0
+    shift = (2.0 * u[:, 1:] - 1.0) * room[:, None]  # fractions of the side
+    # affine_grid maps output to input coordinates (normalised to [-1, 1]): in = (out − 2 t) / s
+    theta = torch.zeros(b, 2, 3, dtype=x.dtype)
+    theta[:, 0, 0] = theta[:, 1, 1] = (1.0 / scale).to(x.dtype)
+    theta[:, :, 2] = (-2.0 * shift / scale[:, None]).to(x.dtype)
+    grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+    out = F.grid_sample(x - pad_value, grid, mode="bilinear", padding_mode="zeros", align_corners=False) + pad_value
+    moved = []
+    for i, bx in enumerate(boxes):
+        if len(bx) == 0:
+            moved.append(bx)
+            continue
+        s, tx, ty = float(scale[i]), float(shift[i, 0]) * size, float(shift[i, 1]) * size
+        nb = bx.clone()
+        nb[:, [0, 2]] = s * (bx[:, [0, 2]] - size / 2) + size / 2 + tx
+        nb[:, [1, 3]] = s * (bx[:, [1, 3]] - size / 2) + size / 2 + ty
+        area = (nb[:, 2] - nb[:, 0]) * (nb[:, 3] - nb[:, 1])
+        nb[:, :4] = nb[:, :4].clamp(0.0, float(size))
+        w, h = nb[:, 2] - nb[:, 0], nb[:, 3] - nb[:, 1]
+        keep = (w >= 2.0) & (h >= 2.0) & (w * h >= min_kept * area)
+        moved.append(nb[keep])
+    return out, moved
 
 
 # --- configuration ----------------------------------------------------------------------------
