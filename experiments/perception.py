@@ -269,8 +269,8 @@ def sdsn_latency_ms(path: Path, rows: dict[str, np.ndarray], repeats: int = 1000
         return statistics.median(t)
 
     with torch.inference_mode():
-        distance_ms = timed(lambda: model.distance_net(model.normalize(x[:, -1])))
-        speed_ms = timed(lambda: model.speed_net(model.speed_inputs(x)))
+        distance_ms = timed(lambda: model.distance_logits(x))
+        speed_ms = timed(lambda: model.speed_logits(x))
     return {"predict": timed(lambda: model.predict(seq)), "distance_net": distance_ms, "speed_net": speed_ms}
 
 
@@ -359,8 +359,8 @@ def report_md(r: dict[str, Any]) -> str:
         f"| SDSN speed accuracy | {_pct(PAPER['speed_accuracy'])} (FCE) / not given (CE) | "
         f"{_pct(fce['speed_accuracy'])} (FCE) | {_pct(ce['speed_accuracy'])} (CE) |",
     ]
-    rule_names = {"lidar_velocity": "the lidar track's Theil–Sen |v|",
-                  "camera_lidar_velocity": "the camera-and-lidar track's Theil–Sen |v|"}
+    rule_names = {"lidar_velocity": "the lidar track's Theil–Sen \\|v\\|",  # \| keeps the table's columns
+                  "camera_lidar_velocity": "the camera-and-lidar track's Theil–Sen \\|v\\|"}
     for key, name in rule_names.items():
         if key in fce.get("speed_rule_accuracy", {}):
             lines.append(f"| speed accuracy of a rule, the class of {name} (no learning; an input of the speed net) "

@@ -30,7 +30,11 @@ track channels (``--no-box-track``, ``--no-distance-context`` turn them off), ``
 the windows then held less than half a track). Speed / distance accuracy on the 168 episodes:
 0.876 / 0.953 (the weights shipped before) → 0.879 / 0.949 (+ box track) → 0.878 / 0.954
 (+ distance context) → 0.889 / 0.955 (``t = 40``) → 0.900 / 0.957 (trained on the 120-step
-episodes); on the dataset's own validation split the last reaches 0.952 / 0.974. Tried and
+episodes); on the dataset's own validation split the last reaches 0.952 / 0.974. Trained on
+the 120-step episodes without the box track and the distance context: 0.890 / 0.954 and
+0.955 / 0.972, so those two add a point or less, within one run's noise (they stay on: the
+distance gains on both sets, and the camera's bearing is what a deployed detector gives on
+every frame). The gain is the longer tracks' (``t = 40``, 120-step episodes). Tried and
 left off: ``--velocity-head`` (0.905 / 0.957; 0.950 / 0.974: the same within noise) and more
 dropout with a smaller LSTM (0.910 / 0.941). What bounds the speed: the plain rule "the class of
 the window's Theil–Sen ``|v|``" (the lidar's own track, an input of the speed net) scores 0.910

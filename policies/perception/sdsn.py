@@ -598,9 +598,17 @@ class SDSN(nn.Module):
             f"must be (B, t, {self.config.feature_dim}), got {tuple(seq.shape)}",
         )
         x = self.normalize(seq)
-        speed_in = self.speed_inputs(seq, x)
+        return self.distance_logits(seq, x), self.speed_logits(seq, x)
+
+    def distance_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+        """The distance net alone on raw sequences ``(B, t, F)`` → ``(B, n_d)``."""
+        return self.distance_net(self.distance_inputs(seq, normalized))
+
+    def speed_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+        """The speed net alone on raw sequences ``(B, t, F)`` → ``(B, n_s)``."""
+        speed_in = self.speed_inputs(seq, normalized)
         head = speed_in[:, -1, -self.speed_net.head_inputs :] if self.speed_net.head_inputs else None
-        return self.distance_net(self.distance_inputs(seq, x)), self.speed_net(speed_in, head)
+        return self.speed_net(speed_in, head)
 
     def distance_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
         """What the distance net reads: the newest step's normalised features and, with
