@@ -225,3 +225,13 @@ def test_training_clis_share_the_run_options(kind):
     assert args.resume and args.stop_after == 2 and args.name is None
     with pytest.raises(SystemExit):
         parser.parse_args(["--loss", "nonsense"])
+
+
+def test_training_clis_reject_bad_options_before_any_work(tmp_path: Path) -> None:
+    """A bad option combination stops with a one-line error naming it, and writes no run folder."""
+    runs = tmp_path / "runs"
+    with pytest.raises(SystemExit, match="box_track: needs box_features"):
+        train_cli.main(["sdsn", "--data", str(tmp_path), "--runs", str(runs), "--no-box-features", "--no-progress"])
+    with pytest.raises(SystemExit, match="zoom: must lie in"):
+        train_cli.main(["detector", "--data", str(tmp_path), "--runs", str(runs), "--zoom", "1.5", "--no-progress"])
+    assert not runs.exists()

@@ -449,7 +449,11 @@ def options_from_args(args: argparse.Namespace) -> DetectorOptions:
 
 def run(args: argparse.Namespace) -> Path:
     """``python train.py detector``."""
-    return train(options_from_args(args), resume=args.resume, stop_after=args.stop_after).path
+    try:
+        opts = options_from_args(args)
+    except ValueError as err:  # a bad option value: say which, without a traceback
+        raise SystemExit(f"train.py detector: error: {err}") from None
+    return train(opts, resume=args.resume, stop_after=args.stop_after).path
 
 
 __all__ = ["DetectorOptions", "add_arguments", "data_anchors", "photometric", "run", "split_ap", "train",

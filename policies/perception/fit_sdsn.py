@@ -174,6 +174,10 @@ class SdsnOptions:
         object.__setattr__(self, "distance_edges", tuple(float(e) for e in self.distance_edges))
         object.__setattr__(self, "speed_edges", tuple(float(e) for e in self.speed_edges))
         object.__setattr__(self, "distance_hidden", tuple(int(w) for w in self.distance_hidden))
+        v.require(not self.box_track or self.box_features, "box_track",
+                  "needs box_features (turn both off: --no-box-features --no-box-track)")
+        v.require(not self.velocity_head or self.velocity_channels, "velocity_head",
+                  "needs velocity_channels (drop --velocity-head with --no-velocity-channels)")
 
     @property
     def run_name(self) -> str:
@@ -427,7 +431,11 @@ def options_from_args(args: argparse.Namespace) -> SdsnOptions:
 
 def run(args: argparse.Namespace) -> Path:
     """``python train.py sdsn``."""
-    return train(options_from_args(args), resume=args.resume, stop_after=args.stop_after).path
+    try:
+        opts = options_from_args(args)
+    except ValueError as err:  # a bad combination of options: say which, without a traceback
+        raise SystemExit(f"train.py sdsn: error: {err}") from None
+    return train(opts, resume=args.resume, stop_after=args.stop_after).path
 
 
 __all__ = ["SdsnOptions", "accuracies", "add_arguments", "run", "split_dataset", "train"]
