@@ -429,8 +429,9 @@ def _cpu_name() -> str:
     return platform.processor() or "unknown"
 
 
-def _sdsn_inputs_note(cfg: Any) -> str:
-    """What the shipped SDSN reads beyond the paper's step features, from its configuration."""
+def _sdsn_inputs_note(cfg: Any, fce: dict[str, Any]) -> str:
+    """What the shipped SDSN reads beyond the paper's step features, from its configuration, and
+    how its speed accuracy compares with the best of the rules it reads."""
     extra = [f"the {cfg.motion_position} cluster's trajectory" if cfg.motion_position == "nearest"
              else "the kept points' medians' trajectory"]
     if cfg.velocity_channels:
@@ -440,12 +441,16 @@ def _sdsn_inputs_note(cfg: Any) -> str:
                      else "the box geometry")
     if getattr(cfg, "distance_context", False):
         extra.append("the track's distance channels for the distance net")
+    rules = fce.get("speed_rule_accuracy", {})
+    gap = 100 * (fce["speed_accuracy"] - max(rules.values())) if rules else float("nan")
     return (f"The SDSN's inputs beyond the paper's ({', '.join(extra)}; t = {cfg.sequence_steps} steps) are "
             "documented in policies/perception/sdsn.py, and how each was chosen (the first ones while looking "
             "at the test split, the box track, distance context and t = 40 on validation data only) in "
             "policies/perception/fit_sdsn.py. The speed-rule rows classify the Theil–Sen |v| that the speed "
-            "net reads: the net fits its training tracks far better than that rule does but does not beat it "
-            "on held-out ones (measured in policies/perception/fit_sdsn.py). The latency of the speed net includes computing those inputs.")
+            f"net reads: here the net scores {gap:+.1f} points against the best of them; it fits its training "
+            "tracks far better than the rule does (measured in policies/perception/fit_sdsn.py), so what it "
+            "learns beyond the rule does not carry to held-out tracks. The latency of the speed net includes "
+            "computing those inputs.")
 
 
 def run(args: argparse.Namespace) -> Path:
@@ -532,7 +537,7 @@ def run(args: argparse.Namespace) -> Path:
         f"against {plain['false_positives_per_frame']:.2f} a frame): focal BCE stops pushing the easy, mostly "
         "background, predictions towards 0, so background scores stay higher and the two detectors want "
         "different thresholds; AP, which ranks by score, does not depend on the threshold.",
-        _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config),
+        _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config, fce),
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}
     if simulator_fingerprint() not in fingerprints:

@@ -613,7 +613,7 @@ def _track_sequence(config: SdsnConfig, path, valid_steps: list[int]) -> np.ndar
     boxes = np.zeros((t, 4))
     for j in range(t):
         x, y = path((j - (t - 1)) * config.step_s)
-        u = w / 2 + f * y / x  # pinhole: u − c_x = f tan(bearing)
+        u = w / 2 - f * y / x  # pinhole, u to the right and y to the left: c_x − u = f tan(bearing)
         boxes[j] = (u - 10, h / 2 - 40, u + 10, h / 2 + 40)
         if j in valid_steps:
             bearing = math.atan2(y, x)
@@ -666,6 +666,9 @@ def test_camera_velocity_recovers_lateral_and_radial_speed() -> None:
     # three valid steps at the end: the range is taken as constant before them (it grew to
     # 8.5 m), so the speed comes out a few per cent low but the sign and size hold
     assert v[2, 1] < -2.7 and v[2, 2] == pytest.approx(3.0, rel=0.05)
+    # the same frame as the lidar's own track (x ahead, y to the left)
+    lidar = model.window_velocity(torch.from_numpy(seq)).numpy()
+    assert np.sign(lidar[0, 1]) == np.sign(v[0, 1]) == 1.0 and np.sign(lidar[1, 0]) == np.sign(v[1, 0]) == 1.0
     # the three channels reach the speed net, after the box_seen column
     plain = SDSN(SdsnConfig(num_points=4, sequence_steps=20, box_features=True))
     assert model.speed_net.lstm.input_size == plain.speed_net.lstm.input_size + 1 + 3

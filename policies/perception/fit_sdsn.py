@@ -41,7 +41,10 @@ the window's Theil–Sen ``|v|``" (the lidar's own track, an input of the speed 
 on the 168 episodes and 0.954 on the validation split, as well as the net; the net reaches 0.986
 on its training windows, 0.905 for the rule, so it learns the tracks it saw rather than a better
 estimate. A window whose scan plane crossed the target on a few adjacent steps only holds too
-little of the target's range to tell 3.5 from 4.5 m/s.
+little of the target's range to tell 3.5 from 4.5 m/s. (These runs had the camera's bearing
+with the opposite sign to the lidar's scan angle, found in review and fixed; the weights
+retrained with the fix, the defaults above: 0.895 / 0.957 on the 168 episodes, 0.945 / 0.974 on
+the validation split.)
 
 Both nets train at once on the sum of their losses: FCE (paper §3.2.2, ``μ``, ``τ``) with
 ``--loss fce``, the plain cross entropy (``μ = τ = 0``) with ``--loss plain``; everything else is

@@ -71,7 +71,7 @@ zero rows stay zero). The scan plane crosses a target for a few steps per sweep,
 it on every step: with ``velocity_channels`` the speed net then also reads the window's
 camera-and-lidar velocity (:meth:`SDSN.camera_velocity`): the lidar's valid steps give the
 target's horizontal distance and its rate (:meth:`SDSN.track`), the box centre's bearing
-``atan((u − W/2) / f)`` on every box step places the target at that distance, and the Theil–Sen
+``atan((W/2 − u) / f)`` (the scan angle's sign: left positive) on every box step places the target at that distance, and the Theil–Sen
 slopes of those positions give ``v_x, v_y`` and ``|v|``. In the simulator's held-out data the
 lidar's own trajectory misjudges the speed most when the scan plane met the target on only a
 few, adjacent steps; the bearing is what the camera measures best (a box's centre moves little
@@ -662,15 +662,16 @@ class SDSN(nn.Module):
     def _lag(self, seq: torch.Tensor) -> torch.Tensor:
         """``(t,)`` time from each step of a window to its newest (s)."""
         t = seq.shape[1]
-        return (t - 1 - torch.arange(t, dtype=seq.dtype)) * self.config.step_s
+        return (t - 1 - torch.arange(t, dtype=seq.dtype, device=seq.device)) * self.config.step_s
 
     def camera_velocity(self, seq: torch.Tensor) -> torch.Tensor:
         """``(B, 3)`` with ``box_track``: ``v_x, v_y`` (m/s) of the camera-and-lidar track, and ``|v|``.
 
         On every step with a box (every camera step, not only those the scan plane crossed the
-        target on) the box centre's bearing ``β = atan((u − W/2) / f)`` and the :meth:`track`'s
-        distance at that step, ``ρ(t) = now − radial · lag``, place the target at
-        ``(ρ cos β, ρ sin β)``; the velocities are the Theil–Sen slopes of those positions over the
+        target on) the box centre's bearing ``β = atan((W/2 − u) / f)`` (positive to the left, as
+        the lidar's scan angle) and the :meth:`track`'s distance at that step,
+        ``ρ(t) = max(0, now − radial · lag)``, place the target at ``(ρ cos β, ρ sin β)``, in the
+        frame of :meth:`window_velocity`; the velocities are the Theil–Sen slopes of those positions over the
         steps with a box. The lidar gives the range, the camera the bearing on every step (a
         speed is 0 where a window has fewer than two such steps).
         """
@@ -679,9 +680,11 @@ class SDSN(nn.Module):
         seen = seq[..., b + len(BOX_FEATURES)] > 0.5
         w = c.image_size_px[0]
         u = (seq[..., b] + seq[..., b + 2]) * (w / 2)  # box centre (px)
-        bearing = torch.atan((u - w / 2) / c.focal_px)
+        bearing = torch.atan((w / 2 - u) / c.focal_px)  # the image's u grows to the right, the lidar's y to the left
         _, _, radial, now = self.track(seq)
-        rho_t = now[:, None] - radial[:, None] * self._lag(seq)[None, :]
+        # the track's distance at each step; clamped: a steep slope from a few adjacent valid steps
+        # must not carry the target through the scanner over a 2-s window
+        rho_t = (now[:, None] - radial[:, None] * self._lag(seq)[None, :]).clamp(min=0.0)
         vx = _theil_sen(rho_t * torch.cos(bearing), seen, c.step_s)
         vy = _theil_sen(rho_t * torch.sin(bearing), seen, c.step_s)
         return torch.stack([vx, vy, torch.sqrt(vx**2 + vy**2)], dim=1)
@@ -723,7 +726,7 @@ def _theil_sen(values: torch.Tensor, ok: torch.Tensor, step_s: float) -> torch.T
     0 where fewer than two steps are flagged.
     """
     t = values.shape[1]
-    i, j = torch.triu_indices(t, t, offset=1)
+    i, j = torch.triu_indices(t, t, offset=1, device=values.device)
     dt = (j - i).to(values.dtype) * step_s
     slopes = (values[:, j] - values[:, i]) / dt[None, :]
     pair_ok = ok[:, i] & ok[:, j]
