@@ -68,6 +68,7 @@ from policies.perception.runs import (
     environment_info,
     epoch_seed,
     load_state,
+    options_from_namespace,
     prepare_run,
     save_state,
     set_threads,
@@ -442,18 +443,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> DetectorOptions:
-    """The :class:`DetectorOptions` of parsed arguments."""
-    fields = {f.name for f in dataclasses.fields(DetectorOptions)}
-    return DetectorOptions(**{k: val for k, val in vars(args).items() if k in fields})
+    """The :class:`DetectorOptions` of parsed arguments (a rejected value stops with a one-line error)."""
+    return options_from_namespace(DetectorOptions, args, "detector")
 
 
 def run(args: argparse.Namespace) -> Path:
     """``python train.py detector``."""
-    try:
-        opts = options_from_args(args)
-    except ValueError as err:  # a bad option value: say which, without a traceback
-        raise SystemExit(f"train.py detector: error: {err}") from None
-    return train(opts, resume=args.resume, stop_after=args.stop_after).path
+    return train(options_from_args(args), resume=args.resume, stop_after=args.stop_after).path
 
 
 __all__ = ["DetectorOptions", "add_arguments", "data_anchors", "photometric", "run", "split_ap", "train",

@@ -84,6 +84,7 @@ from policies.perception.runs import (
     environment_info,
     epoch_seed,
     load_state,
+    options_from_namespace,
     prepare_run,
     save_state,
     set_threads,
@@ -177,10 +178,7 @@ class SdsnOptions:
         object.__setattr__(self, "distance_edges", tuple(float(e) for e in self.distance_edges))
         object.__setattr__(self, "speed_edges", tuple(float(e) for e in self.speed_edges))
         object.__setattr__(self, "distance_hidden", tuple(int(w) for w in self.distance_hidden))
-        v.require(not self.box_track or self.box_features, "box_track",
-                  "needs box_features (turn both off: --no-box-features --no-box-track)")
-        v.require(not self.velocity_head or self.velocity_channels, "velocity_head",
-                  "needs velocity_channels (drop --velocity-head with --no-velocity-channels)")
+        self.model_config(num_points=16)  # the network's own checks, before any data is read
 
     @property
     def run_name(self) -> str:
@@ -427,18 +425,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> SdsnOptions:
-    """The :class:`SdsnOptions` of parsed arguments."""
-    fields = {f.name for f in dataclasses.fields(SdsnOptions)}
-    return SdsnOptions(**{k: val for k, val in vars(args).items() if k in fields})
+    """The :class:`SdsnOptions` of parsed arguments (a rejected value stops with a one-line error)."""
+    return options_from_namespace(SdsnOptions, args, "sdsn")
 
 
 def run(args: argparse.Namespace) -> Path:
     """``python train.py sdsn``."""
-    try:
-        opts = options_from_args(args)
-    except ValueError as err:  # a bad combination of options: say which, without a traceback
-        raise SystemExit(f"train.py sdsn: error: {err}") from None
-    return train(opts, resume=args.resume, stop_after=args.stop_after).path
+    return train(options_from_args(args), resume=args.resume, stop_after=args.stop_after).path
 
 
 __all__ = ["SdsnOptions", "accuracies", "add_arguments", "run", "split_dataset", "train"]

@@ -23,6 +23,7 @@ as an uninterrupted one, and the same seed on the same thread count gives the sa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -217,3 +218,17 @@ def add_run_control_arguments(parser, defaults: Any) -> None:
     parser.add_argument("--resume", action="store_true", help="continue runs/<name>-<seed> from its state.pt")
     parser.add_argument("--stop-after", type=int, default=None, metavar="N",
                         help="stop after N epochs of this call (continue later with --resume)")
+
+
+def options_from_namespace(cls: type, args: Any, command: str) -> Any:
+    """A training's options dataclass ``cls`` from parsed arguments (the attributes it has).
+
+    A value or combination the options reject stops the command with a one-line error naming
+    it (``train.py <command>: error: ...``) before any data is read or any folder is made.
+    """
+    fields = {f.name for f in dataclasses.fields(cls)}
+    try:
+        return cls(**{k: val for k, val in vars(args).items() if k in fields})
+    except ValueError as err:
+        raise SystemExit(f"train.py {command}: error: {err}") from None
+

@@ -151,6 +151,9 @@ DISTANCE_SCALE_M = 10.0
 #: The distance net's track channels with ``distance_context`` (module docstring).
 DISTANCE_CONTEXT: tuple[str, ...] = ("track_distance", "newest_minus_track", "radial_speed", "valid_fraction")
 
+#: :meth:`SDSN.track`'s ``(rho, valid, radial, now)``.
+Track = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
+
 #: Box features appended after the summary with ``box_features`` (module docstring).
 BOX_FEATURES: tuple[str, ...] = ("box_u1", "box_v1", "box_u2", "box_v2", "box_width", "box_height")
 
@@ -270,8 +273,10 @@ class SdsnConfig:
         v.positive(self.step_s, "step_s")
         object.__setattr__(self, "image_size_px", tuple(int(x) for x in self.image_size_px))
         v.require(len(self.image_size_px) == 2 and min(self.image_size_px) >= 1, "image_size_px", "needs (W, H) > 0")
-        v.require(not self.box_track or self.box_features, "box_track", "needs box_features")
-        v.require(not self.velocity_head or self.velocity_channels, "velocity_head", "needs velocity_channels")
+        v.require(not self.box_track or self.box_features, "box_track",
+                  "needs box_features (turn both off: --no-box-features --no-box-track)")
+        v.require(not self.velocity_head or self.velocity_channels, "velocity_head",
+                  "needs velocity_channels (drop --velocity-head with --no-velocity-channels)")
         v.require(0.0 < self.horizontal_fov_deg < 180.0, "horizontal_fov_deg",
                   f"must lie in (0, 180), got {self.horizontal_fov_deg!r}")
 
@@ -598,31 +603,37 @@ class SDSN(nn.Module):
             f"must be (B, t, {self.config.feature_dim}), got {tuple(seq.shape)}",
         )
         x = self.normalize(seq)
-        return self.distance_logits(seq, x), self.speed_logits(seq, x)
+        track = self.track(seq) if self.config.distance_context or self._camera_velocity else None  # once for both
+        return self.distance_logits(seq, x, track), self.speed_logits(seq, x, track)
 
-    def distance_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+    def distance_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None,
+                        track: Track | None = None) -> torch.Tensor:
         """The distance net alone on raw sequences ``(B, t, F)`` → ``(B, n_d)``."""
-        return self.distance_net(self.distance_inputs(seq, normalized))
+        return self.distance_net(self.distance_inputs(seq, normalized, track))
 
-    def speed_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+    def speed_logits(self, seq: torch.Tensor, normalized: torch.Tensor | None = None,
+                     track: Track | None = None) -> torch.Tensor:
         """The speed net alone on raw sequences ``(B, t, F)`` → ``(B, n_s)``."""
-        speed_in = self.speed_inputs(seq, normalized)
+        speed_in = self.speed_inputs(seq, normalized, track)
         head = speed_in[:, -1, -self.speed_net.head_inputs :] if self.speed_net.head_inputs else None
         return self.speed_net(speed_in, head)
 
-    def distance_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+    def distance_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None,
+                        track: Track | None = None) -> torch.Tensor:
         """What the distance net reads: the newest step's normalised features and, with
-        ``distance_context``, the track channels (module docstring), ``(B, F [+ 4])``."""
+        ``distance_context``, the track channels (module docstring), ``(B, F [+ 4])``.
+        ``normalized`` and ``track`` (:meth:`track`) are computed from ``seq`` when not given."""
         x = self.normalize(seq) if normalized is None else normalized
         if not self.config.distance_context:
             return x[:, -1]
-        rho, valid, radial, track = self.track(seq)
+        rho, valid, radial, track = self.track(seq) if track is None else track
         newest = torch.where(valid[:, -1], rho[:, -1], track)
         context = torch.stack([track / DISTANCE_SCALE_M, newest - track, radial / VELOCITY_SCALE_M_S,
                                valid.to(seq.dtype).mean(dim=1)], dim=1)
         return torch.cat([x[:, -1], context], dim=1)
 
-    def speed_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None) -> torch.Tensor:
+    def speed_inputs(self, seq: torch.Tensor, normalized: torch.Tensor | None = None,
+                     track: Track | None = None) -> torch.Tensor:
         """What the speed net reads: normalised features, motion channels and, if configured,
         the velocity channels (module docstring), ``(B, t, F + 3 [+ 3])``."""
         x = self.normalize(seq) if normalized is None else normalized
@@ -631,7 +642,7 @@ class SDSN(nn.Module):
             vel = self.window_velocity(seq) / VELOCITY_SCALE_M_S
             parts.append(vel[:, None, :].expand(-1, seq.shape[1], -1))
         if self._camera_velocity:
-            vel = self.camera_velocity(seq) / VELOCITY_SCALE_M_S
+            vel = self.camera_velocity(seq, track) / VELOCITY_SCALE_M_S
             parts.append(vel[:, None, :].expand(-1, seq.shape[1], -1))
         return torch.cat(parts, dim=2)
 
@@ -643,7 +654,7 @@ class SDSN(nn.Module):
                          _theil_sen(p[..., 1], valid, self.config.step_s)], dim=1)
         return torch.cat([v, torch.linalg.vector_norm(v, dim=1, keepdim=True)], dim=1)
 
-    def track(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def track(self, seq: torch.Tensor) -> Track:
         """The window's radial track from its valid steps: ``(rho, valid, radial, now)``.
 
         ``rho (B, t)``: each step's horizontal distance of the nearest cluster (``√(x² + y²)``,
@@ -664,7 +675,7 @@ class SDSN(nn.Module):
         t = seq.shape[1]
         return (t - 1 - torch.arange(t, dtype=seq.dtype, device=seq.device)) * self.config.step_s
 
-    def camera_velocity(self, seq: torch.Tensor) -> torch.Tensor:
+    def camera_velocity(self, seq: torch.Tensor, track: Track | None = None) -> torch.Tensor:
         """``(B, 3)`` with ``box_track``: ``v_x, v_y`` (m/s) of the camera-and-lidar track, and ``|v|``.
 
         On every step with a box (every camera step, not only those the scan plane crossed the
@@ -681,7 +692,7 @@ class SDSN(nn.Module):
         w = c.image_size_px[0]
         u = (seq[..., b] + seq[..., b + 2]) * (w / 2)  # box centre (px)
         bearing = torch.atan((w / 2 - u) / c.focal_px)  # the image's u grows to the right, the lidar's y to the left
-        _, _, radial, now = self.track(seq)
+        _, _, radial, now = self.track(seq) if track is None else track
         # the track's distance at each step; clamped: a steep slope from a few adjacent valid steps
         # must not carry the target through the scanner over a 2-s window
         rho_t = (now[:, None] - radial[:, None] * self._lag(seq)[None, :]).clamp(min=0.0)
