@@ -2,6 +2,7 @@
 
     python train.py dataset ...    # perception datasets from the simulator
     python train.py detector ...   # YOLOv3-tiny
+    python train.py detector-size CKPT ...  # its input size at inference, chosen on validation data
     python train.py sdsn ...       # the SDSN distance and speed nets
     python train.py agent ...      # the Stable-Baselines3 baseline
 
@@ -20,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("experiments.train_agent", "the Stable-Baselines3 baseline (PPO, SAC, RecurrentPPO) on LidarPitch-v0"),
     "dataset": ("policies.perception.dataset", "perception datasets (frames, boxes, box-selected scans) from the simulator"),
     "detector": ("policies.perception.fit_detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
+    "detector-size": ("policies.perception.inference_size",
+                      "choose the detectors' input size at inference on validation data (AP and latency)"),
     "sdsn": ("policies.perception.fit_sdsn", "train the SDSN distance and speed nets (FCE or plain CE)"),
 }
 

@@ -6,16 +6,20 @@ Measures, on the test split of the dataset the shipped weights were trained on
 (``python train.py dataset``; the split's seed and settings are read from the checkpoints):
 
 - detector AP@0.5 with focal BCE (``models/detector.pt``) and with plain BCE
-  (``models/detector_plain_bce.pt``): VOC all-point AP with "difficult" boxes ignored
-  (beyond the lidar's 20 m, under 12 px tall, or under 30 % visible; see
-  :func:`policies.perception.dataset.difficult_boxes`), and over every box; AP by distance band;
-- the detector's latency per 320×240 frame (letterbox, network, decoding, NMS), the median over
+  (``models/detector_plain_bce.pt``), each run at its checkpoint's chosen inference setting
+  (input size and mirroring, :mod:`policies.perception.inference_size`; also at its training
+  input): VOC all-point AP with "difficult" boxes ignored (beyond the lidar's 20 m, under 12 px
+  tall, or under 30 % visible; see :func:`policies.perception.dataset.difficult_boxes`), and
+  over every box; AP by distance band;
+- the detector's latency per 320×240 frame at that setting (letterbox, network, decoding, NMS), the median over
   at least 100 test frames after a warm-up, at one and at ``--threads`` torch threads (the
   faster is reported as ``detector.latency_ms``: on two cores shared with other jobs, two
   threads can be several times slower than one);
 - SDSN distance and speed class accuracy with FCE (``models/sdsn.pt``) and plain CE
   (``models/sdsn_plain_ce.pt``), also split into windows near a class edge and away from it;
-  confusion matrices (PNG); latency per prediction (one window, both nets, and each net alone).
+  confusion matrices (PNG); latency per prediction (one window, both nets, and each net alone);
+- 95 % intervals of AP and of the accuracies: percentile bootstrap over the test split's
+  episodes (:func:`episode_bootstrap`).
 
 If the test split is not on disk (a fresh clone: ``data/`` is not versioned), it is regenerated
 deterministically from its seed into ``--cache`` (every episode of a split depends only on the
@@ -62,7 +66,7 @@ from policies.perception.dataset import (  # noqa: E402
 from policies.perception.detect import Detector  # noqa: E402
 from policies.perception.fit_detector import AP_SCORE_THRESHOLD, detections  # noqa: E402
 from policies.perception.metrics import average_precision  # noqa: E402
-from policies.perception.pretrained import MODELS_DIR  # noqa: E402
+from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint  # noqa: E402
 from policies.perception.sdsn import SDSN  # noqa: E402
 
 #: The paper's figures (§5.1.1 Table 3 and text, §5.1.3).
@@ -80,6 +84,9 @@ PAPER = {
 #: Windows whose true value lies within this of a class edge count as "near an edge".
 DISTANCE_MARGIN_M = 0.5
 SPEED_MARGIN_M_S = 0.25
+
+#: Episode resamples of the bootstrap intervals.
+BOOTSTRAP_RESAMPLES = 500
 
 #: Distance bands (m) of the per-band AP.
 AP_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 6.0), (6.0, 12.0), (12.0, 20.0))
@@ -132,13 +139,42 @@ def band_difficult(split: DetectorSplit, lo_m: float, hi_m: float) -> list[np.nd
     return out
 
 
+def episode_bootstrap(episodes: np.ndarray, statistic: Any, resamples: int = BOOTSTRAP_RESAMPLES,
+                      seed: int = 0) -> list[float]:
+    """95 % percentile interval of ``statistic(rows)`` over resamples of whole episodes.
+
+    Frames and windows of one episode share its scene, people and sweeps, so the test split's
+    sampling unit is the episode: each resample draws the split's episodes with replacement
+    and passes the indices of their rows (repeated as drawn) to ``statistic``.
+    """
+    episodes = np.asarray(episodes)
+    ids, inverse = np.unique(episodes, return_inverse=True)
+    members = [np.flatnonzero(inverse == k) for k in range(len(ids))]
+    rng = np.random.default_rng(seed)
+    values = [statistic(np.concatenate([members[k] for k in rng.integers(0, len(ids), len(ids))]))
+              for _ in range(resamples)]
+    return [float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))]
+
+
 def detector_metrics(path: Path, split: DetectorSplit) -> dict[str, Any]:
-    """AP@0.5 (VOC, difficult ignored; every box; by band) of one checkpoint on a split."""
+    """AP@0.5 (VOC, difficult ignored; every box; by band) of one checkpoint on a split, run at the
+    checkpoint's chosen inference setting, and AP@0.5 at its training input for comparison."""
     ckpt = load_detector_checkpoint(path)
-    det = Detector(ckpt.model, score_threshold=AP_SCORE_THRESHOLD)
+    det = detector_from_checkpoint(ckpt, score_threshold=AP_SCORE_THRESHOLD)
     dets = detections(det, split.images, progress=True, desc=path.name)
+    plain_input = Detector(ckpt.model, score_threshold=AP_SCORE_THRESHOLD)
+    dets_training_input = detections(plain_input, split.images, progress=True, desc=f"{path.name} (training input)")
+
+    def ap_of(frames: np.ndarray) -> float:
+        return average_precision([dets[i] for i in frames], [split.boxes[i] for i in frames], 0.5,
+                                 [split.difficult[i] for i in frames])
+
     out: dict[str, Any] = {
         "ap50": average_precision(dets, split.boxes, 0.5, split.difficult),
+        "ap50_ci95": episode_bootstrap(split.arrays["frame_episode"], ap_of),
+        "inference": {"size_px": list(det.input_size_px), "flip": det.flip,
+                      "training_size_px": list(plain_input.input_size_px)},
+        "ap50_training_input": average_precision(dets_training_input, split.boxes, 0.5, split.difficult),
         "ap50_all_boxes": average_precision(dets, split.boxes, 0.5),
         "ap75": average_precision(dets, split.boxes, 0.75, split.difficult),
         "ap50_by_distance_m": {
@@ -174,7 +210,7 @@ def _recall_fp(dets: list[np.ndarray], split: DetectorSplit) -> tuple[float, flo
 
 def detector_latency_ms(path: Path, images: np.ndarray, frames: int) -> dict[str, float]:
     """Median and 90th percentile of ``Detector.detect`` (deployed threshold 0.25) per frame (ms)."""
-    det = Detector(load_detector_checkpoint(path).model)
+    det = detector_from_checkpoint(load_detector_checkpoint(path))
     for img in images[:10]:
         det.detect(img)
     times = []
@@ -227,11 +263,14 @@ def sdsn_metrics(path: Path, rows: dict[str, np.ndarray]) -> dict[str, Any]:
         if cfg.box_track:
             rules["camera_lidar_velocity"] = model.camera_velocity(x)[:, 2].numpy()
     rule_acc = {name: float((cfg.speed_classes.classes_of(est) == s_true).mean()) for name, est in rules.items()}
+    episodes = rows["episode"][idx[:, -1]]  # a window's newest step is always a real row
     return {
         "windows": len(idx),
         "speed_rule_accuracy": rule_acc,
         "distance_accuracy": float(d_ok.mean()),
         "speed_accuracy": float(s_ok.mean()),
+        "distance_accuracy_ci95": episode_bootstrap(episodes, lambda w: float(d_ok[w].mean())),
+        "speed_accuracy_ci95": episode_bootstrap(episodes, lambda w: float(s_ok[w].mean())),
         "distance_accuracy_away_from_edges": acc(d_ok, ~d_near),
         "distance_accuracy_near_edges": acc(d_ok, d_near),
         "distance_windows_near_edges": int(d_near.sum()),
@@ -302,6 +341,15 @@ def _fmt(x: float | None) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.3f}"
 
 
+def _ci(interval: list[float]) -> str:
+    return f"95 % CI {100 * interval[0]:.1f}–{100 * interval[1]:.1f} %"
+
+
+def _setting(inference: dict[str, Any]) -> str:
+    w, h = inference["size_px"]
+    return f"input {w}×{h}" + (", mirrored too" if inference.get("flip") else "")
+
+
 def _pct(x: float | None) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{100 * x:.2f} %"
 
@@ -332,9 +380,12 @@ def report_md(r: dict[str, Any]) -> str:
         "",
         "| metric | paper | ours, paper's loss | ours, plain loss |",
         "|---|---|---|---|",
-        f"| detector AP@0.5 (VOC, difficult ignored) | {_pct(PAPER['detector_ap50'])} (focal) / "
-        f"{_pct(PAPER['detector_ap50_plain_bce'])} (BCE) | {_pct(focal['ap50'])} (focal BCE) | "
-        f"{_pct(plain['ap50'])} (BCE) |",
+        f"| detector AP@0.5 (VOC, difficult ignored; {_setting(focal['inference'])}) | "
+        f"{_pct(PAPER['detector_ap50'])} (focal) / {_pct(PAPER['detector_ap50_plain_bce'])} (BCE) | "
+        f"{_pct(focal['ap50'])} (focal BCE; {_ci(focal['ap50_ci95'])}) | {_pct(plain['ap50'])} (BCE; "
+        f"{_ci(plain['ap50_ci95'])}) |",
+        f"| detector AP@0.5 at the training input ({_setting({'size_px': focal['inference']['training_size_px']})}) "
+        f"| – | {_pct(focal['ap50_training_input'])} | {_pct(plain['ap50_training_input'])} |",
         f"| detector AP@0.5, every box | – | {_pct(focal['ap50_all_boxes'])} | {_pct(plain['ap50_all_boxes'])} |",
         f"| detector AP@0.75 (difficult ignored) | – | {_pct(focal['ap75'])} | {_pct(plain['ap75'])} |",
     ]
@@ -354,10 +405,12 @@ def report_md(r: dict[str, Any]) -> str:
                          f"(p90 {t['p90']:.1f} ms) | – |")
     lines += [
         f"| SDSN distance accuracy | {_pct(PAPER['distance_accuracy'])} (FCE) / "
-        f"{_pct(PAPER['distance_accuracy_plain_ce'])} (CE) | {_pct(fce['distance_accuracy'])} (FCE) | "
-        f"{_pct(ce['distance_accuracy'])} (CE) |",
+        f"{_pct(PAPER['distance_accuracy_plain_ce'])} (CE) | {_pct(fce['distance_accuracy'])} (FCE; "
+        f"{_ci(fce['distance_accuracy_ci95'])}) | {_pct(ce['distance_accuracy'])} (CE; "
+        f"{_ci(ce['distance_accuracy_ci95'])}) |",
         f"| SDSN speed accuracy | {_pct(PAPER['speed_accuracy'])} (FCE) / not given (CE) | "
-        f"{_pct(fce['speed_accuracy'])} (FCE) | {_pct(ce['speed_accuracy'])} (CE) |",
+        f"{_pct(fce['speed_accuracy'])} (FCE; {_ci(fce['speed_accuracy_ci95'])}) | {_pct(ce['speed_accuracy'])} "
+        f"(CE; {_ci(ce['speed_accuracy_ci95'])}) |",
     ]
     rule_names = {"lidar_velocity": "the lidar track's Theil–Sen \\|v\\|",  # \| keeps the table's columns
                   "camera_lidar_velocity": "the camera-and-lidar track's Theil–Sen \\|v\\|"}
@@ -429,6 +482,28 @@ def _cpu_name() -> str:
     return platform.processor() or "unknown"
 
 
+def _inference_note(det_meta: dict[str, Any], focal: dict[str, Any], plain: dict[str, Any]) -> str:
+    """How the detectors' inference setting was chosen (from the checkpoint's selection record)."""
+    inf = focal["inference"]
+    train_w, train_h = inf["training_size_px"]
+    sel = det_meta.get("inference_size_selection")
+    if sel is None:
+        return f"The detectors run at their training input {train_w}×{train_h} (no inference setting was chosen)."
+    table = "; ".join(
+        f"{r['size_px'][0]}×{r['size_px'][1]}{' mirrored' if r.get('flip') else ''} "
+        f"{_fmt(float(np.mean(list(r['ap50'].values()))))} ({max(r['latency_ms'].values()):.0f} ms)"
+        for r in sel["rows"]
+    )
+    return (
+        f"The detectors run at {_setting(inf)} (trained at {train_w}×{train_h}: the net is fully convolutional, "
+        "and a larger input shows small, far people magnified), chosen by `python train.py detector-size` as the "
+        f"best mean AP@0.5 of the two detectors under {sel['max_latency_ms']:g} ms a frame on {sel['frames']} "
+        f"frames of a separate validation split ({sel['boxes']} boxes; `{sel['data']}`, never the test split). "
+        f"Mean validation AP (slowest latency) per setting: {table}. On the test split the training input gives "
+        f"{_pct(focal['ap50_training_input'])} (focal) and {_pct(plain['ap50_training_input'])} (BCE)."
+    )
+
+
 def _sdsn_inputs_note(cfg: Any, fce: dict[str, Any]) -> str:
     """What the shipped SDSN reads beyond the paper's step features, from its configuration, and
     how its speed accuracy compares with the best of the rules it reads."""
@@ -497,8 +572,7 @@ def run(args: argparse.Namespace) -> Path:
         "speed_accuracy": fce["speed_accuracy"], "speed_accuracy_plain_ce": ce["speed_accuracy"],
         "latency_ms": sd_lat["predict"], "latency": sd_lat, "fce": fce, "plain_ce": ce,
     }
-    t = meta["splits"]["test"]
-    results["test"] = {**t, "seed": cfg.seed, "folder": str(folder)}
+
     results["paper"] = PAPER
     results["environment"] = {"cpu": _cpu_name(), "torch": torch.__version__, "threads": torch.get_num_threads()}
     results["goals"] = {
@@ -507,11 +581,14 @@ def run(args: argparse.Namespace) -> Path:
         "speed_accuracy": fce["speed_accuracy"] >= 0.97,
         "latency": lat["median"] < 25.0,
     }
+    t = meta["splits"]["test"]
+    results["test"] = {**t, "seed": cfg.seed, "folder": str(folder)}
     notes = [
         "AP is VOC all-point AP over score-ranked detections (score ≥ 0.01); 'difficult' boxes (person beyond "
         "the lidar's 20 m, box under 12 px tall, or under 30 % of the person's keypoint box visible) neither count "
         "as misses nor make detections on them false positives; the every-box AP counts them all.",
-        "Latency: `Detector.detect` on a 320×240 camera frame (letterbox to the network input, forward pass with "
+        "Latency: `Detector.detect` on a 320×240 camera frame at the inference setting below (letterbox to the "
+        "network input, forward pass with "
         "BN folded, decoding, NMS) at the deployed score threshold 0.25; median after a 10-frame warm-up, timed at "
         "one and at `--threads` torch threads, `detector.latency_ms` being the faster of the two, on a "
         f"CPU shared with other work (1-minute load average {lat['load_average_1min'][0]} before and "
@@ -537,6 +614,10 @@ def run(args: argparse.Namespace) -> Path:
         f"against {plain['false_positives_per_frame']:.2f} a frame): focal BCE stops pushing the easy, mostly "
         "background, predictions towards 0, so background scores stay higher and the two detectors want "
         "different thresholds; AP, which ranks by score, does not depend on the threshold.",
+        _inference_note(det_meta, focal, plain),
+        f"95 % CI: percentile bootstrap over the test split's {t['episodes']} episodes ({BOOTSTRAP_RESAMPLES} "
+        "resamples of whole episodes: the frames and windows of one episode share its scene, people and sweeps, "
+        "so they are not independent samples).",
         _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config, fce),
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}

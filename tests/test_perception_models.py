@@ -34,6 +34,7 @@ from policies.perception import (
     fce_loss,
     focal_bce,
     focal_bce_with_logits,
+    input_shape,
     kmeans_anchors,
     letterbox,
     load_detector_checkpoint,
@@ -47,6 +48,7 @@ from policies.perception import (
     train_sdsn,
     yolo_loss,
 )
+from policies.perception.inference_size import choose, rect_size
 from policies.perception.sdsn import SUMMARY_FEATURES
 
 torch.set_num_threads(1)
@@ -274,6 +276,68 @@ def test_detector_returns_image_pixel_boxes() -> None:
     assert (np.diff(out[:, 4]) <= 0).all()
     none = Detector(YoloV3Tiny(TINY), score_threshold=1.0).detect(np.zeros((240, 320, 3), dtype=np.uint8))
     assert none.shape == (0, 5)
+
+
+def test_letterbox_into_a_rectangle() -> None:
+    image = np.zeros((240, 320, 3), dtype=np.uint8)
+    x, lb = letterbox(image, (384, 288))
+    assert x.shape == (3, 288, 384)
+    assert (lb.scale, lb.pad_x_px, lb.pad_y_px) == (1.2, 0.0, 0.0)  # 4:3 into 4:3: no padding
+    boxes = np.array([[10.0, 20.0, 100.0, 200.0]])
+    np.testing.assert_allclose(lb.to_net(boxes), [[12.0, 24.0, 120.0, 240.0]])
+    np.testing.assert_allclose(lb.to_image(lb.to_net(boxes)), boxes, atol=1e-4)
+    assert input_shape(256) == (256, 256) and input_shape((416, 320)) == (416, 320)
+    for bad in (250, (384, 300), (384,), 0):
+        with pytest.raises(ValueError, match="input_size_px"):
+            input_shape(bad)
+
+
+def test_rect_size_keeps_the_frame_aspect() -> None:
+    assert rect_size(320, (240, 320)) == (320, 256)  # 240 rounded up to 256
+    assert rect_size(384, (240, 320)) == (384, 288)  # exactly 4:3
+    assert rect_size(416, (240, 320)) == (416, 320)  # 312 -> 320
+
+
+def _bright_blob_image() -> np.ndarray:
+    img = np.full((240, 320, 3), 90, dtype=np.uint8)
+    img[60:200, 40:70] = 230  # an asymmetric scene: mirroring changes it
+    return img
+
+
+def test_detector_at_another_input_size_and_mirrored() -> None:
+    torch.manual_seed(0)
+    model = YoloV3Tiny(TINY)
+    img = _bright_blob_image()
+    base = Detector(model, score_threshold=0.0, max_detections=50)
+    big = Detector(model, score_threshold=0.0, max_detections=50, input_size_px=(128, 96))
+    assert base.input_size_px == (64, 64) and big.input_size_px == (128, 96)
+    a, b = base.detect(img), big.detect(img)
+    assert a.shape[1] == b.shape[1] == 5 and not np.array_equal(a, b)
+    assert (b[:, [0, 2]] <= 320).all() and (b[:, [1, 3]] <= 240).all()
+    # mirroring pools the candidates of the frame and of its mirror image, boxes mapped back
+    flip = Detector(model, score_threshold=0.0, max_detections=50, input_size_px=(128, 96), flip=True)
+    mirrored_only = Detector(model, score_threshold=0.0, max_detections=50, input_size_px=(128, 96))
+    m = mirrored_only.detect(np.ascontiguousarray(img[:, ::-1]))
+    m[:, [0, 2]] = 320 - m[:, [2, 0]]
+    both = flip.detect(img)
+    pooled = np.concatenate([b, m])
+    best = pooled[np.argsort(-pooled[:, 4], kind="stable")][0]
+    np.testing.assert_allclose(both[0], best, atol=1e-3)
+
+
+def test_choose_inference_setting_under_the_latency_budget() -> None:
+    rows = [
+        {"size_px": [320, 256], "flip": False, "ap50": {"a": 0.90, "b": 0.88}, "latency_ms": {"a": 9.0, "b": 9.5}},
+        {"size_px": [384, 288], "flip": False, "ap50": {"a": 0.93, "b": 0.92}, "latency_ms": {"a": 12.0, "b": 11.0}},
+        {"size_px": [384, 288], "flip": True, "ap50": {"a": 0.94, "b": 0.93}, "latency_ms": {"a": 19.0, "b": 26.0}},
+        {"size_px": [448, 352], "flip": False, "ap50": {"a": 0.95, "b": 0.90}, "latency_ms": {"a": 16.0, "b": 16.0}},
+    ]
+    # the flipped row is the best but one detector runs it over 25 ms; 448 and 384 tie on mean AP
+    # (0.925): the faster one wins
+    assert choose(rows, 25.0)["size_px"] == [384, 288] and not choose(rows, 25.0)["flip"]
+    assert choose(rows, 30.0)["flip"]
+    with pytest.raises(ValueError, match="no setting"):
+        choose(rows, 5.0)
 
 
 def test_fused_detector_matches_model() -> None:

@@ -15,7 +15,7 @@ import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
 import train as train_cli
 from lidar_pitch_env.actions import encode_sweep
 from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
-from policies.perception import SDSN, load_detector, load_sdsn
+from policies.perception import SDSN, YoloConfig, YoloV3Tiny, load_detector, load_sdsn, save_detector
 from policies.perception.boxes import box_iou_np
 from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint
 from policies.perception.dataset import (
@@ -235,3 +235,50 @@ def test_training_clis_reject_bad_options_before_any_work(tmp_path: Path) -> Non
     with pytest.raises(SystemExit, match="zoom: must lie in"):
         train_cli.main(["detector", "--data", str(tmp_path), "--runs", str(runs), "--zoom", "1.5", "--no-progress"])
     assert not runs.exists()
+
+
+def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny_data: Path, tmp_path: Path) -> None:
+    """``train.py detector-size`` measures every candidate on a validation split, writes the best
+    into the checkpoints' meta (weights untouched), and :func:`load_detector` then runs at it."""
+    torch.manual_seed(0)
+    paths = []
+    for name in ("a.pt", "b.pt"):
+        model = YoloV3Tiny(YoloConfig(input_size_px=64, width=0.25))
+        paths.append(save_detector(tmp_path / name, model, meta={"kind": "detector"}))
+    before = _weights(paths[0])
+    assert load_detector(paths[0]).input_size_px == (64, 64) and not load_detector(paths[0]).flip
+    args = ["detector-size", *map(str, paths), "--data", str(tiny_data), "--split", "val", "--widths", "64", "96",
+            "--latency-frames", "2", "--no-progress", "--max-latency-ms", "1000"]
+    train_cli.main(args)
+    for p in paths:
+        meta = load_detector_checkpoint(p).meta
+        rows = meta["inference_size_selection"]["rows"]
+        assert [(r["size_px"], r["flip"]) for r in rows] == [([64, 64], False), ([64, 64], True), ([96, 96], False),
+                                                            ([96, 96], True)]
+        assert meta["inference_size_px"] in ([64, 64], [96, 96]) and meta["kind"] == "detector"
+        det = load_detector(p)
+        assert det.input_size_px == tuple(meta["inference_size_px"]) and det.flip == meta["inference_flip"]
+        assert load_detector(p, input_size_px=128, flip=False).input_size_px == (128, 128)  # the caller decides
+    after = _weights(paths[0])
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    with pytest.raises(SystemExit, match="does not exist"):
+        train_cli.main(["detector-size", str(tmp_path / "missing.pt"), "--data", str(tiny_data)])
+    with pytest.raises(SystemExit, match="no setting runs under"):
+        train_cli.main([*args[:-2], "--max-latency-ms", "0.001", "--dry-run"])
+
+
+def test_episode_bootstrap_resamples_whole_episodes() -> None:
+    from experiments.perception import episode_bootstrap
+
+    # ten episodes of 30 windows each: five all right, five all wrong
+    episodes = np.repeat(np.arange(10), 30)
+    ok = np.repeat(np.arange(10) % 2 == 0, 30)
+    lo, hi = episode_bootstrap(episodes, lambda w: float(ok[w].mean()), resamples=400)
+    assert lo < 0.5 < hi
+    assert hi - lo > 0.4  # ten independent units, not 300: a binomial over windows would give ~0.11
+    # every episode alike: no spread at all
+    same = np.ones(300, bool)
+    assert episode_bootstrap(episodes, lambda w: float(same[w].mean()), resamples=50) == [1.0, 1.0]
+    # the draw is seeded
+    assert episode_bootstrap(episodes, lambda w: float(ok[w].mean()), resamples=50) == episode_bootstrap(
+        episodes, lambda w: float(ok[w].mean()), resamples=50)

@@ -14,6 +14,8 @@
 - :mod:`~policies.perception.dataset`: datasets from the simulator (``python train.py dataset``).
 - :mod:`~policies.perception.fit_detector`, :mod:`~policies.perception.fit_sdsn`: resumable
   trainings in run folders (``python train.py detector``, ``python train.py sdsn``).
+- :mod:`~policies.perception.inference_size`: the detector's input size and mirroring at
+  inference, chosen on validation data (``python train.py detector-size``).
 - :mod:`~policies.perception.runs`: run folders, logs and resumable state.
 - :mod:`~policies.perception.pretrained`: :func:`load_detector` and :func:`load_sdsn`, the
   shipped weights in ``models/``.
@@ -28,7 +30,7 @@ from policies.perception.checkpoint import (
     save_detector,
     save_sdsn,
 )
-from policies.perception.detect import Detector, Letterbox, batched_nms, decode, letterbox, nms
+from policies.perception.detect import Detector, Letterbox, batched_nms, decode, input_shape, letterbox, nms
 from policies.perception.losses import fce_loss, focal_bce, focal_bce_with_logits
 from policies.perception.metrics import average_precision
 from policies.perception.pretrained import SdsnPredictor, load_detector, load_sdsn
@@ -89,6 +91,7 @@ __all__ = [
     "fce_loss",
     "focal_bce",
     "focal_bce_with_logits",
+    "input_shape",
     "kmeans_anchors",
     "letterbox",
     "load_detector",

@@ -9,6 +9,8 @@ buffer the model needs, the SDSN's feature normalisation included.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -134,3 +136,24 @@ def export_checkpoint(src: str | Path, dst: str | Path, dtype: str = "float32") 
     torch.save(payload, dst)
     return dst
 
+
+
+def update_meta(path: str | Path, updates: dict[str, Any]) -> Path:
+    """Merge JSON-able ``updates`` into a checkpoint's ``meta``, leaving its weights as they are.
+
+    The file is read with ``weights_only=True`` and replaced atomically (a crash leaves the old
+    file whole).
+    """
+    path = Path(path)
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    v.require(isinstance(payload, dict) and "state_dict" in payload, "path", f"{path} is not a checkpoint")
+    payload["meta"] = _json_roundtrip({**payload.get("meta", {}), **updates}, "meta")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,27 +51,39 @@ class Letterbox:
         return out
 
 
-def letterbox(image: np.ndarray, size_px: int) -> tuple[torch.Tensor, Letterbox]:
-    """Fit an RGB ``uint8 (H, W, 3)`` image into a ``size × size`` input, keeping its aspect.
+def input_shape(size_px: int | Sequence[int]) -> tuple[int, int]:
+    """``(width, height)`` of a network input given as ``S`` (square) or ``(W, H)``; each a
+    multiple of 32 (the coarse head's stride), at least 32."""
+    wh = (int(size_px), int(size_px)) if np.ndim(size_px) == 0 else tuple(int(s) for s in size_px)
+    v.require(len(wh) == 2 and all(s >= 32 and s % 32 == 0 for s in wh), "input_size_px",
+              f"must be S or (W, H), multiples of 32 and >= 32, got {size_px!r}")
+    return wh[0], wh[1]
 
-    The image is resized (bilinear, antialiased) by ``scale = min(S/W, S/H)`` and centred on a
-    grey (0.5) square. The training data must go through this same function.
 
-    :returns: ``(3, S, S)`` float32 in ``[0, 1]`` and the :class:`Letterbox` to map boxes.
+def letterbox(image: np.ndarray, size_px: int | Sequence[int]) -> tuple[torch.Tensor, Letterbox]:
+    """Fit an RGB ``uint8 (H, W, 3)`` image into a network input, keeping its aspect.
+
+    ``size_px`` is ``S`` (a square ``S × S`` input, as in training) or ``(W', H')`` (a
+    rectangle, for inference: a 4:3 camera frame then needs less padding). The image is resized
+    (bilinear, antialiased) by ``scale = min(W'/W, H'/H)`` and centred on grey (0.5). The
+    training data must go through this same function.
+
+    :returns: ``(3, H', W')`` float32 in ``[0, 1]`` and the :class:`Letterbox` to map boxes.
     """
     v.require(
         isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8,
         "image",
         "must be a uint8 array (H, W, 3)",
     )
+    out_w, out_h = input_shape(size_px)
     h, w = image.shape[:2]
-    scale = min(size_px / w, size_px / h)
+    scale = min(out_w / w, out_h / h)
     nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
     x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float().div_(255.0)
     if (nh, nw) != (h, w):
         x = F.interpolate(x, size=(nh, nw), mode="bilinear", align_corners=False, antialias=True).clamp_(0.0, 1.0)
-    px, py = (size_px - nw) // 2, (size_px - nh) // 2
-    out = torch.full((3, size_px, size_px), PAD_VALUE)
+    px, py = (out_w - nw) // 2, (out_h - nh) // 2
+    out = torch.full((3, out_h, out_w), PAD_VALUE)
     out[:, py : py + nh, px : px + nw] = x[0]
     return out, Letterbox(scale=scale, pad_x_px=float(px), pad_y_px=float(py), image_width_px=w, image_height_px=h)
 
@@ -133,6 +146,13 @@ class Detector:
     :param max_candidates: best-scored candidates passed to NMS.
     :param max_detections: at most this many detections returned.
     :param fuse: fold BN into the convs (same outputs to rounding, a little faster).
+    :param input_size_px: the network input at inference, ``S`` or ``(W, H)`` (multiples of 32);
+        ``None``: the square the model was trained at (``model.config.input_size_px``). The net
+        is fully convolutional, so a larger input looks at the frame magnified: small, far
+        people get more pixels (the shipped detector's size was chosen on validation data, see
+        :mod:`policies.perception.inference_size`).
+    :param flip: test-time augmentation: also run the mirrored frame (one batch of two) and
+        pool both views' candidates before NMS (about 1.7× the time).
     """
 
     def __init__(
@@ -144,6 +164,8 @@ class Detector:
         max_candidates: int = 200,
         max_detections: int = 20,
         fuse: bool = True,
+        input_size_px: int | Sequence[int] | None = None,
+        flip: bool = False,
     ) -> None:
         v.require(0.0 <= score_threshold <= 1.0, "score_threshold", f"must lie in [0, 1], got {score_threshold!r}")
         v.require(0.0 < nms_iou <= 1.0, "nms_iou", f"must lie in (0, 1], got {nms_iou!r}")
@@ -152,6 +174,8 @@ class Detector:
         self.nms_iou = nms_iou
         self.max_candidates = max_candidates
         self.max_detections = max_detections
+        self.flip = bool(flip)
+        self.input_size_px = input_shape(model.config.input_size_px if input_size_px is None else input_size_px)
         self.model = copy.deepcopy(model).eval()
         if fuse:
             self.model.fuse_bn()
@@ -167,9 +191,15 @@ class Detector:
         :returns: ``float32 (K, 5)`` rows ``[x1, y1, x2, y2, score]`` in the image's pixels,
             best score first (``K = 0`` gives shape ``(0, 5)``).
         """
-        x, lb = letterbox(image, self.config.input_size_px)
+        x, lb = letterbox(image, self.input_size_px)
         with torch.inference_mode():
-            pred = decode(self.model(x[None]), self.model)[0]
+            if self.flip:
+                both = decode(self.model(torch.stack([x, x.flip(-1)])), self.model)
+                mirrored = both[1].clone()
+                mirrored[:, 0], mirrored[:, 2] = x.shape[-1] - both[1][:, 2], x.shape[-1] - both[1][:, 0]
+                pred = torch.cat([both[0], mirrored])
+            else:
+                pred = decode(self.model(x[None]), self.model)[0]
             boxes, scores, classes = self._select(pred)
         dets = np.concatenate([boxes.numpy(), scores[:, None].numpy()], axis=1).astype(np.float32)
         return lb.to_image(dets) if len(dets) else np.zeros((0, 5), dtype=np.float32)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from lidar_pitch_env import _validate as v
-from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint
+from policies.perception.checkpoint import DetectorCheckpoint, load_detector_checkpoint, load_sdsn_checkpoint
 from policies.perception.detect import Detector
 from policies.perception.sdsn import (
     SDSN,
@@ -44,6 +44,17 @@ def _existing(path: str | Path | None, default: Path) -> Path:
     return p
 
 
+def detector_from_checkpoint(ckpt: DetectorCheckpoint, **detector_kwargs: Any) -> Detector:
+    """A :class:`Detector` at the checkpoint's chosen ``meta["inference_size_px"]`` and
+    ``meta["inference_flip"]`` (:mod:`policies.perception.inference_size`) unless
+    ``input_size_px`` or ``flip`` is passed; the training square, unmirrored, when the checkpoint
+    has none."""
+    size = ckpt.meta.get("inference_size_px")
+    detector_kwargs.setdefault("input_size_px", tuple(size) if size is not None else None)
+    detector_kwargs.setdefault("flip", bool(ckpt.meta.get("inference_flip", False)))
+    return Detector(ckpt.model, **detector_kwargs)
+
+
 def load_detector(path: str | Path | None = None, **detector_kwargs: Any) -> Detector:
     """The trained YOLOv3-tiny as a :class:`~policies.perception.detect.Detector`.
 
@@ -51,10 +62,12 @@ def load_detector(path: str | Path | None = None, **detector_kwargs: Any) -> Det
     ``float32 (K, 5)`` rows ``[x1, y1, x2, y2, score]`` in that image's pixels.
 
     :param path: a checkpoint of ``python train.py detector``; ``None``: ``models/detector.pt``.
-    :param detector_kwargs: passed to :class:`Detector` (``score_threshold``, ``nms_iou``...).
+    :param detector_kwargs: passed to :class:`Detector` (``score_threshold``, ``nms_iou``,
+        ``input_size_px``...); the input size defaults to the checkpoint's chosen
+        ``inference_size_px`` (:mod:`policies.perception.inference_size`).
     """
     ckpt = load_detector_checkpoint(_existing(path, DEFAULT_DETECTOR))
-    return Detector(ckpt.model, **detector_kwargs)
+    return detector_from_checkpoint(ckpt, **detector_kwargs)
 
 
 @dataclass
