@@ -246,6 +246,7 @@ def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny
         model = YoloV3Tiny(YoloConfig(input_size_px=64, width=0.25))
         paths.append(save_detector(tmp_path / name, model, meta={"kind": "detector"}))
     before = _weights(paths[0])
+    paths[0].chmod(0o644)
     assert load_detector(paths[0]).input_size_px == (64, 64) and not load_detector(paths[0]).flip
     args = ["detector-size", *map(str, paths), "--data", str(tiny_data), "--split", "val", "--widths", "64", "96",
             "--latency-frames", "2", "--no-progress", "--max-latency-ms", "1000"]
@@ -261,6 +262,7 @@ def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny
         assert load_detector(p, input_size_px=128, flip=False).input_size_px == (128, 128)  # the caller decides
     after = _weights(paths[0])
     assert all(torch.equal(before[k], after[k]) for k in before)
+    assert paths[0].stat().st_mode & 0o777 == 0o644  # the rewrite keeps the file's permissions
     with pytest.raises(SystemExit, match="does not exist"):
         train_cli.main(["detector-size", str(tmp_path / "missing.pt"), "--data", str(tiny_data)])
     with pytest.raises(SystemExit, match="no setting runs under"):

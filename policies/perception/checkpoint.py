@@ -148,10 +148,12 @@ def update_meta(path: str | Path, updates: dict[str, Any]) -> Path:
     payload = torch.load(path, map_location="cpu", weights_only=True)
     v.require(isinstance(payload, dict) and "state_dict" in payload, "path", f"{path} is not a checkpoint")
     payload["meta"] = _json_roundtrip({**payload.get("meta", {}), **updates}, "meta")
+    mode = path.stat().st_mode & 0o777
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     os.close(fd)
     try:
         torch.save(payload, tmp)
+        os.chmod(tmp, mode)  # mkstemp makes the file private: keep the original's permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
