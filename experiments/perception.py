@@ -149,10 +149,14 @@ def episode_bootstrap(episodes: np.ndarray, statistic: Any, resamples: int = BOO
     """
     episodes = np.asarray(episodes)
     ids, inverse = np.unique(episodes, return_inverse=True)
-    members = [np.flatnonzero(inverse == k) for k in range(len(ids))]
+    order = np.argsort(inverse, kind="stable")
+    members = np.split(order, np.cumsum(np.bincount(inverse, minlength=len(ids)))[:-1])
     rng = np.random.default_rng(seed)
-    values = [statistic(np.concatenate([members[k] for k in rng.integers(0, len(ids), len(ids))]))
-              for _ in range(resamples)]
+    values = np.asarray([statistic(np.concatenate([members[k] for k in rng.integers(0, len(ids), len(ids))]))
+                         for _ in range(resamples)], dtype=np.float64)
+    values = values[np.isfinite(values)]  # a resample with nothing to score (no box) says nothing
+    if not len(values):
+        return [float("nan"), float("nan")]
     return [float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))]
 
 
@@ -342,6 +346,8 @@ def _fmt(x: float | None) -> str:
 
 
 def _ci(interval: list[float]) -> str:
+    if not all(np.isfinite(interval)):
+        return "no CI"
     return f"95 % CI {100 * interval[0]:.1f}–{100 * interval[1]:.1f} %"
 
 
@@ -380,10 +386,10 @@ def report_md(r: dict[str, Any]) -> str:
         "",
         "| metric | paper | ours, paper's loss | ours, plain loss |",
         "|---|---|---|---|",
-        f"| detector AP@0.5 (VOC, difficult ignored; {_setting(focal['inference'])}) | "
+        f"| detector AP@0.5 (VOC, difficult ignored; at the inference setting) | "
         f"{_pct(PAPER['detector_ap50'])} (focal) / {_pct(PAPER['detector_ap50_plain_bce'])} (BCE) | "
-        f"{_pct(focal['ap50'])} (focal BCE; {_ci(focal['ap50_ci95'])}) | {_pct(plain['ap50'])} (BCE; "
-        f"{_ci(plain['ap50_ci95'])}) |",
+        f"{_pct(focal['ap50'])} (focal BCE, {_setting(focal['inference'])}; {_ci(focal['ap50_ci95'])}) | "
+        f"{_pct(plain['ap50'])} (BCE, {_setting(plain['inference'])}; {_ci(plain['ap50_ci95'])}) |",
         f"| detector AP@0.5 at the training input ({_setting({'size_px': focal['inference']['training_size_px']})}) "
         f"| – | {_pct(focal['ap50_training_input'])} | {_pct(plain['ap50_training_input'])} |",
         f"| detector AP@0.5, every box | – | {_pct(focal['ap50_all_boxes'])} | {_pct(plain['ap50_all_boxes'])} |",
@@ -487,6 +493,9 @@ def _inference_note(det_meta: dict[str, Any], focal: dict[str, Any], plain: dict
     inf = focal["inference"]
     train_w, train_h = inf["training_size_px"]
     sel = det_meta.get("inference_size_selection")
+    if focal["inference"] != plain["inference"]:
+        return (f"The detectors run at different settings: focal BCE at {_setting(inf)}, plain BCE at "
+                f"{_setting(plain['inference'])} (see each checkpoint's `meta['inference_size_selection']`).")
     if sel is None:
         return f"The detectors run at their training input {train_w}×{train_h} (no inference setting was chosen)."
     table = "; ".join(
@@ -498,7 +507,7 @@ def _inference_note(det_meta: dict[str, Any], focal: dict[str, Any], plain: dict
         f"The detectors run at {_setting(inf)} (trained at {train_w}×{train_h}: the net is fully convolutional, "
         "and a larger input shows small, far people magnified), chosen by `python train.py detector-size` as the "
         f"best mean AP@0.5 of the two detectors under {sel['max_latency_ms']:g} ms a frame on {sel['frames']} "
-        f"frames of a separate validation split ({sel['boxes']} boxes; `{sel['data']}`, never the test split). "
+        f"frames of the `{sel['split']}` split of `{sel['data']}` ({sel['boxes']} boxes; never the test split). "
         f"Mean validation AP (slowest latency) per setting: {table}. On the test split the training input gives "
         f"{_pct(focal['ap50_training_input'])} (focal) and {_pct(plain['ap50_training_input'])} (BCE)."
     )
@@ -607,7 +616,8 @@ def run(args: argparse.Namespace) -> Path:
         f"Both detectors trained from scratch on the same {det_meta.get('train_frames')} frames with the same "
         f"schedule ({opts.get('stage1_epochs')} epochs plain BCE, then {opts.get('stage2_epochs')} with "
         f"{'FBCE' if opts.get('loss') == 'focal' else 'BCE'} / BCE), input {opts.get('input_size')} px, width "
-        f"{opts.get('width')}{augment}, seed {opts.get('seed')}; validation AP@0.5 ({val_episodes} other episodes) "
+        f"{opts.get('width')}{augment}, seed {opts.get('seed')}; validation AP@0.5 at the training input, as logged "
+        f"by the training ({val_episodes} other episodes) "
         f"{_fmt(det_meta.get('val', {}).get('ap50'))} (focal) and {_fmt(plain_meta.get('val', {}).get('ap50'))} (BCE).",
         f"At the deployed score threshold 0.25 the focal detector finds more people (recall {_fmt(focal['recall'])} "
         f"against {_fmt(plain['recall'])}) but makes more false positives ({focal['false_positives_per_frame']:.2f} "

@@ -321,8 +321,11 @@ def test_detector_at_another_input_size_and_mirrored() -> None:
     m[:, [0, 2]] = 320 - m[:, [2, 0]]
     both = flip.detect(img)
     pooled = np.concatenate([b, m])
-    best = pooled[np.argsort(-pooled[:, 4], kind="stable")][0]
-    np.testing.assert_allclose(both[0], best, atol=1e-3)
+    ranked = pooled[np.argsort(-pooled[:, 4], kind="stable")]
+    np.testing.assert_allclose(both[:4], ranked[:4], atol=1e-3)  # no overlap among the best four here
+    # and those come from both views: a wrong mapping of the mirrored boxes would show
+    from_mirror = [bool(np.isclose(m, row, atol=1e-3).all(axis=1).any()) for row in both[:4]]
+    assert any(from_mirror) and not all(from_mirror)
 
 
 def test_choose_inference_setting_under_the_latency_budget() -> None:

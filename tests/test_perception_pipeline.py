@@ -26,6 +26,7 @@ from policies.perception.dataset import (
     scan_ranges_m,
     write_dataset,
 )
+from policies.perception.inference_size import choose
 from policies.perception.pretrained import MODELS_DIR
 
 torch.set_num_threads(2)
@@ -248,15 +249,18 @@ def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny
     before = _weights(paths[0])
     paths[0].chmod(0o644)
     assert load_detector(paths[0]).input_size_px == (64, 64) and not load_detector(paths[0]).flip
-    args = ["detector-size", *map(str, paths), "--data", str(tiny_data), "--split", "val", "--widths", "64", "96",
+    args = ["detector-size", *map(str, paths), "--data", str(tiny_data), "--split", "val", "--widths", "64", "128",
             "--latency-frames", "2", "--no-progress", "--max-latency-ms", "1000"]
     train_cli.main(args)
     for p in paths:
         meta = load_detector_checkpoint(p).meta
         rows = meta["inference_size_selection"]["rows"]
-        assert [(r["size_px"], r["flip"]) for r in rows] == [([64, 64], False), ([64, 64], True), ([96, 96], False),
-                                                            ([96, 96], True)]
-        assert meta["inference_size_px"] in ([64, 64], [96, 96]) and meta["kind"] == "detector"
+        # widths 64 and 128 of a 320×240 frame: 64×64 (48 rounded up) and the rectangle 128×96
+        assert [(r["size_px"], r["flip"]) for r in rows] == [([64, 64], False), ([64, 64], True),
+                                                            ([128, 96], False), ([128, 96], True)]
+        best = choose(rows, 1000.0)
+        assert meta["inference_size_px"] == best["size_px"] and meta["inference_flip"] == best["flip"]
+        assert meta["kind"] == "detector"
         det = load_detector(p)
         assert det.input_size_px == tuple(meta["inference_size_px"]) and det.flip == meta["inference_flip"]
         assert load_detector(p, input_size_px=128, flip=False).input_size_px == (128, 128)  # the caller decides

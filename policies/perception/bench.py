@@ -4,6 +4,9 @@
 320×240 frame (letterbox, network, decoding, NMS), a training step's time at batch 16, and the
 SDSN's prediction latency. Weights are random: the timing does not depend on them, except
 NMS, which here sees a worst case of many candidates only if ``--score-threshold`` is low.
+The detector is timed at its square training input, unmirrored; the shipped detectors run at
+the setting in their checkpoints (:mod:`policies.perception.inference_size`), whose latency
+``python evaluate.py perception`` and ``python train.py detector-size`` measure.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ PAD_VALUE = 0.5
 
 @dataclass(frozen=True)
 class Letterbox:
-    """How an image was fitted into the square input: ``net = image · scale + (pad_x, pad_y)``.
+    """How an image was fitted into the network input: ``net = image · scale + (pad_x, pad_y)``.
 
     :param scale: resize factor (the same on both axes).
     :param pad_x_px: left padding in input pixels.
@@ -54,10 +55,10 @@ class Letterbox:
 def input_shape(size_px: int | Sequence[int]) -> tuple[int, int]:
     """``(width, height)`` of a network input given as ``S`` (square) or ``(W, H)``; each a
     multiple of 32 (the coarse head's stride), at least 32."""
-    wh = (int(size_px), int(size_px)) if np.ndim(size_px) == 0 else tuple(int(s) for s in size_px)
-    v.require(len(wh) == 2 and all(s >= 32 and s % 32 == 0 for s in wh), "input_size_px",
-              f"must be S or (W, H), multiples of 32 and >= 32, got {size_px!r}")
-    return wh[0], wh[1]
+    wh = (size_px, size_px) if np.ndim(size_px) == 0 else tuple(size_px)
+    v.require(len(wh) == 2 and all(isinstance(s, numbers.Integral) and s >= 32 and s % 32 == 0 for s in wh),
+              "input_size_px", f"must be S or (W, H), integer multiples of 32 and >= 32, got {size_px!r}")
+    return int(wh[0]), int(wh[1])
 
 
 def letterbox(image: np.ndarray, size_px: int | Sequence[int]) -> tuple[torch.Tensor, Letterbox]:

@@ -26,7 +26,8 @@ stay available as options.
 ## Data and augmentation
 
 Frames come from ``DATA/train/detector.npz`` (:mod:`policies.perception.dataset`), letterboxed
-into the ``--input-size`` square exactly as :class:`~policies.perception.detect.Detector` does;
+into the ``--input-size`` square exactly as :class:`~policies.perception.detect.Detector` does at
+its training input (it may be deployed at another size: :mod:`policies.perception.inference_size`);
 the anchors are k-means clusters of the training boxes (``--anchors kmeans``, the default) or
 the colleague's person anchors (``--anchors default``). Each batch is mirrored left–right at
 random (half the images) and, with ``--photometric`` (default on), given a random brightness

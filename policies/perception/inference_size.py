@@ -5,8 +5,8 @@
 
 YOLOv3-tiny is fully convolutional: trained on square ``S × S`` letterboxed frames (320 px,
 with a random zoom of ±25 %), it runs just as well on a larger input, which shows it the camera
-frame magnified. A person 15–20 m away is 5 px wide in the 320×240 frame; at 1.3× its box has
-more cells of the fine (stride 16) head to fall in. The input need not be square either: a
+frame magnified. A person 15–20 m away is about 7 px wide in the 320×240 frame, under half a
+cell of the fine (stride 16) head; magnified 1.2× (a 384×288 input) it covers more of one. The input need not be square either: a
 rectangle of the frame's aspect (4:3) wastes no compute on letterbox padding. Test-time
 mirroring (:class:`Detector`'s ``flip``: the frame and its mirror image in one batch, their
 candidates pooled before NMS) is the other candidate setting.
@@ -20,7 +20,9 @@ checkpoints among those whose slowest latency stays under ``--max-latency-ms`` (
 all, so that a loss ablation compares detectors run alike), and writes into each checkpoint
 ``meta["inference_size_px"] = [W, H]``, ``meta["inference_flip"]`` and
 ``meta["inference_size_selection"]`` (the table, the data and the command); the weights are left
-as they are (the file is rewritten atomically).
+as they are (the file is rewritten atomically). The rule is the best AP, not the fastest
+setting within noise of it: the latency budget is the issue's, and a setting under it costs the
+policies nothing they need (the cascade's camera runs at 10 Hz).
 ``--dry-run`` prints the table and writes nothing.
 
 :func:`policies.perception.load_detector` and

@@ -46,9 +46,9 @@ def _existing(path: str | Path | None, default: Path) -> Path:
 
 def detector_from_checkpoint(ckpt: DetectorCheckpoint, **detector_kwargs: Any) -> Detector:
     """A :class:`Detector` at the checkpoint's chosen ``meta["inference_size_px"]`` and
-    ``meta["inference_flip"]`` (:mod:`policies.perception.inference_size`) unless
-    ``input_size_px`` or ``flip`` is passed; the training square, unmirrored, when the checkpoint
-    has none."""
+    ``meta["inference_flip"]`` (:mod:`policies.perception.inference_size`); an ``input_size_px``
+    or ``flip`` passed overrides that one setting only. Without a chosen setting: the training
+    square, unmirrored."""
     size = ckpt.meta.get("inference_size_px")
     detector_kwargs.setdefault("input_size_px", tuple(size) if size is not None else None)
     detector_kwargs.setdefault("flip", bool(ckpt.meta.get("inference_flip", False)))
