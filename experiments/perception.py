@@ -506,7 +506,8 @@ def _inference_note(det_meta: dict[str, Any], focal: dict[str, Any], plain: dict
     return (
         f"The detectors run at {_setting(inf)} (trained at {train_w}×{train_h}: the net is fully convolutional, "
         "and a larger input shows small, far people magnified), chosen by `python train.py detector-size` as the "
-        f"best mean AP@0.5 of the two detectors under {sel['max_latency_ms']:g} ms a frame on {sel['frames']} "
+        f"fastest setting under {sel['max_latency_ms']:g} ms a frame whose mean AP@0.5 of the two detectors is "
+        f"within {sel.get('tolerance', 0.0):g} of the best, on {sel['frames']} "
         f"frames of the `{sel['split']}` split of `{sel['data']}` ({sel['boxes']} boxes; never the test split). "
         f"Mean validation AP (slowest latency) per setting: {table}. On the test split the training input gives "
         f"{_pct(focal['ap50_training_input'])} (focal) and {_pct(plain['ap50_training_input'])} (BCE)."
@@ -531,10 +532,24 @@ def _sdsn_inputs_note(cfg: Any, fce: dict[str, Any]) -> str:
             "documented in policies/perception/sdsn.py, and how each was chosen (the first ones while looking "
             "at the test split, the box track, distance context and t = 40 on validation data only) in "
             "policies/perception/fit_sdsn.py. The speed-rule rows classify the Theil–Sen |v| that the speed "
-            f"net reads: here the net scores {gap:+.1f} points against the best of them; it fits its training "
-            "tracks far better than the rule does (measured in policies/perception/fit_sdsn.py), so what it "
-            "learns beyond the rule does not carry to held-out tracks. The latency of the speed net includes "
-            "computing those inputs.")
+            f"net reads: here the net scores {gap:+.1f} points against the best of them. It fits its training "
+            "tracks far better than held-out ones, and its held-out accuracy still grows with the number of "
+            "training episodes (the learning curve is in policies/perception/fit_sdsn.py). The latency of the "
+            "speed net includes computing those inputs.")
+
+
+def _sdsn_data_note(meta: dict[str, Any], det_meta: dict[str, Any]) -> str:
+    """Where the SDSNs' training windows came from, beside the detectors' frames."""
+    data = meta.get("dataset", {})
+    train = data.get("splits", {}).get("train", {})
+    det_train = det_meta.get("dataset", {}).get("splits", {}).get("train", {})
+    same = data.get("config") == det_meta.get("dataset", {}).get("config")
+    where = ("the detectors' dataset" if same else
+             f"a dataset of {train.get('episodes', '?')} training episodes whose first "
+             f"{det_train.get('episodes', '?')} are the detectors' (`train.py dataset --frames "
+             f"{data.get('config', {}).get('frames', '?')}`: the same seed, the same episodes, more of them)")
+    return (f"Both SDSNs trained on {meta.get('train_windows', '?')} windows from {where}, none of them a test "
+            "episode.")
 
 
 def run(args: argparse.Namespace) -> Path:
@@ -628,6 +643,7 @@ def run(args: argparse.Namespace) -> Path:
         f"95 % CI: percentile bootstrap over the test split's {t['episodes']} episodes ({BOOTSTRAP_RESAMPLES} "
         "resamples of whole episodes: the frames and windows of one episode share its scene, people and sweeps, "
         "so they are not independent samples).",
+        _sdsn_data_note(load_sdsn_checkpoint(paths["sdsn"]).meta, det_meta),
         _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config, fce),
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}

@@ -337,8 +337,11 @@ def test_choose_inference_setting_under_the_latency_budget() -> None:
     ]
     # the flipped row is the best but one detector runs it over 25 ms; 448 and 384 tie on mean AP
     # (0.925): the faster one wins
-    assert choose(rows, 25.0)["size_px"] == [384, 288] and not choose(rows, 25.0)["flip"]
-    assert choose(rows, 30.0)["flip"]
+    assert choose(rows, 25.0, tolerance=0.0)["size_px"] == [384, 288] and not choose(rows, 25.0, 0.0)["flip"]
+    assert choose(rows, 30.0, tolerance=0.0)["flip"]
+    # within a tolerance of the best the fastest is taken: 384 (0.925) is within 0.011 of the flip (0.935)
+    assert not choose(rows, 30.0, tolerance=0.011)["flip"]
+    assert choose(rows, 30.0, tolerance=0.05)["size_px"] == [320, 256]  # 0.89 is within 0.05 of 0.935
     with pytest.raises(ValueError, match="no setting"):
         choose(rows, 5.0)
 

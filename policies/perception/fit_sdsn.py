@@ -46,6 +46,15 @@ with the opposite sign to the lidar's scan angle, found in review and fixed; the
 retrained with the fix, the defaults above: 0.895 / 0.957 on the 168 episodes, 0.945 / 0.974 on
 the validation split.)
 
+Then (session 4) the learning curve, on a 200-episode validation split written apart
+(``train.py dataset --frames 40000 --splits val``: 10,811 windows; never the test split), FCE,
+the defaults: speed / distance accuracy 0.892 / 0.958 trained on the first 238 training
+episodes, 0.910 / 0.962 on the 476 of ``data/perception``, 0.925 / 0.969 on 952
+(``--frames 11200``; plain CE 0.921 / 0.967), against 0.914 for the Theil–Sen rule: about 1.6
+points of speed and half a point of distance per doubling, the net passing the rule once it has
+seen enough tracks. The shipped SDSNs are the 952-episode ones (``models/README.md``); the next
+doubling would cost about 40 min of simulation and 35 of training on two cores.
+
 Both nets train at once on the sum of their losses: FCE (paper §3.2.2, ``μ``, ``τ``) with
 ``--loss fce``, the plain cross entropy (``μ = τ = 0``) with ``--loss plain``; everything else is
 the same. AdamW on a cosine-decaying learning rate; the feature normalisation is fitted on the

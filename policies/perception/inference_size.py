@@ -6,23 +6,25 @@
 YOLOv3-tiny is fully convolutional: trained on square ``S × S`` letterboxed frames (320 px,
 with a random zoom of ±25 %), it runs just as well on a larger input, which shows it the camera
 frame magnified. A person 15–20 m away is about 7 px wide in the 320×240 frame, under half a
-cell of the fine (stride 16) head; magnified 1.2× (a 384×288 input) it covers more of one. The input need not be square either: a
-rectangle of the frame's aspect (4:3) wastes no compute on letterbox padding. Test-time
+cell of the fine (stride 16) head; magnified 1.2× (a 384×288 input) it covers more of one. The
+input need not be square either: a rectangle of the frame's aspect (4:3) wastes no compute on
+letterbox padding. Test-time
 mirroring (:class:`Detector`'s ``flip``: the frame and its mirror image in one batch, their
 candidates pooled before NMS) is the other candidate setting.
 
 For each candidate width ``W`` (``--widths``; the height is the frame's aspect rounded up to a
 multiple of 32, :func:`rect_size`), with and without ``flip`` (``--flip``), this measures, for
-every checkpoint given, AP@0.5 (VOC,
-difficult boxes ignored) on the split, and the median latency of :meth:`Detector.detect` per
-frame at the deployed score threshold. It picks the setting with the best AP averaged over the
-checkpoints among those whose slowest latency stays under ``--max-latency-ms`` (one setting for
-all, so that a loss ablation compares detectors run alike), and writes into each checkpoint
+every checkpoint given, AP@0.5 (VOC, difficult boxes ignored) on the split, and the median latency of :meth:`Detector.detect` per
+frame at the deployed score threshold. Among the settings whose slowest latency stays under
+``--max-latency-ms`` it takes the fastest whose AP, averaged over the checkpoints, is within
+``--tolerance`` (half a point by default) of the best (one setting for all, so that a loss
+ablation compares detectors run alike), and writes into each checkpoint
 ``meta["inference_size_px"] = [W, H]``, ``meta["inference_flip"]`` and
 ``meta["inference_size_selection"]`` (the table, the data and the command); the weights are left
-as they are (the file is rewritten atomically). The rule is the best AP, not the fastest
-setting within noise of it: the latency budget is the issue's, and a setting under it costs the
-policies nothing they need (the cascade's camera runs at 10 Hz).
+as they are (the file is rewritten atomically). Why the tolerance: the policies run the
+detector on every camera frame of every camera-driven episode (10 frames a second), so a
+setting that buys a fraction of a point of validation AP, inside the split's noise, for 1.7× the
+time (mirroring does) is not worth it.
 ``--dry-run`` prints the table and writes nothing.
 
 :func:`policies.perception.load_detector` and
@@ -58,6 +60,8 @@ AP_SCORE_THRESHOLD = 0.01
 #: The issue's latency budget per frame (ms).
 DEFAULT_MAX_LATENCY_MS = 25.0
 DEFAULT_WIDTHS = (320, 352, 384, 416, 448, 480)
+#: Mean validation AP within this of the best counts as equal (the faster setting is taken).
+DEFAULT_TOLERANCE = 0.005
 
 
 def rect_size(width_px: int, image_hw: tuple[int, int]) -> tuple[int, int]:
@@ -117,12 +121,15 @@ def _mean_ap(row: dict[str, Any]) -> float:
     return float(np.mean(list(row["ap50"].values())))
 
 
-def choose(rows: Sequence[dict[str, Any]], max_latency_ms: float) -> dict[str, Any]:
-    """The row with the best mean AP among those whose slowest latency is under the budget
-    (ties: the faster one)."""
+def choose(rows: Sequence[dict[str, Any]], max_latency_ms: float, tolerance: float = DEFAULT_TOLERANCE) -> dict[str, Any]:
+    """Among the rows whose slowest latency is under the budget, the fastest whose mean AP is
+    within ``tolerance`` of the best of them."""
+    v.non_negative(tolerance, "tolerance")
     ok = [r for r in rows if max(r["latency_ms"].values()) < max_latency_ms]
     v.require(bool(ok), "max_latency_ms", f"no setting runs under {max_latency_ms} ms a frame here")
-    return max(ok, key=lambda r: (_mean_ap(r), -max(r["latency_ms"].values())))
+    best = max(_mean_ap(r) for r in ok)
+    near = [r for r in ok if _mean_ap(r) >= best - tolerance]
+    return min(near, key=lambda r: (max(r["latency_ms"].values()), -_mean_ap(r)))
 
 
 def table(rows: Sequence[dict[str, Any]]) -> str:
@@ -150,6 +157,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="candidate test-time mirroring settings")
     parser.add_argument("--max-latency-ms", type=float, default=DEFAULT_MAX_LATENCY_MS,
                         help="a size must run faster than this a frame")
+    parser.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                        help="mean AP within this of the best counts as equal: the fastest such setting is taken")
     parser.add_argument("--latency-frames", type=int, default=100, help="frames timed per size and checkpoint")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--dry-run", action="store_true", help="print the table, write nothing")
@@ -171,12 +180,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     rows = measure(args.checkpoints, split, sizes, flips, args.latency_frames, progress=not args.no_progress)
     print(table(rows))
     try:
-        best = choose(rows, args.max_latency_ms)
+        best = choose(rows, args.max_latency_ms, args.tolerance)
     except ValueError as err:
         raise SystemExit(f"detector-size: {err}") from err
     size, flip = best["size_px"], best["flip"]
-    print(f"chosen: {size[0]}x{size[1]}{', mirrored too' if flip else ''} (best mean AP@0.5 on "
-          f"{args.data}/{args.split} under {args.max_latency_ms:g} ms a frame)")
+    print(f"chosen: {size[0]}x{size[1]}{', mirrored too' if flip else ''} (the fastest setting under "
+          f"{args.max_latency_ms:g} ms a frame within {args.tolerance:g} of the best mean AP@0.5 on "
+          f"{args.data}/{args.split})")
     if args.dry_run:
         return best
     data_meta = json.loads((Path(args.data) / "meta.json").read_text())
@@ -188,6 +198,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "boxes": int(sum(len(b) for b in split.boxes)),
         "dataset_config": data_meta.get("config"),
         "max_latency_ms": args.max_latency_ms,
+        "tolerance": args.tolerance,
         "threads": args.threads,
         "command": " ".join(sys.argv),
     }
