@@ -47,8 +47,8 @@ retrained with the fix, the defaults above: 0.895 / 0.957 on the 168 episodes, 0
 the validation split.)
 
 Then (session 4) the learning curve, on a 200-episode validation split written apart
-(``train.py dataset --frames 40000 --splits val``: 10,811 windows; never the test split), FCE,
-the defaults: speed / distance accuracy 0.892 / 0.958 trained on the first 238 training
+(``train.py dataset --frames 40000 --splits val``: 10,811 windows; never the test split; scored
+by ``sdsn_metrics`` of ``experiments/perception.py``), FCE, the defaults: speed / distance accuracy 0.892 / 0.958 trained on the first 238 training
 episodes, 0.910 / 0.962 on the 476 of ``data/perception``, 0.925 / 0.969 on 952
 (``--frames 11200``; plain CE 0.921 / 0.967), against 0.914 for the Theil–Sen rule: about 1.6
 points of speed and half a point of distance per doubling, the net passing the rule once it has

@@ -1,7 +1,8 @@
 """The detector's input size at inference, chosen on validation data.
 
+    python train.py dataset --out data/perception-val200 --frames 40000 --splits val --workers 2
     python train.py detector-size models/detector.pt models/detector_plain_bce.pt \\
-        --data data/perception --split val
+        --data data/perception-val200 --split val --widths 320 352 384 416 448
 
 YOLOv3-tiny is fully convolutional: trained on square ``S × S`` letterboxed frames (320 px,
 with a random zoom of ±25 %), it runs just as well on a larger input, which shows it the camera
