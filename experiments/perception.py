@@ -65,6 +65,7 @@ from policies.perception.dataset import (  # noqa: E402
 )
 from policies.perception.detect import Detector  # noqa: E402
 from policies.perception.fit_detector import AP_SCORE_THRESHOLD, detections  # noqa: E402
+from policies.perception.inference_size import latency_ms  # noqa: E402
 from policies.perception.metrics import average_precision  # noqa: E402
 from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint  # noqa: E402
 from policies.perception.sdsn import SDSN  # noqa: E402
@@ -213,18 +214,9 @@ def _recall_fp(dets: list[np.ndarray], split: DetectorSplit) -> tuple[float, flo
 
 
 def detector_latency_ms(path: Path, images: np.ndarray, frames: int) -> dict[str, float]:
-    """Median and 90th percentile of ``Detector.detect`` (deployed threshold 0.25) per frame (ms)."""
-    det = detector_from_checkpoint(load_detector_checkpoint(path))
-    for img in images[:10]:
-        det.detect(img)
-    times = []
-    for i in range(frames):
-        img = images[i % len(images)]
-        t0 = time.perf_counter()
-        det.detect(img)
-        times.append((time.perf_counter() - t0) * 1e3)
-    times.sort()
-    return {"median": statistics.median(times), "p90": times[int(0.9 * (len(times) - 1))], "frames": frames}
+    """Median and 90th percentile of ``Detector.detect`` (deployed threshold 0.25, the checkpoint's
+    inference setting) per frame (ms)."""
+    return latency_ms(detector_from_checkpoint(load_detector_checkpoint(path)), images, frames)
 
 
 # --- SDSN ---------------------------------------------------------------------------------------
@@ -596,7 +588,6 @@ def run(args: argparse.Namespace) -> Path:
         "speed_accuracy": fce["speed_accuracy"], "speed_accuracy_plain_ce": ce["speed_accuracy"],
         "latency_ms": sd_lat["predict"], "latency": sd_lat, "fce": fce, "plain_ce": ce,
     }
-
     results["paper"] = PAPER
     results["environment"] = {"cpu": _cpu_name(), "torch": torch.__version__, "threads": torch.get_num_threads()}
     results["goals"] = {
@@ -624,6 +615,7 @@ def run(args: argparse.Namespace) -> Path:
         "window's mean true speed.",
     ]
     plain_meta = load_detector_checkpoint(paths["detector_plain"]).meta
+    sdsn_ckpt = load_sdsn_checkpoint(paths["sdsn"])
     opts = det_meta.get("options", {})
     val_episodes = det_meta.get("dataset", {}).get("splits", {}).get("val", {}).get("episodes", "?")
     augment = f", random zoom ±{opts['zoom']:g}" if opts.get("zoom") else ""
@@ -643,8 +635,8 @@ def run(args: argparse.Namespace) -> Path:
         f"95 % CI: percentile bootstrap over the test split's {t['episodes']} episodes ({BOOTSTRAP_RESAMPLES} "
         "resamples of whole episodes: the frames and windows of one episode share its scene, people and sweeps, "
         "so they are not independent samples).",
-        _sdsn_data_note(load_sdsn_checkpoint(paths["sdsn"]).meta, det_meta),
-        _sdsn_inputs_note(load_sdsn_checkpoint(paths["sdsn"]).config, fce),
+        _sdsn_data_note(sdsn_ckpt.meta, det_meta),
+        _sdsn_inputs_note(sdsn_ckpt.config, fce),
     ]
     fingerprints = {det_meta["dataset"]["simulator_fingerprint"], meta["simulator_fingerprint"]}
     if simulator_fingerprint() not in fingerprints:

@@ -137,7 +137,6 @@ def export_checkpoint(src: str | Path, dst: str | Path, dtype: str = "float32") 
     return dst
 
 
-
 def update_meta(path: str | Path, updates: dict[str, Any]) -> Path:
     """Merge JSON-able ``updates`` into a checkpoint's ``meta``, leaving its weights as they are.
 

@@ -99,12 +99,13 @@ import argparse
 import hashlib
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -585,13 +586,6 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def _episode_buffers(cfg: DatasetConfig, split_index: int, episode: int) -> _SplitBuffers:
-    """One episode's frames and rows on their own (a worker's unit of :func:`generate_split`)."""
-    buf = _SplitBuffers()
-    run_episode(cfg, split_index, episode, buf)
-    return buf
-
-
 def _append(buf: _SplitBuffers, part: _SplitBuffers) -> None:
     """Append one episode's buffers, moving its frame and scan indices past those already in ``buf``."""
     frames, scans = len(buf.det["frame_step"]), len(buf.sdsn["scans"])
@@ -620,21 +614,14 @@ def generate_split(
     v.require(isinstance(workers, int) and workers >= 1, "workers", f"must be a positive integer, got {workers!r}")
     buf = _SplitBuffers()
     i_split = SPLITS.index(split)
-    bar = tqdm(total=n, desc=f"{split} episodes", disable=not progress, unit="ep", file=sys.stderr)
-    if workers == 1 or n <= 1:
-        for episode in range(n):
-            run_episode(cfg, i_split, episode, buf)
+    jobs = [(cfg, i_split, episode) for episode in range(n)]
+    parallel = workers > 1 and n > 1
+    # spawn: each worker starts its own PyBullet clients, nothing is inherited from this process
+    pool = mp.get_context("spawn").Pool(min(workers, n), initializer=_worker_init) if parallel else nullcontext()
+    with pool, tqdm(total=n, desc=f"{split} episodes", disable=not progress, unit="ep", file=sys.stderr) as bar:
+        for part in pool.imap(_episode_job, jobs, chunksize=1) if parallel else map(_episode_job, jobs):
+            _append(buf, part)  # episode by episode, in order, whoever simulated it
             bar.update(1)
-    else:
-        import multiprocessing as mp
-
-        # spawn: each worker starts its own PyBullet clients, nothing is inherited from this process
-        with mp.get_context("spawn").Pool(min(workers, n), initializer=_worker_init) as pool:
-            jobs = [(cfg, i_split, episode) for episode in range(n)]
-            for part in pool.imap(_episode_job, jobs, chunksize=1):
-                _append(buf, part)
-                bar.update(1)
-    bar.close()
     camera = lidar_pitch_env.DeviceConfig().camera
     n_beams = lidar_pitch_env.DeviceConfig().lidar.num_beams
     return _arrays(buf, cfg, n_beams, (camera.height_px, camera.width_px))
@@ -645,7 +632,10 @@ def _worker_init() -> None:
 
 
 def _episode_job(job: tuple[DatasetConfig, int, int]) -> _SplitBuffers:
-    return _episode_buffers(*job)
+    """One episode's frames and rows on their own buffers (the unit :func:`generate_split` puts together)."""
+    buf = _SplitBuffers()
+    run_episode(*job, buf)
+    return buf
 
 
 def _split_counts(det: dict[str, np.ndarray], sd: dict[str, np.ndarray], episodes: int) -> dict[str, int]:

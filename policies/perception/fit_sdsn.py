@@ -99,7 +99,14 @@ from policies.perception.runs import (
     set_threads,
     truncate_log,
 )
-from policies.perception.sdsn import DEFAULT_DISTANCE_EDGES_M, DEFAULT_SPEED_EDGES_M_S, SDSN, ClassEdges, SdsnConfig
+from policies.perception.sdsn import (
+    BOX_FEATURES,
+    DEFAULT_DISTANCE_EDGES_M,
+    DEFAULT_SPEED_EDGES_M_S,
+    SDSN,
+    ClassEdges,
+    SdsnConfig,
+)
 from policies.perception.train import SdsnDataset, _batches, _cosine, _optimizer
 
 LOSSES: tuple[str, ...] = ("fce", "plain")
@@ -274,7 +281,7 @@ def mirror_sequences(seq: torch.Tensor, flip: torch.Tensor, config: SdsnConfig) 
     g[..., base + 10] = -f[..., base + 10]  # y_median
     if config.box_features:
         b = base + 12
-        flag = b + 6 if config.box_track else base  # box_seen, or valid
+        flag = b + len(BOX_FEATURES) if config.box_track else base  # box_seen, or valid
         has_box = (f[..., flag] > 0.5).to(f.dtype)
         g[..., b] = (1.0 - f[..., b + 2]) * has_box  # u1' = W − u2
         g[..., b + 2] = (1.0 - f[..., b]) * has_box  # u2' = W − u1

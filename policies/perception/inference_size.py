@@ -54,10 +54,9 @@ from lidar_pitch_env import _validate as v
 from policies.perception.checkpoint import load_detector_checkpoint, update_meta
 from policies.perception.dataset import DetectorSplit, load_detector_split
 from policies.perception.detect import Detector, input_shape
+from policies.perception.fit_detector import AP_SCORE_THRESHOLD
 from policies.perception.metrics import average_precision
 
-#: Score threshold of the AP detections (every ranked detection counts; as the evaluation's).
-AP_SCORE_THRESHOLD = 0.01
 #: The issue's latency budget per frame (ms).
 DEFAULT_MAX_LATENCY_MS = 25.0
 DEFAULT_WIDTHS = (320, 352, 384, 416, 448, 480)
@@ -73,8 +72,9 @@ def rect_size(width_px: int, image_hw: tuple[int, int]) -> tuple[int, int]:
     return w, max(32, 32 * math.ceil(w * h / iw / 32 - 1e-9))
 
 
-def latency_ms(detector: Detector, images: np.ndarray, frames: int = 100, warmup: int = 10) -> float:
-    """Median wall time of ``detector.detect`` per frame (ms), cycling through ``images``."""
+def latency_ms(detector: Detector, images: np.ndarray, frames: int = 100, warmup: int = 10) -> dict[str, float]:
+    """Wall time of ``detector.detect`` per frame (ms), cycling through ``images`` after
+    ``warmup`` frames: ``{"median", "p90", "frames"}``."""
     v.require(len(images) >= 1 and frames >= 1, "frames", "needs images and frames >= 1")
     for i in range(warmup):
         detector.detect(images[i % len(images)])
@@ -83,7 +83,8 @@ def latency_ms(detector: Detector, images: np.ndarray, frames: int = 100, warmup
         t0 = time.perf_counter()
         detector.detect(images[i % len(images)])
         times.append((time.perf_counter() - t0) * 1e3)
-    return float(statistics.median(times))
+    times.sort()
+    return {"median": float(statistics.median(times)), "p90": times[int(0.9 * (len(times) - 1))], "frames": frames}
 
 
 def measure(
@@ -111,7 +112,7 @@ def measure(
                 bar.update()
             row["ap50"][name] = average_precision(dets, split.boxes, 0.5, split.difficult)
             deployed = Detector(ckpt.model, input_size_px=size, flip=flip)
-            row["latency_ms"][name] = latency_ms(deployed, split.images, latency_frames)
+            row["latency_ms"][name] = latency_ms(deployed, split.images, latency_frames)["median"]
         bar.set_postfix_str(f"{size[0]}x{size[1]}{' flip' if flip else ''}: AP {_mean_ap(row):.3f}")
         rows.append(row)
     bar.close()
