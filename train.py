@@ -18,12 +18,12 @@ from experiments.cli import dispatch
 
 # subcommand -> (module, one-line help); modules are imported only when their command runs
 COMMANDS: dict[str, tuple[str, str]] = {
-    "agent": ("experiments.train_agent", "the Stable-Baselines3 baseline (PPO, SAC, RecurrentPPO) on LidarPitch-v0"),
-    "dataset": ("policies.perception.dataset", "perception datasets (frames, boxes, box-selected scans) from the simulator"),
-    "detector": ("policies.perception.fit_detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
-    "detector-size": ("policies.perception.inference_size",
+    "agent": ("training.agent", "the Stable-Baselines3 baseline (PPO, SAC, RecurrentPPO) on LidarPitch-v0"),
+    "dataset": ("training.datasets", "perception datasets (frames, boxes, box-selected scans) from the simulator"),
+    "detector": ("training.detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
+    "detector-size": ("training.detector_size",
                       "choose the detectors' input size at inference on validation data (AP and latency)"),
-    "sdsn": ("policies.perception.fit_sdsn", "train the SDSN distance and speed nets (FCE or plain CE)"),
+    "sdsn": ("training.sdsn", "train the SDSN distance and speed nets (FCE or plain CE)"),
 }
 
 

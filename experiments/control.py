@@ -5,13 +5,13 @@
 Every run drives the simulated device (:class:`~lidar_pitch_env.device.PitchDevice`: PyBullet
 head, geared motor with backlash, dead zone, current limit and Coulomb friction, 4096-count
 encoder with a zero offset) at the 1 kHz physics rate with the environment's own onboard
-controller (:class:`~lidar_pitch_env.control.OnboardController`), exactly as ``LidarPitch-v0``
+controller (:class:`~lidar_pitch_device.control.OnboardController`), exactly as ``LidarPitch-v0``
 does with ``action_type="sweep"``: the MCU reads the encoder every millisecond and returns the
 voltage. Three experiments, each on every seed (a seed draws the unit: the motor's parameter
 spread, hence its gains and friction, and the encoder's zero offset, hence where the counts fall):
 
 1. Square wave (Figs. 17-18): the MCU in speed mode
-   (:meth:`~lidar_pitch_env.control.OnboardController.set_speed_reference`) tracks +/-20 deg/s
+   (:meth:`~lidar_pitch_device.control.OnboardController.set_speed_reference`) tracks +/-20 deg/s
    alternating every second, so the head swings between about -10 and +10 deg. Plain PID
    against integral-separation PID (and the Kalman variant), one set of gains.
 2. Speed and range varying together (Fig. 19): the MCU on its sweep, with a new range and speed
@@ -50,8 +50,8 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.io import atomic_dir, write_json
-from lidar_pitch_env.config import DeviceConfig
-from lidar_pitch_env.control import ControlConfig, OnboardController, SweepEvent, make_observer
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_device.control import ControlConfig, OnboardController, SweepEvent, make_observer
 from lidar_pitch_env.device import PitchDevice
 
 PHYSICS_DT_S = 0.001  # the env's physics step (EnvConfig.physics_hz = 1 kHz)
@@ -69,7 +69,7 @@ PAPER = {
     "pid_period_s": 0.05,
 }
 
-#: results.json key -> controller kind (:data:`~lidar_pitch_env.control.CONTROLLER_KINDS`).
+#: results.json key -> controller kind (:data:`~lidar_pitch_device.control.CONTROLLER_KINDS`).
 CONTROLLERS = {"pid": "pid", "is_pid": "eso_is_pid", "kalman_is_pid": "kalman_is_pid"}
 #: The observers compared; the last is the raw difference over a PID period, for context.
 OBSERVERS = ("eso", "kalman", "finite_difference", "finite_difference_pid_rate")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -9,7 +10,9 @@ import gymnasium as gym
 import numpy as np
 
 import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
-from lidar_pitch_env.config import DeviceConfig, EnvConfig
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_device.observation import ObservationCodec
+from lidar_pitch_env.config import EnvConfig
 from policies.base import Policy
 
 SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
@@ -53,6 +56,7 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
         obs, info = env.reset(seed=seed)
         policy.reset()
         policy.observe_info(info)
+        codec = ObservationCodec(env.unwrapped.device_config)
         total, steps, pitch = 0.0, 0, []
         done = False
         while not done:
@@ -61,7 +65,7 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
             policy.observe_info(info)
             total += reward
             steps += 1
-            pitch.append(float(obs["pitch"][0]) * 90.0)
+            pitch.append(math.degrees(codec.pitch_now_rad(obs)))
             done = terminated or truncated
         scores = {k: _number(info[k]) for k in (*SCORE_KEYS, "density_per_s", "sweeps", "in_reach")}
         return EpisodeResult(scores, total, steps, np.asarray(pitch), env if keep_env else None)

@@ -7,9 +7,9 @@ Measures, on the test split of the dataset the shipped weights were trained on
 
 - detector AP@0.5 with focal BCE (``models/detector.pt``) and with plain BCE
   (``models/detector_plain_bce.pt``), each run at its checkpoint's chosen inference setting
-  (input size and mirroring, :mod:`policies.perception.inference_size`; also at its training
+  (input size and mirroring, :mod:`training.detector_size`; also at its training
   input): VOC all-point AP with "difficult" boxes ignored (beyond the lidar's 20 m, under 12 px
-  tall, or under 30 % visible; see :func:`policies.perception.dataset.difficult_boxes`), and
+  tall, or under 30 % visible; see :func:`training.datasets.difficult_boxes`), and
   over every box; AP by distance band;
 - the detector's latency per 320×240 frame at that setting (letterbox, network, decoding, NMS), the median over
   at least 100 test frames after a warm-up, at one and at ``--threads`` torch threads (the
@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -51,7 +50,12 @@ import torch  # noqa: E402
 
 from experiments.io import atomic_dir, write_json  # noqa: E402
 from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint  # noqa: E402
-from policies.perception.dataset import (  # noqa: E402
+from policies.perception.detect import Detector  # noqa: E402
+from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint  # noqa: E402
+from policies.perception.sdsn import SDSN  # noqa: E402
+from training.common.metrics import average_precision  # noqa: E402
+from training.common.timing import time_calls  # noqa: E402
+from training.datasets import (  # noqa: E402
     DatasetConfig,
     DetectorSplit,
     load_detector_split,
@@ -63,12 +67,8 @@ from policies.perception.dataset import (  # noqa: E402
     window_targets,
     write_dataset,
 )
-from policies.perception.detect import Detector  # noqa: E402
-from policies.perception.fit_detector import AP_SCORE_THRESHOLD, detections  # noqa: E402
-from policies.perception.inference_size import latency_ms  # noqa: E402
-from policies.perception.metrics import average_precision  # noqa: E402
-from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint  # noqa: E402
-from policies.perception.sdsn import SDSN  # noqa: E402
+from training.detector import AP_SCORE_THRESHOLD, detections  # noqa: E402
+from training.detector_size import latency_ms  # noqa: E402
 
 #: The paper's figures (§5.1.1 Table 3 and text, §5.1.3).
 PAPER = {
@@ -294,14 +294,7 @@ def sdsn_latency_ms(path: Path, rows: dict[str, np.ndarray], repeats: int = 1000
     x = torch.from_numpy(seq)[None]
 
     def timed(fn: Any) -> float:
-        for _ in range(50):
-            fn()
-        t = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            t.append((time.perf_counter() - t0) * 1e3)
-        return statistics.median(t)
+        return time_calls(lambda _: fn(), repeats, warmup=50)["median"]
 
     with torch.inference_mode():
         distance_ms = timed(lambda: model.distance_logits(x))

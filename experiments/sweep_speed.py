@@ -147,7 +147,7 @@ def _omega_star_samples(v: float, seeds: int, seconds: float, model=None) -> lis
 def omega_star(samples, k: float, delta_m: float, device=None, omega_min_deg_s: float | None = None) -> float:
     """The mean omega* (deg/s) the model commands over the sampled targets, for (k, delta_max,
     omega_min; the model's default floor when ``omega_min_deg_s`` is None)."""
-    from lidar_pitch_env.config import DeviceConfig, SweepLimits
+    from lidar_pitch_device.config import DeviceConfig, SweepLimits
     from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
 
     device = device or DeviceConfig()

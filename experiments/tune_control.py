@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from experiments.control import VARYING_SCHEDULE, VARYING_SECONDS, SquareWave, run_metrics, simulate
 from experiments.io import atomic_dir, write_json
-from lidar_pitch_env.control import ControlConfig
+from lidar_pitch_device.control import ControlConfig
 
 MAX_OVERSHOOT_PCT = 20.0  # square wave: "the overshoot during turning has almost been removed"
 MAX_TURN_ERROR_DEG = 0.5  # varying sweep: mean |angle - end| at the turn-arounds (encoder)

@@ -12,19 +12,16 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from lidar_pitch_env.config import (
+from lidar_pitch_device.config import (
     CameraConfig,
     DeviceConfig,
     EncoderConfig,
-    EnvConfig,
     HeadConfig,
     LidarConfig,
     MotorConfig,
-    PersonConfig,
-    RewardConfig,
-    ScenarioConfig,
     SweepLimits,
 )
+from lidar_pitch_env.config import EnvConfig, PersonConfig, RewardConfig, ScenarioConfig
 from lidar_pitch_env.scenarios import get_scenario, scenario_names
 
 __version__ = "0.1.0"

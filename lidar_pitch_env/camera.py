@@ -14,10 +14,8 @@ import math
 import numpy as np
 import pybullet as pb
 
-from lidar_pitch_env.config import CameraConfig, HeadConfig
-
-# head axes (x forward, y left, z up) -> OpenCV camera axes (x right, y down, z forward)
-_HEAD_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+from lidar_pitch_device.calibration import camera_intrinsics, lidar_to_pixel
+from lidar_pitch_device.config import CameraConfig, HeadConfig
 
 
 class HeadCamera:
@@ -31,14 +29,10 @@ class HeadCamera:
         self.config = config
         self.head = head
         w, h = config.width_px, config.height_px
-        half_h = math.radians(config.horizontal_fov_deg) / 2.0
-        self.vertical_fov_deg = math.degrees(2.0 * math.atan(math.tan(half_h) * h / w))
-        self.focal_px = (w / 2.0) / math.tan(half_h)
-        self.intrinsics = np.array([[self.focal_px, 0.0, w / 2.0], [0.0, self.focal_px, h / 2.0], [0.0, 0.0, 1.0]])
+        self.intrinsics, self.vertical_fov_deg = camera_intrinsics(config)
+        self.focal_px = float(self.intrinsics[0, 0])
         self._projection = pb.computeProjectionMatrixFOV(self.vertical_fov_deg, w / h, config.near_m, config.far_m)
-        offset = np.asarray(head.lidar_offset_m) - np.asarray(head.camera_offset_m)
-        extrinsic = np.hstack([_HEAD_TO_CV, (_HEAD_TO_CV @ offset)[:, None]])
-        self.lidar_to_pixel = self.intrinsics @ extrinsic  # M (3 x 4)
+        self.lidar_to_pixel = lidar_to_pixel(config, head)  # M (3 x 4)
 
     def pose(self, pitch_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Eye position, forward and up vectors in the world at a pitch."""

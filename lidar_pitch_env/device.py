@@ -18,7 +18,7 @@ import numpy as np
 import pybullet as pb
 from pybullet_utils import bullet_client
 
-from lidar_pitch_env.config import DeviceConfig
+from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.motor import GearedMotor
 
 GRAVITY_M_S2 = 9.81

@@ -10,10 +10,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lidar_pitch_env.actions import decode_sweep
+from lidar_pitch_device.actions import decode_sweep
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_device.control import ControlConfig, OnboardController
+from lidar_pitch_device.observation import encode_counts, encode_pitch, encode_scan
 from lidar_pitch_env.cloud import PointCloud
-from lidar_pitch_env.config import DeviceConfig, EnvConfig, ScenarioConfig
-from lidar_pitch_env.control import ControlConfig, OnboardController
+from lidar_pitch_env.config import EnvConfig, ScenarioConfig
 from lidar_pitch_env.device import PitchDevice
 from lidar_pitch_env.lidar import LidarModel
 from lidar_pitch_env.render import side_view
@@ -21,7 +23,6 @@ from lidar_pitch_env.scenarios import get_scenario
 from lidar_pitch_env.scores import ScanScorer
 from lidar_pitch_env.world import GROUND, SensingWorld
 
-_PITCH_NORM_RAD = math.pi / 2  # observation pitch = angle / (pi / 2)
 _REVERSAL_COUNTS = 3  # encoder counts of retreat that make a reversal (scores)
 
 
@@ -281,9 +282,7 @@ class LidarPitchEnv(gym.Env):
         """
         if not len(scans):
             return
-        values = ranges / self.device_config.lidar.range_max_m  # inf / r_max stays inf
-        values[~np.isfinite(values)] = 1.0
-        values = values.astype(np.float32)
+        values = encode_scan(ranges, self.device_config.lidar.range_max_m)
         last = self.lidar.num_beams - 1
         first_scan, last_scan = int(scans[0]), int(scans[-1])
         # scans are consecutive integers, sorted: each one's first ray by a search, not a diff
@@ -312,9 +311,9 @@ class LidarPitchEnv(gym.Env):
         return float(r)
 
     def _observation(self) -> dict[str, np.ndarray]:
-        pitch = np.array([self.device.encoder_rad, self._scan_pitch], dtype=np.float32) / _PITCH_NORM_RAD
-        counts = np.round(self._enc_hist[1:] / self.device.encoder_quantum_rad - 0.5).astype(np.float32)
-        obs = {"scan": self._scan.copy(), "pitch": np.clip(pitch, -1.0, 1.0), "encoder": counts}
+        pitch = encode_pitch(self.device.encoder_rad, self._scan_pitch)
+        counts = encode_counts(self._enc_hist[1:], self.device.encoder_quantum_rad)
+        obs = {"scan": self._scan.copy(), "pitch": pitch, "encoder": counts}
         if self.camera_enabled:
             obs["image"] = self._image
             obs["image_age_s"] = np.array([self._time_s - self._image_time_s], dtype=np.float32)

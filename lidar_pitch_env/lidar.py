@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from lidar_pitch_env.config import HeadConfig, LidarConfig
+from lidar_pitch_device.calibration import beam_angles_rad, fire_offsets_s
+from lidar_pitch_device.config import HeadConfig, LidarConfig
 
 
 class LidarModel:
@@ -29,12 +30,10 @@ class LidarModel:
 
     def __init__(self, config: LidarConfig, head: HeadConfig) -> None:
         self.config = config
-        n = config.num_beams
-        half = math.radians(config.field_of_view_deg) / 2.0
-        self.num_beams = n
-        self.beam_angles_rad = np.linspace(-half, half, n)
+        self.num_beams = config.num_beams
+        self.beam_angles_rad = beam_angles_rad(config)
         self.scan_period_s = config.scan_period_s
-        self.fire_offsets_s = config.sweep_fraction * self.scan_period_s * np.arange(n) / (n - 1)
+        self.fire_offsets_s = fire_offsets_s(config)
         self.pivot_m = np.array([0.0, 0.0, head.pivot_height_m])
         self.lever_arm_m = np.asarray(head.lidar_offset_m, dtype=float)
         self._pattern_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -106,7 +105,3 @@ class LidarModel:
         directions *= ranges_m[:, None]
         directions += origins
         return directions
-
-    def lidar_frame_points(self, beams: np.ndarray, ranges_m: np.ndarray) -> np.ndarray:
-        """Points (K, 3) in the lidar's own frame (scan plane z = 0)."""
-        return np.stack([ranges_m * self._cos_a[beams], ranges_m * self._sin_a[beams], np.zeros(len(beams))], axis=1)

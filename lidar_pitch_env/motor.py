@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from lidar_pitch_env.config import MotorConfig
+from lidar_pitch_device.config import MotorConfig
 
 _STICTION_SPEED_RAD_S = 1.0e-4  # below this the rotor counts as standing (Karnopp's window)
 
@@ -77,16 +77,6 @@ class GearedMotor:
         self.phi_rate_rad_s = 0.0
         self.voltage_v = 0.0
         self.gear_torque_nm = 0.0
-
-    def effective_voltage(self, command_v: float) -> float:
-        """Supply saturation then the driver's dead zone."""
-        c = self.config
-        u = min(max(command_v, -c.supply_v), c.supply_v)
-        if u > c.dead_zone_v:
-            return u - c.dead_zone_v
-        if u < -c.dead_zone_v:
-            return u + c.dead_zone_v
-        return 0.0
 
     def step(self, command_v: float, theta_rad: float, theta_rate_rad_s: float) -> float:
         """Advance one physics step; return the torque the gear applies to the output.

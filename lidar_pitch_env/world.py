@@ -14,8 +14,9 @@ import numpy as np
 import pybullet as pb
 from pybullet_utils import bullet_client
 
+from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
-from lidar_pitch_env.config import DeviceConfig, ScenarioConfig
+from lidar_pitch_env.config import ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
 from lidar_pitch_env.scene import build_scene

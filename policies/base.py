@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from lidar_pitch_env.config import SweepLimits
+from lidar_pitch_device.config import SweepLimits
 
 
 class Policy:

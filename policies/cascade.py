@@ -14,7 +14,7 @@ Each step (paper Fig. 3):
    with nobody in view, a full search sweep;
 5. **move**: with ``action_type="sweep"`` the command goes to the onboard MCU (ESO +
    integral-separation PID); with ``action_type="voltage"`` the policy runs the same
-   :class:`~lidar_pitch_env.control.OnboardController` itself on the observation's encoder
+   :class:`~lidar_pitch_device.control.OnboardController` itself on the observation's encoder
    samples and outputs the voltage, so the whole chain of the paper is one policy. Both give the
    same pitch trajectory on the same seed.
 
@@ -31,13 +31,14 @@ from typing import Any
 
 import numpy as np
 
-from lidar_pitch_env.actions import decode_sweep, encode_sweep
-from lidar_pitch_env.camera import HeadCamera
-from lidar_pitch_env.config import DeviceConfig
-from lidar_pitch_env.control import ControlConfig, OnboardController
-from lidar_pitch_env.lidar import LidarModel
+from lidar_pitch_device.actions import decode_sweep, encode_sweep
+from lidar_pitch_device.calibration import beam_angles_rad, lidar_to_pixel
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_device.control import ControlConfig, OnboardController
+from lidar_pitch_device.observation import ObservationCodec
 from policies.base import Policy
 from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
+from policies.perception.boxes import box_iou_np
 from policies.tracking import TargetTracker
 
 _STAGES = ("detect", "select", "classify", "plan", "control")
@@ -81,18 +82,6 @@ class _Track:
     speed_class: int | None = None
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of boxes ``a (N, 4)`` against ``b (M, 4)`` -> ``(N, M)``."""
-    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-9)
-
-
 class _CascadeBase(Policy):
     """The plan and move stages, shared by the cascade and its oracle."""
 
@@ -110,7 +99,7 @@ class _CascadeBase(Policy):
         self._speed_model = replace(self._speed_model, range_min_m=lidar.range_min_m, range_max_m=lidar.range_max_m)
         ctrl_cfg = replace(control or ControlConfig(), encoder_counts_per_turn=self.device.encoder.counts_per_turn)
         self._mcu = OnboardController(ctrl_cfg, controller) if self.action_type == "voltage" else None
-        self._quantum = 2.0 * math.pi / self.device.encoder.counts_per_turn
+        self.codec = ObservationCodec(self.device)
         self._physics_dt = 1e-3
         self.latency_s = {s: [] for s in _STAGES}
         self.last_command_deg: tuple[float, float, float] | None = None
@@ -148,19 +137,17 @@ class _CascadeBase(Policy):
         """The action for the env: the sweep itself, or the MCU's voltage (voltage mode)."""
         if self._mcu is None:
             return sweep_action
-        mcu, q, h = self._mcu, self._quantum, self._physics_dt
+        mcu, h = self._mcu, self._physics_dt
+        samples = self.codec.encoder_rad(observation)
         if self._steps == 0:
-            mcu.reset((float(observation["encoder"][-1]) + 0.5) * q)
+            mcu.reset(samples[-1])
         else:
             # the MCU sees every 1 ms encoder sample of the last step, as onboard
             t0 = self._t_s - self.dt_s
-            counts = observation["encoder"]
-            for j in range(len(counts) - 1):
-                mcu.update((float(counts[j]) + 0.5) * q, t0 + (j + 1) * h)
+            for j, angle in enumerate(samples[:-1]):
+                mcu.update(angle, t0 + (j + 1) * h)
         mcu.set_command(*decode_sweep(sweep_action, self.sweep))
-        t_now = self._t_s
-        enc_now = (float(observation["encoder"][-1]) + 0.5) * q
-        volts = mcu.update(enc_now, t_now)
+        volts = mcu.update(samples[-1], self._t_s)
         # float64 on purpose: the env multiplies back by the supply, and a float32 round trip
         # would move the voltage by ~1e-7 V, enough to part the two modes' trajectories
         return np.array([volts / self.device.motor.supply_v], dtype=np.float64)
@@ -204,9 +191,8 @@ class CascadePolicy(_CascadeBase):
         self.detector = detector if detector is not None else load_detector()
         self.sdsn = sdsn if sdsn is not None else load_sdsn()
         super().__init__(**kwargs)
-        self._matrix = HeadCamera(self.device.camera, self.device.head).lidar_to_pixel
-        self._angles = LidarModel(self.device.lidar, self.device.head).beam_angles_rad
-        self._r_max = self.device.lidar.range_max_m
+        self._matrix = lidar_to_pixel(self.device.camera, self.device.head)
+        self._angles = beam_angles_rad(self.device.lidar)
         if self.config.fixed_speed_deg_s is not None:
             self.name = "fixed-range-matched"
         self.camera_frame_rate_hz = self.config.camera_frame_rate_hz
@@ -221,7 +207,7 @@ class CascadePolicy(_CascadeBase):
         now = self._t_s
         assigned: dict[int, _Track] = {}
         if self._tracks:
-            iou = _iou(boxes[:, :4], np.stack([t.box for t in self._tracks]))
+            iou = box_iou_np(boxes[:, :4], np.stack([t.box for t in self._tracks]))
             used: set[int] = set()
             for flat in np.argsort(-iou, axis=None).tolist():
                 b, j = divmod(flat, iou.shape[1])
@@ -249,9 +235,8 @@ class CascadePolicy(_CascadeBase):
         else:  # the frame is the last one: its boxes select this step's scan
             t = time.perf_counter()
         boxes = self._boxes
-        scan = observation["scan"].astype(np.float64)
-        ranges = np.where(scan < 1.0, scan * self._r_max, np.inf)
-        pitch = float(observation["pitch"][1]) * math.pi / 2
+        ranges = self.codec.scan_ranges_m(observation)
+        pitch = self.codec.scan_pitch_rad(observation)
         # forget tracks unseen for memory_s, then match this step's boxes to the rest
         self._tracks = [tr for tr in self._tracks if self._t_s - tr.last_seen_s <= self.config.memory_s]
         tracks = self._associate(boxes) if len(boxes) else []
@@ -285,11 +270,6 @@ class CascadePolicy(_CascadeBase):
         d_lo = self.sdsn.distance_bounds(d_cls)[0]
         v_hi = self.sdsn.speed_bounds(s_cls)[1]
         return max(d_lo, self.device.lidar.range_min_m), v_hi
-
-    @property
-    def target_velocities(self) -> list[np.ndarray]:
-        """The Kalman trackers' velocity estimates of the live tracks (for deskewing)."""
-        return [t.tracker.velocity_m_s for t in self._tracks if t.tracker.ready]
 
 
 class CascadeOracle(_CascadeBase):
@@ -340,3 +320,8 @@ class CascadeOracle(_CascadeBase):
         d_lo = self._d_edges.bounds(min(d_classes))[0]
         v_hi = self._s_edges.bounds(max(s_classes))[1]
         return max(d_lo, lidar.range_min_m), v_hi
+
+
+def range_matched(speed_deg_s: float = 12.0, **kwargs) -> CascadePolicy:
+    """``fixed-range-matched``: the cascade's range model at a fixed pitch speed (no speed model)."""
+    return CascadePolicy(config=CascadeConfig(fixed_speed_deg_s=speed_deg_s), **kwargs)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lidar_pitch_env.actions import encode_sweep
+from lidar_pitch_device.actions import encode_sweep
 from policies.base import Policy
 
 

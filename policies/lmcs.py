@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 EYE_FIELD_RAD = math.radians(124.0)  # the human eye's field (paper §4.1): the widest range
 

@@ -1,6 +1,6 @@
 """The Stable-Baselines3 baseline as a named policy (``sb3``), from a checkpoint that unpickles nothing.
 
-``python train.py agent`` (:mod:`experiments.train_agent`) writes ``agent.pt``: the SB3 policy's
+``python train.py agent`` (:mod:`training.agent`) writes ``agent.pt``: the SB3 policy's
 ``state_dict``, a plain-JSON configuration (algorithm, network, frame stack, spaces, scenario
 mix, seed, timesteps) and the ``VecNormalize`` observation statistics, all loadable with
 ``torch.load(path, weights_only=True)``. SB3's own zip and ``VecNormalize.save`` are pickles;
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.base import Policy
 
 FORMAT = "lidar-pitch-sb3-agent"
@@ -116,7 +116,7 @@ def save_checkpoint(path: str | Path, policy: Any, config: dict[str, Any], vec_n
     :param path: where to write (parent folders are made); written to a temporary name and
         renamed, so a reader never sees half a file.
     :param policy: the SB3 policy (``model.policy``).
-    :param config: the plain configuration (see :mod:`experiments.train_agent`); must hold
+    :param config: the plain configuration (see :mod:`training.agent`); must hold
         ``algo``, ``policy_kwargs``, ``observation_space`` (the policy's, stacked) and
         ``action_space``.
     :param vec_normalize: the training ``VecNormalize`` (its ``obs_rms``, ``clip_obs``,
@@ -218,7 +218,7 @@ class Sb3Agent(Policy):
         self.path = Path(path or DEFAULT_PATH)
         self.config = cfg
         self.frame_stack = int(cfg["frame_stack"])
-        # the training chain's order (experiments.train_agent.wrapper_order); agents saved before
+        # the training chain's order (training.agent.wrapper_order); agents saved before
         # the key existed were all normalise-then-stack
         self.stack_first = cfg.get("wrapper_order", "normalize_then_stack") == "stack_then_normalize"
         self.transpose_keys = tuple(cfg.get("transpose_keys", ()))
@@ -308,17 +308,5 @@ class Sb3Agent(Policy):
         return (f"Sb3Agent(path={str(self.path)!r}, algo={self.config['algo']!r}, "
                 f"frame_stack={self.frame_stack}, timesteps={self.config.get('timesteps')})")
 
-
-def _build(**options: Any) -> Sb3Agent:
-    return Sb3Agent(**options)
-
-
-def _register() -> None:
-    from policies import register_policy
-
-    register_policy("sb3", _build)
-
-
-_register()
 
 __all__ = ["DEFAULT_PATH", "Sb3Agent", "build_sb3_policy", "load_checkpoint", "save_checkpoint"]

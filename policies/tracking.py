@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 
 class TargetTracker:

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from experiments.train_agent import (
+from policies import load_policy, policy_names
+from policies.sb3_agent import Sb3Agent, save_checkpoint
+from training.agent import (
     CURVE_COLUMNS,
     AgentArgs,
     agent_config,
@@ -20,8 +22,6 @@ from experiments.train_agent import (
     train,
     wrap_chain,
 )
-from policies import load_policy, policy_names
-from policies.sb3_agent import Sb3Agent, save_checkpoint
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["--n-envs", "1", "--n-steps", "64", "--batch-size", "32", "--n-epochs", "2", "--eval-freq", "64",

@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from lidar_pitch_env.control import (
+from lidar_pitch_device.control import (
     CONTROLLER_KINDS,
     ControlConfig,
     ExtendedStateObserver,
@@ -20,10 +20,10 @@ from lidar_pitch_env.control import (
     SpeedPID,
     SweepTrajectory,
     bandwidth_gains,
-    encoder_quantum_rad,
     eso_spectral_radius,
     fal,
 )
+from lidar_pitch_device.observation import encoder_quantum_rad
 
 Q_RAD = encoder_quantum_rad(4096)  # one count: 1.534e-3 rad (0.088 deg)
 
@@ -329,7 +329,7 @@ def test_sweep_anchors_softly_to_the_measured_angle():
 
 
 def test_controller_kinds_match_the_env():
-    from lidar_pitch_env.config import CONTROLLERS
+    from lidar_pitch_env.config import CONTROLLER_KINDS as CONTROLLERS
 
     assert set(CONTROLLER_KINDS) == set(CONTROLLERS)
 
@@ -407,8 +407,8 @@ def test_sweep_survives_a_measured_angle_far_outside_its_range():
     """A head dragged far beyond the range (stalled, pushed): the reference never breaks."""
     import math as _math
 
-    from lidar_pitch_env.control import ControlConfig as _Cfg
-    from lidar_pitch_env.control import OnboardController as _Mcu
+    from lidar_pitch_device.control import ControlConfig as _Cfg
+    from lidar_pitch_device.control import OnboardController as _Mcu
 
     mcu = _Mcu(_Cfg(), "eso_is_pid")
     mcu.reset(0.0)

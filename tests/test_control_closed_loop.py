@@ -29,9 +29,8 @@ import numpy as np
 import pytest
 
 import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
-from lidar_pitch_env.actions import encode_sweep
-from lidar_pitch_env.config import EnvConfig
-from lidar_pitch_env.control import (
+from lidar_pitch_device.actions import encode_sweep
+from lidar_pitch_device.control import (
     CONTROLLER_KINDS,
     OBSERVER_KINDS,
     ControlConfig,
@@ -42,6 +41,7 @@ from lidar_pitch_env.control import (
     SpeedPID,
     make_observer,
 )
+from lidar_pitch_env.config import EnvConfig
 
 LOW_DEG, HIGH_DEG, SPEED_DEG_S = -10.0, 20.0, 15.0
 EPISODE_S = 7.0

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lidar_pitch_env.config import DeviceConfig, HeadConfig, MotorConfig
+from lidar_pitch_device.config import DeviceConfig, HeadConfig, MotorConfig
 from lidar_pitch_env.device import PitchDevice
 
 H = 0.001

@@ -13,9 +13,10 @@ import pybullet as pb
 import pytest
 
 import lidar_pitch_env
-from lidar_pitch_env.actions import encode_sweep
+from lidar_pitch_device.actions import encode_sweep
+from lidar_pitch_device.config import HeadConfig, LidarConfig
 from lidar_pitch_env.cloud import read_ply
-from lidar_pitch_env.config import EnvConfig, HeadConfig, LidarConfig, PersonConfig, ScenarioConfig
+from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
 
 SHORT = EnvConfig(episode_s=1.0)
 
@@ -69,7 +70,7 @@ def test_spaces_and_dt(env):
 
 
 def test_high_resolution_mode_has_1081_beams():
-    from lidar_pitch_env.config import DeviceConfig
+    from lidar_pitch_device.config import DeviceConfig
 
     e = make(scenario="static", device=DeviceConfig(lidar=LidarConfig(resolution_deg=0.25)))
     obs, _ = e.reset(seed=0)
@@ -213,7 +214,7 @@ def test_camera_box_and_lidar_to_pixel_matrix_agree():
 def test_camera_frame_rate_holds_frames_between_due_steps():
     """A 10 Hz camera on a 20 Hz env: a new frame every other step, the last one held between,
     its age in the observation; the default takes a frame every step."""
-    from lidar_pitch_env.config import CameraConfig, DeviceConfig
+    from lidar_pitch_device.config import CameraConfig, DeviceConfig
 
     slow = make(scenario="paper-1ms", camera=True, device=DeviceConfig(camera=CameraConfig(frame_rate_hz=10.0)))
     every = make(scenario="paper-1ms", camera=True)

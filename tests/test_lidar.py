@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lidar_pitch_env.config import HeadConfig, LidarConfig
+from lidar_pitch_device.config import HeadConfig, LidarConfig
 from lidar_pitch_env.lidar import LidarModel
 
 

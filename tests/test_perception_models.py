@@ -14,26 +14,15 @@ from policies.perception import (
     SDSN,
     AccumulationLayer,
     ClassEdges,
-    DetectionDataset,
     Detector,
-    DetectorTrainConfig,
     SdsnConfig,
-    SdsnDataset,
-    SdsnTrainConfig,
-    StageConfig,
     YoloConfig,
-    YoloLossConfig,
     YoloV3Tiny,
-    average_precision,
     box_select,
     box_select_mask,
     box_step_features,
-    build_targets,
     combine_targets,
     encode_step,
-    fce_loss,
-    focal_bce,
-    focal_bce_with_logits,
     input_shape,
     kmeans_anchors,
     letterbox,
@@ -44,12 +33,21 @@ from policies.perception import (
     project_scan,
     save_detector,
     save_sdsn,
+)
+from policies.perception.sdsn import SUMMARY_FEATURES
+from training.common.loops import (
+    DetectionDataset,
+    DetectorTrainConfig,
+    SdsnDataset,
+    SdsnTrainConfig,
+    StageConfig,
     train_detector,
     train_sdsn,
-    yolo_loss,
 )
-from policies.perception.inference_size import choose, rect_size
-from policies.perception.sdsn import SUMMARY_FEATURES
+from training.common.losses import fce_loss, focal_bce, focal_bce_with_logits
+from training.common.metrics import average_precision
+from training.detector_loss import YoloLossConfig, build_targets, yolo_loss
+from training.detector_size import choose, rect_size
 
 torch.set_num_threads(1)
 
@@ -636,7 +634,7 @@ def test_dataset_from_camera_images_letterboxes() -> None:
 
 
 def test_random_zoom_moves_boxes_with_the_image() -> None:
-    from policies.perception.train import random_zoom
+    from training.common.loops import random_zoom
 
     size = 64
     x = torch.full((6, 3, size, size), 0.5)
@@ -658,7 +656,7 @@ def test_random_zoom_moves_boxes_with_the_image() -> None:
 
 
 def test_random_zoom_drops_boxes_pushed_out_of_the_canvas() -> None:
-    from policies.perception.train import random_zoom
+    from training.common.loops import random_zoom
 
     size = 64
     x = torch.zeros((64, 3, size, size))
@@ -745,7 +743,7 @@ def test_camera_velocity_recovers_lateral_and_radial_speed() -> None:
 
 
 def test_mirror_with_box_track_flips_boxes_on_every_seen_step() -> None:
-    from policies.perception.fit_sdsn import mirror_sequences
+    from training.sdsn import mirror_sequences
 
     cfg = SdsnConfig(num_points=4, sequence_steps=20, box_features=True, box_track=True)
     seq = torch.from_numpy(_track_sequence(cfg, _sideways(1.5), valid_steps=[18, 19])[None])

@@ -13,21 +13,22 @@ import torch
 
 import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
 import train as train_cli
-from lidar_pitch_env.actions import encode_sweep
+from lidar_pitch_device.actions import encode_sweep
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_device.observation import ObservationCodec
 from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
 from policies.perception import SDSN, YoloConfig, YoloV3Tiny, load_detector, load_sdsn, save_detector
 from policies.perception.boxes import box_iou_np
 from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint
-from policies.perception.dataset import (
+from policies.perception.pretrained import MODELS_DIR
+from training.datasets import (
     DatasetConfig,
     load_detector_split,
     load_sdsn_split,
     read_meta,
-    scan_ranges_m,
     write_dataset,
 )
-from policies.perception.inference_size import choose
-from policies.perception.pretrained import MODELS_DIR
+from training.detector_size import choose
 
 torch.set_num_threads(2)
 
@@ -94,7 +95,7 @@ def test_shipped_sdsn_classifies_a_person_at_a_known_distance() -> None:
             box = info["ground_truth"][0]["bbox_px"]
             assert box is not None
             pitch = float(obs["pitch"][1]) * np.pi / 2
-            feats = sdsn.step_features(matrix, scan_ranges_m(obs["scan"]), angles, pitch, np.asarray([box]))
+            feats = sdsn.step_features(matrix, ObservationCodec(DeviceConfig()).scan_ranges_m(obs), angles, pitch, np.asarray([box]))
             acl.push(feats[0])
     finally:
         env.close()
@@ -146,7 +147,7 @@ def test_dataset_same_seed_same_arrays(tiny_data: Path, tmp_path: Path) -> None:
 
 def test_dataset_workers_give_the_same_arrays() -> None:
     """Episodes simulated in two processes and put together in order: the same arrays as one."""
-    from policies.perception.dataset import generate_split
+    from training.datasets import generate_split
 
     one = generate_split(TINY, "val", 3, progress=False)
     two = generate_split(TINY, "val", 3, progress=False, workers=2)
@@ -213,7 +214,8 @@ def test_training_clis_share_the_run_options(kind):
     """Both trainings take the same run-folder, seed, thread, export and resume options."""
     import argparse
 
-    from policies.perception import fit_detector, fit_sdsn
+    from training import detector as fit_detector
+    from training import sdsn as fit_sdsn
 
     module = fit_detector if kind == "detector" else fit_sdsn
     parser = argparse.ArgumentParser()

@@ -9,7 +9,7 @@ import pybullet as pb
 import pytest
 from pybullet_utils import bullet_client
 
-from lidar_pitch_env.config import HeadConfig, LidarConfig
+from lidar_pitch_device.config import HeadConfig, LidarConfig
 from lidar_pitch_env.lidar import LidarModel
 from lidar_pitch_env.raycast import AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
 from lidar_pitch_env.scene import build_scene

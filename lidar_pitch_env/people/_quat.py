@@ -99,9 +99,3 @@ def slerp(a: np.ndarray, b: np.ndarray, s: np.ndarray) -> np.ndarray:
     wa = np.where(near, 1.0 - s, np.sin((1.0 - s) * theta) / safe)
     wb = np.where(near, s, np.sin(s * theta) / safe)
     return normalize(wa * a + wb * b)
-
-
-def yaw_of(q: np.ndarray) -> np.ndarray:
-    """Heading (rad, about +z from +x) of the rotated x axis of ``q``."""
-    x_axis = rotate(q, np.array([1.0, 0.0, 0.0]))
-    return np.arctan2(x_axis[..., 1], x_axis[..., 0])

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 
 def projection_matrix(intrinsics: np.ndarray, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.sdsn import SDSN, SdsnConfig
 from policies.perception.yolo import YoloConfig, YoloV3Tiny
 

@@ -11,10 +11,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.boxes import box_iou
-from policies.perception.yolo import YoloConfig, YoloV3Tiny
-from policies.perception.yolo_loss import decode_head, head_view
+from policies.perception.yolo import YoloConfig, YoloV3Tiny, decode_head, head_view
 
 #: Grey of the letterbox's padding (darknet's 0.5).
 PAD_VALUE = 0.5
@@ -151,7 +150,7 @@ class Detector:
         ``None``: the square the model was trained at (``model.config.input_size_px``). The net
         is fully convolutional, so a larger input looks at the frame magnified: small, far
         people get more pixels (the shipped detector's size was chosen on validation data, see
-        :mod:`policies.perception.inference_size`).
+        :mod:`training.detector_size`).
     :param flip: test-time augmentation: also run the mirrored frame (one batch of two) and
         pool both views' candidates before NMS (about 1.7× the time).
     """

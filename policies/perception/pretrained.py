@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.checkpoint import DetectorCheckpoint, load_detector_checkpoint, load_sdsn_checkpoint
 from policies.perception.detect import Detector
 from policies.perception.sdsn import (
@@ -46,7 +46,7 @@ def _existing(path: str | Path | None, default: Path) -> Path:
 
 def detector_from_checkpoint(ckpt: DetectorCheckpoint, **detector_kwargs: Any) -> Detector:
     """A :class:`Detector` at the checkpoint's chosen ``meta["inference_size_px"]`` and
-    ``meta["inference_flip"]`` (:mod:`policies.perception.inference_size`); an ``input_size_px``
+    ``meta["inference_flip"]`` (:mod:`training.detector_size`); an ``input_size_px``
     or ``flip`` passed overrides that one setting only. Without a chosen setting: the training
     square, unmirrored."""
     size = ckpt.meta.get("inference_size_px")
@@ -64,7 +64,7 @@ def load_detector(path: str | Path | None = None, **detector_kwargs: Any) -> Det
     :param path: a checkpoint of ``python train.py detector``; ``None``: ``models/detector.pt``.
     :param detector_kwargs: passed to :class:`Detector` (``score_threshold``, ``nms_iou``,
         ``input_size_px``...); the input size defaults to the checkpoint's chosen
-        ``inference_size_px`` (:mod:`policies.perception.inference_size`).
+        ``inference_size_px`` (:mod:`training.detector_size`).
     """
     ckpt = load_detector_checkpoint(_existing(path, DEFAULT_DETECTOR))
     return detector_from_checkpoint(ckpt, **detector_kwargs)

@@ -4,7 +4,7 @@ From one step's box-selected scan points (their scan angles ``α`` and ranges ``
 pitch angle ``θ`` it classifies the target's distance (a fully connected net with dropout on
 the step's features) and, from the last ``t`` steps accumulated by the ACL layer, its speed (a
 bidirectional LSTM, dropout and a fully connected layer). Both end in a softmax over classes
-and are trained with FCE (:func:`policies.perception.losses.fce_loss`).
+and are trained with FCE (:func:`training.common.losses.fce_loss`).
 
 ## Step features (fixed length ``F = 2K + 12``)
 
@@ -115,7 +115,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.boxsel import box_select
 
 DEFAULT_DISTANCE_EDGES_M: tuple[float, ...] = (0.5, 3.0, 6.0, 10.0, 15.0, 20.0)

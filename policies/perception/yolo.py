@@ -51,7 +51,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
+from policies.perception.boxes import cxcywh_to_xyxy
 
 #: Anchors per head (darknet ``num=6`` split over two heads).
 ANCHORS_PER_HEAD = 3
@@ -145,10 +146,6 @@ class YoloConfig:
     def anchors(self) -> tuple[tuple[float, float], ...]:
         """The six anchors, resolved (never ``None``)."""
         return self.anchors_px  # type: ignore[return-value]
-
-    def grid_sizes(self) -> tuple[int, int]:
-        """Cells per side of the two heads (stride 32, then stride 16)."""
-        return tuple(self.input_size_px // s for s in HEAD_STRIDES)  # type: ignore[return-value]
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (lists, numbers) for checkpoints."""
@@ -496,3 +493,32 @@ def mean_best_iou(box_sizes: np.ndarray, anchors: Sequence[Sequence[float]]) -> 
     """Mean over boxes of the best anchor IoU (how well a set of anchors fits a data set)."""
     wh = np.asarray(box_sizes, dtype=np.float64)
     return float(_wh_iou(wh, np.asarray(anchors, dtype=np.float64)).max(axis=1).mean())
+
+
+# --- decoding the heads' raw output (inference and the loss share it) -------------------------
+
+#: ``t_w, t_h`` are clamped to this before ``exp`` when decoding (``e^8 ≈ 3000×`` the anchor).
+MAX_LOG_WH = 8.0
+
+
+def head_view(raw: torch.Tensor, config: YoloConfig) -> torch.Tensor:
+    """A head's raw map ``(B, A(5+C), G, G)`` as ``(B, A, G, G, 5+C)``."""
+    b, _, gh, gw = raw.shape
+    return raw.view(b, ANCHORS_PER_HEAD, config.outputs_per_anchor, gh, gw).permute(0, 1, 3, 4, 2)
+
+
+def decode_head(p: torch.Tensor, anchors: torch.Tensor, stride: int) -> torch.Tensor:
+    """Boxes ``(B, A, G, G, 4)`` in input pixels (corners) from a head view ``p (B, A, G, G, 5+C)``.
+
+    ``b_x = (σ(t_x) + c_x) s``, ``b_y = (σ(t_y) + c_y) s``, ``b_w = p_w e^{t_w}``, ``b_h = p_h e^{t_h}``.
+    """
+    gh, gw = p.shape[2], p.shape[3]
+    gy, gx = torch.meshgrid(
+        torch.arange(gh, dtype=p.dtype, device=p.device),
+        torch.arange(gw, dtype=p.dtype, device=p.device),
+        indexing="ij",
+    )
+    cx = (torch.sigmoid(p[..., 0]) + gx) * stride
+    cy = (torch.sigmoid(p[..., 1]) + gy) * stride
+    wh = torch.exp(p[..., 2:4].clamp(max=MAX_LOG_WH)) * anchors.to(p).view(1, -1, 1, 1, 2)
+    return cxcywh_to_xyxy(torch.cat([cx[..., None], cy[..., None], wh], dim=-1))

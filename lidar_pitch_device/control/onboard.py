@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from lidar_pitch_env import _validate as v
-from lidar_pitch_env.control.config import ControlConfig
-from lidar_pitch_env.control.eso import ExtendedStateObserver
-from lidar_pitch_env.control.observers import FiniteDifferenceObserver, KalmanSpeedObserver, SpeedObserver
-from lidar_pitch_env.control.pid import SpeedPID
-from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
+from lidar_pitch_device import validate as v
+from lidar_pitch_device.control.config import ControlConfig
+from lidar_pitch_device.control.eso import ExtendedStateObserver
+from lidar_pitch_device.control.observers import FiniteDifferenceObserver, KalmanSpeedObserver, SpeedObserver
+from lidar_pitch_device.control.pid import SpeedPID
+from lidar_pitch_device.control.trajectory import SweepEvent, SweepTrajectory
 
 #: The controller kinds: (observer, integral separation). The env's ``EnvConfig.controller``.
 CONTROLLER_KINDS: dict[str, tuple[str, bool]] = {

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from lidar_pitch_env.config import SweepLimits
+from lidar_pitch_device.config import SweepLimits
 
 MIN_SPAN_DEG = 0.5  # ends closer than this are widened about their middle: the head dithers there
 

@@ -14,7 +14,8 @@ import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
+from lidar_pitch_device.observation import encoder_quantum_rad
 
 KALMAN_MODELS = ("cv", "ca")
 
@@ -34,16 +35,6 @@ class SpeedObserver(Protocol):
 
     @property
     def acceleration(self) -> float: ...
-
-
-def encoder_quantum_rad(counts_per_turn: int) -> float:
-    """One encoder count, ``q = 2 pi / counts_per_turn`` (rad)."""
-    v.require(
-        isinstance(counts_per_turn, int) and counts_per_turn > 0,
-        "counts_per_turn",
-        f"must be a positive integer, got {counts_per_turn!r}",
-    )
-    return 2.0 * math.pi / counts_per_turn
 
 
 class FiniteDifferenceObserver:

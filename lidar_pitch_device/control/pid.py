@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 
 class SpeedPID:

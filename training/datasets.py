@@ -18,7 +18,7 @@ the lab) within ±35° of straight ahead (the camera's field); with two or more 
 the episodes put them in one 10°-wide sector at different ranges, so that they occlude each
 other. The lab's furniture occludes people near its side walls.
 
-The head sweeps with sweep actions (:func:`lidar_pitch_env.actions.encode_sweep`) drawn anew
+The head sweeps with sweep actions (:func:`lidar_pitch_device.actions.encode_sweep`) drawn anew
 every ``sweep_every_steps`` steps (:func:`random_sweep`): a wide sweep (40 %), a narrow one
 around the horizon as the bionic range would command for a person (40 %), or a held pitch
 (20 %), at random speeds, so the camera sees people at many pitches and the scan plane crosses
@@ -116,12 +116,14 @@ import torch
 from tqdm import tqdm
 
 import lidar_pitch_env
-from lidar_pitch_env import _validate as v
-from lidar_pitch_env.actions import encode_sweep
-from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig, SweepLimits
+from lidar_pitch_device import validate as v
+from lidar_pitch_device.actions import encode_sweep
+from lidar_pitch_device.config import SweepLimits
+from lidar_pitch_device.observation import ObservationCodec
+from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
 from policies.perception.boxsel import box_select
 from policies.perception.sdsn import SUMMARY_FEATURES, SdsnConfig, box_step_features, with_box_features
-from policies.perception.train import SdsnDataset
+from training.common.loops import SdsnDataset
 
 FORMAT = "lidar-pitch/perception-dataset"
 VERSION = 1
@@ -298,12 +300,6 @@ def quiet_stdout() -> Iterator[None]:
         os.close(devnull)
 
 
-def scan_ranges_m(scan: np.ndarray, range_max_m: float = 20.0) -> np.ndarray:
-    """Ranges (m) of an ``obs["scan"]`` (ranges / ``range_max_m``); no return (1.0) becomes ``inf``."""
-    s = np.asarray(scan, dtype=np.float64)
-    return np.where(s < 1.0, s * range_max_m, np.inf)
-
-
 def difficult_boxes(distance_m: np.ndarray, boxes: np.ndarray, visible: np.ndarray) -> np.ndarray:
     """VOC-style "difficult" flags: beyond the lidar's reach, tiny, or mostly hidden.
 
@@ -412,7 +408,7 @@ _SDSN_KEYS = (
 )
 
 
-def run_episode(cfg: DatasetConfig, split_index: int, episode: int, buf: _SplitBuffers) -> None:
+def record_episode(cfg: DatasetConfig, split_index: int, episode: int, buf: _SplitBuffers) -> None:
     """Simulate one episode and append its frames and rows to ``buf`` (module docstring)."""
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, split_index, episode]))
     scenario = random_scenario(rng, name=f"{SPLITS[split_index]}-{episode}")
@@ -439,7 +435,7 @@ def _simulate(
     u = env.unwrapped
     matrix, angles = u.lidar_to_pixel, u.lidar.beam_angles_rad
     height, width = obs["image"].shape[:2]
-    range_max = u.device_config.lidar.range_max_m
+    codec = ObservationCodec(u.device_config)
     limits = u.config.sweep
     n_people = len(scenario.people)
     offset = int(rng.integers(cfg.frame_every))
@@ -454,8 +450,8 @@ def _simulate(
         if step % cfg.frame_every == offset:
             _add_frame(buf, env, obs, truth, episode, step + 1, scenario.scene, width, height)
         buf.sdsn["scans"].append(obs["scan"].astype(np.float32))
-        ranges = scan_ranges_m(obs["scan"], range_max)
-        pitch = float(obs["pitch"][1]) * math.pi / 2
+        ranges = codec.scan_ranges_m(obs)
+        pitch = codec.scan_pitch_rad(obs)
         owners = scan_owners(env) if n_people else None
         for k, g in enumerate(truth):
             pos, vel = g["position_m"], g["velocity_m_s"]
@@ -511,7 +507,7 @@ def _add_frame(
     d["images"].append(obs["image"].copy())
     d["frame_episode"].append(episode)
     d["frame_step"].append(step)
-    d["frame_pitch_rad"].append(float(obs["pitch"][0]) * math.pi / 2)
+    d["frame_pitch_rad"].append(ObservationCodec(env.unwrapped.device_config).pitch_now_rad(obs))
     d["frame_scene"].append(SCENES.index(scene))
     for k, g in enumerate(truth):
         if g["bbox_px"] is None:
@@ -634,7 +630,7 @@ def _worker_init() -> None:
 def _episode_job(job: tuple[DatasetConfig, int, int]) -> _SplitBuffers:
     """One episode's frames and rows on their own buffers (the unit :func:`generate_split` puts together)."""
     buf = _SplitBuffers()
-    run_episode(*job, buf)
+    record_episode(*job, buf)
     return buf
 
 

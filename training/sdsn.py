@@ -3,7 +3,7 @@
     python train.py sdsn --data data/perception --seed 0 --loss fce     # runs/sdsn-fce-0
     python train.py sdsn --data data/perception --seed 0 --loss plain   # the ablation (plain CE)
 
-Samples are the ACL windows of :func:`policies.perception.dataset.sdsn_windows`: the last ``t``
+Samples are the ACL windows of :func:`training.datasets.sdsn_windows`: the last ``t``
 steps of one person's track (``--sequence-steps``), ending at a step whose box kept scan
 points and holding at least ``--min-valid-steps`` such steps. The distance class is the newest
 step's true horizontal distance, the speed class the true speed averaged over the window; the
@@ -80,11 +80,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.checkpoint import save_sdsn
-from policies.perception.dataset import load_sdsn_split, read_meta, sdsn_dataset, simulator_fingerprint
-from policies.perception.losses import fce_loss
-from policies.perception.runs import (
+from policies.perception.sdsn import (
+    BOX_FEATURES,
+    DEFAULT_DISTANCE_EDGES_M,
+    DEFAULT_SPEED_EDGES_M_S,
+    SDSN,
+    ClassEdges,
+    SdsnConfig,
+)
+from training.common.loops import SdsnDataset, _batches, _cosine, _optimizer
+from training.common.losses import fce_loss
+from training.common.runs import (
     RunFolder,
     ScalarWriter,
     add_run_arguments,
@@ -99,15 +107,7 @@ from policies.perception.runs import (
     set_threads,
     truncate_log,
 )
-from policies.perception.sdsn import (
-    BOX_FEATURES,
-    DEFAULT_DISTANCE_EDGES_M,
-    DEFAULT_SPEED_EDGES_M_S,
-    SDSN,
-    ClassEdges,
-    SdsnConfig,
-)
-from policies.perception.train import SdsnDataset, _batches, _cosine, _optimizer
+from training.datasets import load_sdsn_split, read_meta, sdsn_dataset, simulator_fingerprint
 
 LOSSES: tuple[str, ...] = ("fce", "plain")
 
@@ -239,7 +239,7 @@ class SdsnOptions:
 
 
 def split_dataset(data: str | Path, split: str, config: SdsnConfig, min_valid_steps: int) -> SdsnDataset:
-    """The windows of a split as an :class:`~policies.perception.train.SdsnDataset`."""
+    """The windows of a split as an :class:`~training.common.loops.SdsnDataset`."""
     return sdsn_dataset(load_sdsn_split(data, split), config, min_valid_steps)
 
 

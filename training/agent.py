@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from experiments.io import write_json
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 ENV_ID = "LidarPitch-v0"
 PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")

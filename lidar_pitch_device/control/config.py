@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lidar_pitch_env import _validate as v
-from lidar_pitch_env.control.eso import bandwidth_gains, check_eso_stable
-from lidar_pitch_env.control.observers import KALMAN_MODELS
+from lidar_pitch_device import validate as v
+from lidar_pitch_device.control.eso import bandwidth_gains, check_eso_stable
+from lidar_pitch_device.control.observers import KALMAN_MODELS
 
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Gains and rates of the onboard controller (:class:`~lidar_pitch_env.control.OnboardController`).
+    """Gains and rates of the onboard controller (:class:`~lidar_pitch_device.control.OnboardController`).
 
     Tuning method: a two-stage grid search on the simulated plant (``python -m
     experiments.tune_control``; the PitchDevice at 1 kHz with backlash, dead zone, current limit,

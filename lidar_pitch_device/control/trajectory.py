@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 _TOL_W = 1e-9  # rad/s: speeds this close are equal
 _TOL_S = 1e-9  # rad: distances this small are zero

@@ -8,23 +8,22 @@
 - :mod:`.onboard`: the MCU that runs them (:class:`OnboardController`).
 """
 
-from lidar_pitch_env.control.config import ControlConfig
-from lidar_pitch_env.control.eso import (
+from lidar_pitch_device.control.config import ControlConfig
+from lidar_pitch_device.control.eso import (
     ExtendedStateObserver,
     bandwidth_gains,
     check_eso_stable,
     eso_spectral_radius,
     fal,
 )
-from lidar_pitch_env.control.observers import (
+from lidar_pitch_device.control.observers import (
     FiniteDifferenceObserver,
     KalmanSpeedObserver,
     SpeedObserver,
-    encoder_quantum_rad,
 )
-from lidar_pitch_env.control.onboard import CONTROLLER_KINDS, OBSERVER_KINDS, OnboardController, make_observer
-from lidar_pitch_env.control.pid import SpeedPID
-from lidar_pitch_env.control.trajectory import SweepEvent, SweepTrajectory
+from lidar_pitch_device.control.onboard import CONTROLLER_KINDS, OBSERVER_KINDS, OnboardController, make_observer
+from lidar_pitch_device.control.pid import SpeedPID
+from lidar_pitch_device.control.trajectory import SweepEvent, SweepTrajectory
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -40,7 +39,6 @@ __all__ = [
     "SweepTrajectory",
     "bandwidth_gains",
     "check_eso_stable",
-    "encoder_quantum_rad",
     "eso_spectral_radius",
     "fal",
     "make_observer",

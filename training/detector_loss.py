@@ -24,13 +24,10 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from lidar_pitch_env import _validate as v
-from policies.perception.boxes import box_iou, cxcywh_to_xyxy
-from policies.perception.losses import focal_bce_with_logits
-from policies.perception.yolo import ANCHOR_MASKS, ANCHORS_PER_HEAD, HEAD_STRIDES, YoloConfig
-
-#: ``t_w, t_h`` are clamped to this before ``exp`` when decoding (``e^8 ≈ 3000×`` the anchor).
-MAX_LOG_WH = 8.0
+from lidar_pitch_device import validate as v
+from policies.perception.boxes import box_iou
+from policies.perception.yolo import ANCHOR_MASKS, HEAD_STRIDES, YoloConfig, decode_head, head_view
+from training.common.losses import focal_bce_with_logits
 
 
 @dataclass(frozen=True)
@@ -103,29 +100,6 @@ class HeadTargets:
     twh: torch.Tensor
     scale: torch.Tensor
     cls: torch.Tensor
-
-
-def head_view(raw: torch.Tensor, config: YoloConfig) -> torch.Tensor:
-    """A head's raw map ``(B, A(5+C), G, G)`` as ``(B, A, G, G, 5+C)``."""
-    b, _, gh, gw = raw.shape
-    return raw.view(b, ANCHORS_PER_HEAD, config.outputs_per_anchor, gh, gw).permute(0, 1, 3, 4, 2)
-
-
-def decode_head(p: torch.Tensor, anchors: torch.Tensor, stride: int) -> torch.Tensor:
-    """Boxes ``(B, A, G, G, 4)`` in input pixels (corners) from a head view ``p (B, A, G, G, 5+C)``.
-
-    ``b_x = (σ(t_x) + c_x) s``, ``b_y = (σ(t_y) + c_y) s``, ``b_w = p_w e^{t_w}``, ``b_h = p_h e^{t_h}``.
-    """
-    gh, gw = p.shape[2], p.shape[3]
-    gy, gx = torch.meshgrid(
-        torch.arange(gh, dtype=p.dtype, device=p.device),
-        torch.arange(gw, dtype=p.dtype, device=p.device),
-        indexing="ij",
-    )
-    cx = (torch.sigmoid(p[..., 0]) + gx) * stride
-    cy = (torch.sigmoid(p[..., 1]) + gy) * stride
-    wh = torch.exp(p[..., 2:4].clamp(max=MAX_LOG_WH)) * anchors.to(p).view(1, -1, 1, 1, 2)
-    return cxcywh_to_xyxy(torch.cat([cx[..., None], cy[..., None], wh], dim=-1))
 
 
 def _stack_targets(targets: list[torch.Tensor]) -> torch.Tensor:

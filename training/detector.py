@@ -25,16 +25,16 @@ stay available as options.
 
 ## Data and augmentation
 
-Frames come from ``DATA/train/detector.npz`` (:mod:`policies.perception.dataset`), letterboxed
+Frames come from ``DATA/train/detector.npz`` (:mod:`training.datasets`), letterboxed
 into the ``--input-size`` square exactly as :class:`~policies.perception.detect.Detector` does at
-its training input (it may be deployed at another size: :mod:`policies.perception.inference_size`);
+its training input (it may be deployed at another size: :mod:`training.detector_size`);
 the anchors are k-means clusters of the training boxes (``--anchors kmeans``, the default) or
 the colleague's person anchors (``--anchors default``). Each batch is mirrored left–right at
 random (half the images) and, with ``--photometric`` (default on), given a random brightness
 (gain 0.35–1.5, log-uniform: dark scenes included), contrast (0.7–1.3) and colour balance
 (±10 % per channel); with ``--zoom J`` each image is also zoomed about its centre by a factor
 drawn from ``[1 − J, 1 + J]`` and shifted within what keeps the frame over the canvas's centre,
-its boxes with it (:func:`~policies.perception.train.random_zoom`: people come out at sizes and
+its boxes with it (:func:`~training.common.loops.random_zoom`: people come out at sizes and
 places the frames do not have, which the detector's few thousand boxes otherwise fix). Validation AP@0.5 (VOC, difficult boxes ignored) on ``DATA/val`` is logged
 each epoch; the final weights are those of the last epoch (no selection on validation).
 """
@@ -55,12 +55,22 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.checkpoint import export_checkpoint, save_detector
-from policies.perception.dataset import DetectorSplit, load_detector_split, read_meta, simulator_fingerprint
 from policies.perception.detect import PAD_VALUE, Detector, Letterbox, letterbox
-from policies.perception.metrics import average_precision
-from policies.perception.runs import (
+from policies.perception.yolo import FREEZE_PARTS, YoloConfig, YoloV3Tiny, kmeans_anchors, mean_best_iou
+from training.common.loops import (
+    DetectionDataset,
+    StageConfig,
+    _as_float_images,
+    _batches,
+    _cosine,
+    _hflip,
+    _optimizer,
+    random_zoom,
+)
+from training.common.metrics import average_precision
+from training.common.runs import (
     RunFolder,
     ScalarWriter,
     add_run_arguments,
@@ -75,18 +85,8 @@ from policies.perception.runs import (
     set_threads,
     truncate_log,
 )
-from policies.perception.train import (
-    DetectionDataset,
-    StageConfig,
-    _as_float_images,
-    _batches,
-    _cosine,
-    _hflip,
-    _optimizer,
-    random_zoom,
-)
-from policies.perception.yolo import FREEZE_PARTS, YoloConfig, YoloV3Tiny, kmeans_anchors, mean_best_iou
-from policies.perception.yolo_loss import YoloLossConfig, yolo_loss
+from training.datasets import DetectorSplit, load_detector_split, read_meta, simulator_fingerprint
+from training.detector_loss import YoloLossConfig, yolo_loss
 
 LOSSES: tuple[str, ...] = ("focal", "plain")
 ANCHOR_CHOICES: tuple[str, ...] = ("kmeans", "default")
@@ -120,7 +120,7 @@ class DetectorOptions:
     :param photometric: random brightness, contrast and colour balance per image.
     :param hflip: random left–right mirroring.
     :param zoom: half-range of a random zoom about the centre with a shift, per image
-        (:func:`~policies.perception.train.random_zoom`; 0: none).
+        (:func:`~training.common.loops.random_zoom`; 0: none).
     :param threads: torch threads (the same count is needed for bit-identical weights).
     :param val_every: validation AP every this many epochs (and after the last).
     :param tensorboard: also write TensorBoard scalars.

@@ -34,7 +34,7 @@ from typing import Any
 
 import torch
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 
 def epoch_seed(seed: int, epoch_index: int) -> int:

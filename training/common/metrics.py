@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.boxes import box_iou_np
 
 

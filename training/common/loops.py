@@ -17,12 +17,12 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.detect import letterbox
-from policies.perception.losses import fce_loss
 from policies.perception.sdsn import SDSN
 from policies.perception.yolo import FREEZE_PARTS, YoloV3Tiny
-from policies.perception.yolo_loss import YoloLossConfig, yolo_loss
+from training.common.losses import fce_loss
+from training.detector_loss import YoloLossConfig, yolo_loss
 
 # --- data -------------------------------------------------------------------------------------
 

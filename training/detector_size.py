@@ -39,9 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -50,12 +48,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 from policies.perception.checkpoint import load_detector_checkpoint, update_meta
-from policies.perception.dataset import DetectorSplit, load_detector_split
 from policies.perception.detect import Detector, input_shape
-from policies.perception.fit_detector import AP_SCORE_THRESHOLD
-from policies.perception.metrics import average_precision
+from training.common.metrics import average_precision
+from training.common.timing import time_calls
+from training.datasets import DetectorSplit, load_detector_split
+from training.detector import AP_SCORE_THRESHOLD
 
 #: The issue's latency budget per frame (ms).
 DEFAULT_MAX_LATENCY_MS = 25.0
@@ -74,17 +73,9 @@ def rect_size(width_px: int, image_hw: tuple[int, int]) -> tuple[int, int]:
 
 def latency_ms(detector: Detector, images: np.ndarray, frames: int = 100, warmup: int = 10) -> dict[str, float]:
     """Wall time of ``detector.detect`` per frame (ms), cycling through ``images`` after
-    ``warmup`` frames: ``{"median", "p90", "frames"}``."""
-    v.require(len(images) >= 1 and frames >= 1, "frames", "needs images and frames >= 1")
-    for i in range(warmup):
-        detector.detect(images[i % len(images)])
-    times = []
-    for i in range(frames):
-        t0 = time.perf_counter()
-        detector.detect(images[i % len(images)])
-        times.append((time.perf_counter() - t0) * 1e3)
-    times.sort()
-    return {"median": float(statistics.median(times)), "p90": times[int(0.9 * (len(times) - 1))], "frames": frames}
+    ``warmup`` frames: ``{"median", "p90", "calls"}``."""
+    v.require(len(images) >= 1, "images", "needs at least one image")
+    return time_calls(lambda i: detector.detect(images[i % len(images)]), frames, warmup)
 
 
 def measure(

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from lidar_pitch_env import _validate as v
+from lidar_pitch_device import validate as v
 
 #: The exponents chi of the two fal terms (Eq. 19).
 CHI_SPEED = 0.5

@@ -1,20 +1,17 @@
 """Timing of the perception models on this machine's CPU.
 
-``python -m policies.perception.bench --threads 2`` prints the detector's latency per
+``python -m training.bench --threads 2`` prints the detector's latency per
 320×240 frame (letterbox, network, decoding, NMS), a training step's time at batch 16, and the
 SDSN's prediction latency. Weights are random: the timing does not depend on them, except
 NMS, which here sees a worst case of many candidates only if ``--score-threshold`` is low.
 The detector is timed at its square training input, unmirrored; the shipped detectors run at
-the setting in their checkpoints (:mod:`policies.perception.inference_size`), whose latency
+the setting in their checkpoints (:mod:`training.detector_size`), whose latency
 ``python evaluate.py perception`` and ``python train.py detector-size`` measure.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -22,19 +19,8 @@ import torch
 from policies.perception.detect import Detector
 from policies.perception.sdsn import SDSN, SdsnConfig
 from policies.perception.yolo import YoloConfig, YoloV3Tiny
-from policies.perception.yolo_loss import YoloLossConfig, yolo_loss
-
-
-def _time_ms(fn: Callable[[], object], repeats: int, warmup: int = 5) -> tuple[float, float]:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    times.sort()
-    return statistics.median(times), times[min(len(times) - 1, int(0.9 * len(times)))]
+from training.common.timing import time_calls
+from training.detector_loss import YoloLossConfig, yolo_loss
 
 
 def detector_latency_ms(
@@ -43,7 +29,8 @@ def detector_latency_ms(
     """Median and 90th percentile of :meth:`Detector.detect` on a random image (ms)."""
     det = Detector(YoloV3Tiny(config), score_threshold=score_threshold)
     image = np.random.default_rng(0).integers(0, 256, (*image_hw, 3), dtype=np.uint8)
-    return _time_ms(lambda: det.detect(image), repeats)
+    t = time_calls(lambda _: det.detect(image), repeats)
+    return t["median"], t["p90"]
 
 
 def train_step_s(config: YoloConfig, batch_size: int = 16, repeats: int = 5) -> float:
@@ -60,7 +47,7 @@ def train_step_s(config: YoloConfig, batch_size: int = 16, repeats: int = 5) -> 
         loss.backward()
         opt.step()
 
-    return _time_ms(step, repeats, warmup=2)[0] / 1e3
+    return time_calls(lambda _: step(), repeats, warmup=2)["median"] / 1e3
 
 
 def sdsn_latency_ms(config: SdsnConfig | None = None, repeats: int = 200) -> tuple[float, float]:
@@ -69,7 +56,8 @@ def sdsn_latency_ms(config: SdsnConfig | None = None, repeats: int = 200) -> tup
     seq = (
         np.random.default_rng(0).normal(size=(model.config.sequence_steps, model.config.feature_dim)).astype(np.float32)
     )
-    return _time_ms(lambda: model.predict(seq), repeats)
+    t = time_calls(lambda _: model.predict(seq), repeats)
+    return t["median"], t["p90"]
 
 
 def main() -> None:

@@ -1,0 +1,49 @@
+"""The policy registry: every named policy, declared in one table.
+
+Builders are imported when a policy is built, not when this module is (the cascade pulls in
+torch, the agent Stable-Baselines3). Add your own with :func:`register_policy`; the shipped ones
+are the entries of :data:`BUILTIN`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from policies.base import Policy
+
+#: name -> ("module:callable", keyword arguments the callable is given before the user's)
+BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
+    "fixed-5": ("policies.fixed:FixedSweep", {"speed_deg_s": 5.0}),
+    "fixed-12": ("policies.fixed:FixedSweep", {"speed_deg_s": 12.0}),
+    "fixed-24": ("policies.fixed:FixedSweep", {"speed_deg_s": 24.0}),
+    "fixed-range-matched": ("policies.cascade:range_matched", {}),
+    "cascade": ("policies.cascade:CascadePolicy", {}),
+    "cascade-oracle": ("policies.cascade:CascadeOracle", {}),
+    "sb3": ("policies.sb3_agent:Sb3Agent", {}),
+}
+
+_USER: dict[str, Callable[..., Policy]] = {}
+
+
+def register_policy(name: str, builder: Callable[..., Policy]) -> None:
+    """Add a named policy: ``builder(**options)`` returns a :class:`~policies.base.Policy`."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name: must be a non-empty string, got {name!r}")
+    _USER[name] = builder
+
+
+def policy_names() -> list[str]:
+    return sorted({*BUILTIN, *_USER})
+
+
+def load_policy(name: str, **options: Any) -> Policy:
+    """Build the named policy; an unknown name raises ``ValueError`` listing the valid ones."""
+    if name in _USER:
+        return _USER[name](**options)
+    if name not in BUILTIN:
+        raise ValueError(f"policy: unknown policy {name!r}; valid: {', '.join(policy_names())}")
+    target, defaults = BUILTIN[name]
+    module, attr = target.split(":")
+    return getattr(importlib.import_module(module), attr)(**{**defaults, **options})
