@@ -105,6 +105,8 @@ def _control_numbers() -> list[tuple[str, list[str]]]:
         ("observer rate, longest step, delta, omega_o", [f"{c.observer_rate_hz:g} Hz", f"{c.eso_max_step_s * 1e3:g} ms",
                                                           f"`eso_delta_rad` = {c.eso_delta_rad:g}",
                                                           f"`eso_bandwidth_rad_s` = {w:g}"]),
+        ("delta in degrees and encoder counts", [f"({math.degrees(c.eso_delta_rad):.2f}°, about "
+                                                 f"{c.eso_delta_rad / (2 * math.pi / c.encoder_counts_per_turn):.1f} counts)"]),
         ("ESO gains", [f"β = ({b[0]:g}, {b[1]:g}, {b[2]:.1f})"]),
         ("spectral radius, shipped at its step",
          [f"{eso_spectral_radius(b, c.eso_delta_rad, c.eso_max_step_s):.3f} (stable)"]),
