@@ -25,7 +25,8 @@ def _deg(rad: float, digits: int = 2) -> str:
 
 
 def _device_numbers() -> list[tuple[str, list[str]]]:
-    from lidar_pitch_env.config import DeviceConfig, EnvConfig, LidarConfig, SweepLimits
+    from lidar_pitch_device.config import DeviceConfig, LidarConfig, SweepLimits
+    from lidar_pitch_env.config import EnvConfig
     from lidar_pitch_env.lidar import LidarModel
 
     dev, env = DeviceConfig(), EnvConfig()
@@ -55,7 +56,7 @@ def _device_numbers() -> list[tuple[str, list[str]]]:
 
 
 def _lmcs_numbers() -> list[tuple[str, list[str]]]:
-    from lidar_pitch_env.config import DeviceConfig, SweepLimits
+    from lidar_pitch_device.config import DeviceConfig, SweepLimits
     from policies.lmcs import (
         EYE_FIELD_RAD,
         RangeModel,
@@ -93,8 +94,8 @@ def _lmcs_numbers() -> list[tuple[str, list[str]]]:
 
 
 def _control_numbers() -> list[tuple[str, list[str]]]:
-    from lidar_pitch_env.control.config import ControlConfig
-    from lidar_pitch_env.control.eso import eso_spectral_radius
+    from lidar_pitch_device.control.config import ControlConfig
+    from lidar_pitch_device.control.eso import eso_spectral_radius
 
     c = ControlConfig()
     b = c.eso_betas
@@ -128,10 +129,10 @@ def _control_numbers() -> list[tuple[str, list[str]]]:
 def _perception_numbers() -> list[tuple[str, list[str]]]:
     import torch
 
+    from lidar_pitch_device.config import DeviceConfig
     from lidar_pitch_env.camera import HeadCamera
-    from lidar_pitch_env.config import DeviceConfig
-    from policies.perception.fit_detector import DetectorOptions
-    from policies.perception.yolo_loss import YoloLossConfig
+    from training.detector import DetectorOptions
+    from training.detector_loss import YoloLossConfig
 
     y, d = YoloLossConfig(), DetectorOptions()
     sdsn = torch.load(ROOT / "models" / "sdsn.pt", weights_only=True)

@@ -7,7 +7,7 @@ ratio and deformation are measured. The **combined score** is
 ``TAP x integrity x density / (1 + deformation / 0.1 m)``: a target caught, whole, densely and
 undistorted; its best pitch speed is compared with the matching speed model's omega*.
 
-The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, models.md §3) are
+The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, docs/models.md §3) are
 chosen here: a grid search over (k, delta_max, omega_min) for the triple whose omega* lands, for
 every target speed, inside the band of pitch speeds whose combined score is within 10 % of the
 best measured (ties broken by the summed distance of omega* to the best pitch speed); the report

@@ -149,7 +149,7 @@ class HeadConfig:
     """The pitching head: pivot, mass properties and the sensors' mounting.
 
     Head frame: origin on the pitch axis, x forward, z up at zero pitch, rotating about y.
-    Positive pitch tilts the scan plane up in front (models.md, frames and signs).
+    Positive pitch tilts the scan plane up in front (docs/models.md, frames and signs).
 
     :param pivot_height_m: ``h_p``, height of the pitch axis above the ground.
     :param mass_kg: head mass (LMS111 1.1 kg, camera and bracket).

@@ -2,7 +2,7 @@
 
 Camera frame (OpenCV): x right, y down, z forward. Head frame: x forward, y left, z up. The
 camera and the lidar ride the same head, so the 3x4 matrix ``M = K [R | t]`` that maps a scan
-point ``(x_L, y_L, 0)`` of the lidar frame to pixels (paper Eq. 5, models.md §7) is constant:
+point ``(x_L, y_L, 0)`` of the lidar frame to pixels (paper Eq. 5, docs/models.md §7) is constant:
 ``z_c [u, v, 1]^T = M [x_L, y_L, 0, 1]^T``. Pixel ``(u, v)`` is continuous: pixel column ``j``
 covers ``j <= u < j + 1``.
 """

@@ -7,7 +7,7 @@ instead of a broadphase over the whole scene. The sensing world (scene, people, 
 camera) lives in :mod:`lidar_pitch_env.world`.
 
 Joint convention: the axis is ``-y`` so that a positive joint angle pitches the front up
-(models.md, frames and signs).
+(docs/models.md, frames and signs).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The SICK LMS111 model: beam layout, per-ray firing times and the scan geometry (Eq. 1).
 
-Ray ``i`` of scan ``k`` fires at ``t = k T + sweep_fraction T i / (N - 1)`` (models.md §1): the
+Ray ``i`` of scan ``k`` fires at ``t = k T + sweep_fraction T i / (N - 1)`` (docs/models.md §1): the
 mirror sweeps the 270 deg field in 0.75 of the period ``T`` and is dark for the rest. Each ray is
 cast at the head's pitch at its own firing time, so a scan taken while pitching is a slanted fan,
 not a flat one.

@@ -1,4 +1,4 @@
-"""The paper's scores, computed per sweep (models.md §8).
+"""The paper's scores, computed per sweep (docs/models.md §8).
 
 * Sweep: one monotonic pass of the *measured* pitch between two reversals (a reversal is a
   retreat of ``hysteresis`` encoder counts from the running extreme), or ``max_sweep_s`` of no
@@ -169,7 +169,7 @@ class ScanScorer:
 
     # -- per sweep --------------------------------------------------------------------------
     def reach(self, person: Person, t_s: float) -> bool:
-        """Is the person in reach at ``t_s`` (range, field and vertical band, models.md §8)?"""
+        """Is the person in reach at ``t_s`` (range, field and vertical band, docs/models.md §8)?"""
         pose = person.pose(t_s)
         rel = pose.root_position - self.pivot_m
         d = float(math.hypot(rel[0], rel[1]))

@@ -1,8 +1,8 @@
-"""The Lidar motion control strategy's models (paper §4.1–4.2, models.md §2–3).
+"""The Lidar motion control strategy's models (paper §4.1–4.2, docs/models.md §2–3).
 
 * :func:`bionic_range`: the pitch range that covers a person (paper Eq. 8).
 * :func:`matching_speed`: the minimum matching pitch speed (paper Eqs. 9–19, **reconstructed**
-  in models.md §3: the paper's own formula was lost with its equations).
+  in docs/models.md §3: the paper's own formula was lost with its equations).
 * :func:`brute_force_speed`: the same need found by marching the target and the swept plane in
   time, the check that the closed form is conservative (never slower than needed).
 
@@ -21,7 +21,7 @@ EYE_FIELD_RAD = math.radians(124.0)  # the human eye's field (paper §4.1): the 
 
 @dataclass(frozen=True)
 class RangeModel:
-    """Constants of the bionic range model (models.md §2).
+    """Constants of the bionic range model (docs/models.md §2).
 
     :param person_height_max_m: ``H_max``, the tallest person to cover.
     :param margin_rad: ``m``, added at both ends to absorb tracking error.
@@ -40,7 +40,7 @@ class RangeModel:
 
 @dataclass(frozen=True)
 class SpeedModel:
-    """Constants of the minimum matching speed model (models.md §3).
+    """Constants of the minimum matching speed model (docs/models.md §3).
 
     ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are chosen from the simulator's
     pitch-speed study (``python evaluate.py sweep-speed --seeds 24``: a grid search for the triple
@@ -88,7 +88,7 @@ def target_band(distance_m: float, lidar_height_m: float, person_height_m: float
 
 def bionic_range(distance_lo_m: float | None, lidar_height_m: float, limits_rad: tuple[float, float],
                  full_range_rad: tuple[float, float], model: RangeModel = RangeModel()) -> tuple[float, float]:
-    """The commanded pitch range ``[theta_1 - m, theta_2 + m]`` (paper Eq. 8, models.md §2).
+    """The commanded pitch range ``[theta_1 - m, theta_2 + m]`` (paper Eq. 8, docs/models.md §2).
 
     ``distance_lo_m`` is the lower bound ``d_lo`` of the distance class (the widest band); ``None``
     (no target) gives ``full_range_rad``. The range is clamped to the mechanism's ``limits_rad``
@@ -111,11 +111,11 @@ def exit_length(distance_m: float, model: SpeedModel) -> float:
 
 def matching_speed(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
                    lidar_height_m: float, person_height_m: float, model: SpeedModel = SpeedModel()) -> float:
-    """The minimum matching pitch speed ``omega*`` (models.md §3, reconstructed).
+    """The minimum matching pitch speed ``omega*`` (docs/models.md §3, reconstructed).
 
     (a) capture before the target leaves: ``omega_a = k (theta_2 - theta_1) v / L_exit``;
     (b) bounded deformation: ``omega_b = v dphi / delta_max``, ``dphi`` the band the plane must
-    cross on the target. models.md takes the target's own band ``atan(l_2/d) + atan(l_1/d)``;
+    cross on the target. docs/models.md takes the target's own band ``atan(l_2/d) + atan(l_1/d)``;
     a target walking *towards* the scanner grows its band during the sweep, so here ``dphi`` is
     the commanded range ``theta_2 - theta_1`` (the target's band plus margins, which holds the
     target while the range covers it): conservative, as the brute-force check requires;

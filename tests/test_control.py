@@ -84,7 +84,7 @@ def test_fal_rejects_bad_parameters():
 def test_han_classic_gains_unstable_at_50_ms():
     h = 0.05
     han = (1 / h, 1 / (3 * h**2), 2 / (8**2 * h**3))  # beta1 = 20, beta2 = 133.3, beta3 = 250
-    assert eso_spectral_radius(han, delta=h, h=h) == pytest.approx(1.24, abs=0.005)  # models.md
+    assert eso_spectral_radius(han, delta=h, h=h) == pytest.approx(1.24, abs=0.005)  # docs/models.md
     with pytest.raises(ValueError, match="unstable"):
         ExtendedStateObserver(betas=han, delta_rad=h, max_step_s=h)
 

@@ -1,4 +1,4 @@
-"""LMS111 beam layout, per-ray timing and scan geometry (models.md §1, paper Eq. 1)."""
+"""LMS111 beam layout, per-ray timing and scan geometry (docs/models.md §1, paper Eq. 1)."""
 
 from __future__ import annotations
 

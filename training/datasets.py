@@ -3,7 +3,7 @@
 ``python train.py dataset --out data/perception --seed 0 [--frames 2800 ...]`` runs episodes of
 ``LidarPitch-v0`` (camera on) over a mix of randomly drawn scenarios while the head sweeps, and
 writes, for each split, the frames the detector learns from and, for every step, each person's
-box-selected lidar features (paper §3.2.1, models.md §7) with the ground-truth distance and speed.
+box-selected lidar features (paper §3.2.1, docs/models.md §7) with the ground-truth distance and speed.
 
 ## Episodes
 

@@ -1,4 +1,4 @@
-"""Target assignment and the paper's detector loss (§3.1, models.md §6).
+"""Target assignment and the paper's detector loss (§3.1, docs/models.md §6).
 
     L = λ_coord Σ I_obj [ MSE(t_xy, t̂_xy) + MSE(t_wh, t̂_wh) ] (2 − w h)
       + Σ I_obj FBCE(C, Ĉ) + λ_noobj Σ I_noobj FBCE(C, Ĉ) + Σ I_obj Σ_c FBCE(p(c), p̂(c))
@@ -32,7 +32,7 @@ from training.common.losses import focal_bce_with_logits
 
 @dataclass(frozen=True)
 class YoloLossConfig:
-    """Weights of the detector loss (models.md §6).
+    """Weights of the detector loss (docs/models.md §6).
 
     The paper's Table 2 (its training parameters) was lost; the loss is written in YOLOv1's
     notation, and the defaults are YOLOv1's weights.

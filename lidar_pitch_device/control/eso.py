@@ -1,4 +1,4 @@
-"""Extended state observer with Han's ``fal`` (paper Eqs. 19-20, ``models.md`` section 4).
+"""Extended state observer with Han's ``fal`` (paper Eqs. 19-20, ``docs/models.md`` section 4).
 
 The observer takes the encoder angle ``y`` and estimates the pitch angle ``z1``, the pitch speed
 ``z2`` and the acceleration ``z3`` (the total disturbance when ``b0 != 0``)::
@@ -50,7 +50,7 @@ def bandwidth_gains(omega_o: float, delta: float = 1.0) -> tuple[float, float, f
     """Observer gains ``(beta1, beta2, beta3)`` from a bandwidth ``omega_o`` (rad/s).
 
     ``beta1 = 3 omega_o``, ``beta2 = 3 omega_o^2 delta^(1/2)``, ``beta3 = omega_o^3 delta^(3/4)``.
-    With ``delta = 1`` these are ``models.md``'s ``(3 omega_o, 3 omega_o^2, omega_o^3)``, which
+    With ``delta = 1`` these are ``docs/models.md``'s ``(3 omega_o, 3 omega_o^2, omega_o^3)``, which
     place the poles of a *linear* ESO at ``-omega_o``. The fal of Eq. 19 multiplies ``beta2`` by
     ``delta^(-1/2)`` and ``beta3`` by ``delta^(-3/4)`` inside ``|e| <= delta``; the ``delta``
     factors here undo that, so the linearised observer keeps its triple pole at ``-omega_o``

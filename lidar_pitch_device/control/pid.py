@@ -1,4 +1,4 @@
-"""Integral-separation PID on the pitch speed (paper Eq. 21, ``models.md`` section 5)."""
+"""Integral-separation PID on the pitch speed (paper Eq. 21, ``docs/models.md`` section 5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The box-selected layer of the SDSN (paper §3.2.1, Eqs. 5–6; models.md §7).
+"""The box-selected layer of the SDSN (paper §3.2.1, Eqs. 5–6; docs/models.md §7).
 
 Camera and lidar ride the same head, so one ``3×4`` matrix ``M = K [R | t]`` takes a scan point
 from the lidar frame to pixels (Eq. 5):

@@ -1,4 +1,4 @@
-"""The speed–distance softmax network, SDSN (paper §3.2; models.md §6–7).
+"""The speed–distance softmax network, SDSN (paper §3.2; docs/models.md §6–7).
 
 From one step's box-selected scan points (their scan angles ``α`` and ranges ``d``) and the
 pitch angle ``θ`` it classifies the target's distance (a fully connected net with dropout on
@@ -100,7 +100,7 @@ Distance (default, m): 0.5, 3, 6, 10, 15, 20, the lidar's 0.5–20 m reach in fi
 (default, m/s): 0, 0.5, 2, 4, 6: standing (< 0.5), walking (about 1), running (about 3), fast
 (about 5); the paper's test speeds 0, 1, 3 and 5 m/s each sit inside one class, away from its
 edges. The planners use a class's bounds (the lower distance bound and the upper speed bound),
-see models.md §2–3; speeds above 6 m/s (the simulator allows up to 8) share the last class,
+see docs/models.md §2–3; speeds above 6 m/s (the simulator allows up to 8) share the last class,
 whose upper bound 6 m/s then understates them.
 """
 

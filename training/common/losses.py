@@ -1,4 +1,4 @@
-"""The paper's modified losses (models.md §6): focal BCE for the detector, FCE for the SDSN.
+"""The paper's modified losses (docs/models.md §6): focal BCE for the detector, FCE for the SDSN.
 
 Both are written from logits with ``logsigmoid`` / ``log_softmax`` so that they stay finite
 and have finite gradients for any logit; the focal factors ``(1 - p̂)^τ`` are computed as
@@ -36,7 +36,7 @@ def _check_tau(tau: float) -> None:
 
 
 def focal_bce(p_hat: torch.Tensor, p: torch.Tensor, tau: float, reduction: Reduction = "mean") -> torch.Tensor:
-    """FBCE of the paper (§3.1, models.md §6) on probabilities.
+    """FBCE of the paper (§3.1, docs/models.md §6) on probabilities.
 
     ``FBCE(p, p̂) = −[ p (1 − p̂)^τ log p̂ + (1 − p) p̂^τ log(1 − p̂) ]``; ``τ = 0`` gives the
     plain binary cross entropy. ``p̂`` is clamped to ``[PROB_EPS, 1 − PROB_EPS]``; prefer
@@ -83,7 +83,7 @@ def fce_loss(
     tau: float,
     reduction: Reduction = "mean",
 ) -> torch.Tensor:
-    """FCE of the SDSN (paper §3.2.2, models.md §6): uniform mixing plus a focal factor.
+    """FCE of the SDSN (paper §3.2.2, docs/models.md §6): uniform mixing plus a focal factor.
 
     ``q_i = (1 − μ) p_i + μ / n``,   ``FCE = −Σ_i q_i (1 − p̂_i)^τ log p̂_i``, with ``p̂ =
     softmax(logits)``. ``μ = 0, τ = 0`` is the ordinary cross entropy. ``log p̂`` comes from
