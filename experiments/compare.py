@@ -6,7 +6,7 @@ so policy A and policy B differ only by how they scan (a paired design). Episode
 bootstrap confidence intervals, which policy scans better, where, and which score makes the
 difference.
 
-    python evaluate.py                                  # the main job: all policies, 5 scenarios, 10 seeds
+    python evaluate.py                                  # the main job: all policies, 5 scenarios, 20 seeds
     python evaluate.py --quick --out /tmp/cmp            # a smoke run, under a minute
     python evaluate.py --policies sb3,fixed-12 --scenarios paper-5ms --seeds 1000-1019
 
@@ -17,9 +17,14 @@ Writes, atomically (a half report never replaces a whole one), ``--out`` (``repo
   ``n_undefined`` left out), the paired comparisons, and the generated findings;
 * ``report.md`` with ``learning_curve.png``, ``scores.png`` and ``clouds/<policy>.png``.
 
-The headline metric is TAP × density: the expected returns per m² of a target's silhouette
-per sweep that had it in reach (a missed sweep counts 0 points), so it rewards catching the
-person and catching it densely at once.
+The headline metric is the scan quality Q (``docs/models.md`` §8): the expected usable density of a
+target's latest frame over the time it was in reach, each complete frame worth its density
+discounted by its deformation (points/m²). Beside it, every paper index: TAP, integrity, usable
+frames per second, density, deformation and the useful ratio. ``fixed-best`` is a reference row:
+per scenario, the fixed full-range sweep of ``--fixed-grid`` with the best mean Q on these very
+episodes (chosen in hindsight: an envelope no real fixed policy can beat).
+
+A policy that cannot be built is an error (one line, exit status 1) unless ``--skip-missing``.
 """
 
 from __future__ import annotations
@@ -42,21 +47,24 @@ from experiments.io import atomic_dir, write_json
 
 PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
 DEFAULT_SCENARIOS = (*PAPER_SCENARIOS, "multi-target")
-DEFAULT_SEEDS = tuple(range(1000, 1010))
+DEFAULT_SEEDS = tuple(range(1000, 1020))
 DEFAULT_OUT = Path("reports/compare")
 DEFAULT_CURVE = Path(__file__).resolve().parent.parent / "models" / "agent_learning_curve.csv"
-SCORES = ("tap", "integrity", "density", "useful_ratio", "deformation")
-METRIC = "tap_x_density"
+SCORES = ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
+METRIC = "scan_quality"
 SUMMARY_KEYS = (*SCORES, METRIC, "reward", "pitch_speed_deg_s", "pitch_span_deg")
-COLUMNS = ("policy", "scenario", "seed", *SCORES, METRIC, "density_per_s", "sweeps", "in_reach", "reward",
-           "pitch_speed_deg_s", "pitch_span_deg", "steps", "wall_s")
+COLUMNS = ("policy", "scenario", "seed", METRIC, *SCORES, "density_per_s", "sweeps", "in_reach", "in_reach_s",
+           "reward", "pitch_speed_deg_s", "pitch_span_deg", "steps", "wall_s")
+FIXED_BEST = "fixed-best"  # the reference row: per scenario, the grid's best fixed speed in hindsight
+DEFAULT_FIXED_GRID = (5.0, 8.0, 12.0, 16.0, 24.0, 36.0, 60.0)
 LEARNED = "sb3"
 CASCADE = "cascade"
 ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
 QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24"), "scenarios": ("paper-3ms", "multi-target"),
          "seeds": (1000,), "episode_seconds": 3.0}
 LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
-          "deformation": "deformation (mm)", METRIC: "TAP×density", "reward": "reward"}
+          "deformation": "deformation (mm)", "usable_frames_per_s": "usable frames/s", METRIC: "Q (pts/m²)",
+          "reward": "reward"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +85,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cloud-scenario", default=None,
                         help="scenario of the point-cloud pictures, on the first seed (default: multi-target or the first)")
     parser.add_argument("--no-figures", action="store_true", help="skip the figures (tables only)")
+    parser.add_argument("--fixed-grid", default=",".join(f"{v:g}" for v in DEFAULT_FIXED_GRID),
+                        help="pitch speeds (deg/s) of the full-range sweeps behind the fixed-best row; 'none' for no "
+                             "fixed-best row (default: %(default)s)")
+    parser.add_argument("--skip-missing", action="store_true",
+                        help="leave out a policy that cannot be built (missing weights...) instead of stopping")
 
 
 # --- the plan -------------------------------------------------------------------------------------
@@ -118,6 +131,12 @@ def report_order(names: Iterable[str]) -> list[str]:
         return (first.index(name) if name in first else len(first), parts)
 
     return sorted(names, key=key)
+
+
+def _fixed_name(speed_deg_s: float) -> str:
+    if not (math.isfinite(speed_deg_s) and speed_deg_s > 0):
+        raise ValueError(f"fixed_grid: speeds must be > 0, got {speed_deg_s!r}")
+    return f"fixed-{speed_deg_s:g}"
 
 
 def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dict[str, bool], list[str]]:
@@ -178,13 +197,6 @@ def _init_worker() -> None:
     os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
-def tap_x_density(tap: float, density: float) -> float:
-    """TAP × density; NaN when no target was ever in reach, 0 when none was caught (density undefined)."""
-    if not math.isfinite(tap):
-        return math.nan
-    return tap * density if math.isfinite(density) else 0.0
-
-
 def run_task(task: Task) -> dict[str, Any]:
     """Run one episode; return its results.csv row (and draw its cloud when asked)."""
     from experiments.episodes import run_episode
@@ -212,9 +224,9 @@ def run_task(task: Task) -> dict[str, Any]:
     pitch = np.asarray(result.pitch_deg, dtype=float)
     dt = task.episode_s / max(result.steps, 1)
     row = {"policy": task.policy, "scenario": task.scenario, "seed": task.seed}
+    row[METRIC] = s[METRIC]
     row.update({k: s[k] for k in SCORES})
-    row[METRIC] = tap_x_density(s["tap"], s["density"])
-    row.update(density_per_s=s["density_per_s"], sweeps=s["sweeps"], in_reach=s["in_reach"],
+    row.update(density_per_s=s["density_per_s"], sweeps=s["sweeps"], in_reach=s["in_reach"], in_reach_s=s["in_reach_s"],
                reward=result.total_reward,
                pitch_speed_deg_s=float(np.mean(np.abs(np.diff(pitch))) / dt) if len(pitch) > 1 else math.nan,
                pitch_span_deg=float(np.percentile(pitch, 95) - np.percentile(pitch, 5)) if len(pitch) else math.nan,
@@ -271,35 +283,51 @@ def summarise(rows: Sequence[dict[str, Any]], policies: Sequence[str], scenarios
             item = {"a": a, "b": b, "role": role, "metric": METRIC,
                     **paired(_values(rows, a, sc, METRIC, seeds), _values(rows, b, sc, METRIC, seeds)),
                     "scores": {k: paired(_values(rows, a, sc, k, seeds), _values(rows, b, sc, k, seeds))
-                               for k in (*SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
+                               for k in (METRIC, *SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
             comparisons[sc].append(item)
     return {"scores": scores, "paired": comparisons}
 
 
-def best_fixed(fixed: Sequence[str], scenario_scores: dict[str, Any]) -> str | None:
-    """The fixed sweep with the highest mean TAP × density on this scenario (chosen in hindsight)."""
-    ok = [p for p in fixed if math.isfinite(scenario_scores[p][METRIC]["mean"])]
-    return max(ok, key=lambda p: scenario_scores[p][METRIC]["mean"]) if ok else None
+def fixed_best_rows(rows: Sequence[dict[str, Any]], grid: Sequence[str], scenarios: Sequence[str],
+                    seeds: Sequence[int]) -> tuple[list[dict[str, Any]], dict[str, str]]:
+    """The ``fixed-best`` rows: per scenario, the grid sweep with the highest mean Q on these episodes.
+
+    Chosen in hindsight on the very seeds it is then scored on (an envelope, not a policy).
+    Returns the rows (relabelled copies) and ``{scenario: chosen sweep}``.
+    """
+    from experiments.stats import mean_ci
+
+    out, chosen = [], {}
+    for sc in scenarios:
+        means = {p: mean_ci(_values(rows, p, sc, METRIC, seeds))["mean"] for p in grid}
+        ok = {p: m for p, m in means.items() if math.isfinite(m)}
+        if not ok:
+            continue
+        best = max(ok, key=ok.__getitem__)
+        chosen[sc] = best
+        out += [{**r, "policy": FIXED_BEST} for r in rows if r["policy"] == best and r["scenario"] == sc]
+    return out, chosen
 
 
 def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
                      fixed_sweeps: Sequence[str]) -> list[tuple[str, str, str]]:
-    """(A, B, role): the cascade, the best fixed sweep and the oracle cascade against the agent, as available."""
-    fixed = best_fixed([p for p in fixed_sweeps if p in policies], scenario_scores)
+    """(A, B, role): the cascade against every fixed sweep, ``fixed-best``, its oracle and the agent; the
+    oracle against the agent (as available)."""
+    fixed = [p for p in fixed_sweeps if p in policies]
     pairs = []
-    if CASCADE in policies and LEARNED in policies:
-        pairs.append((CASCADE, LEARNED, "cascade vs agent"))
-    if fixed and LEARNED in policies:
-        pairs.append((fixed, LEARNED, "best fixed sweep vs agent"))
-    if CASCADE in policies and fixed:
-        pairs.append((CASCADE, fixed, "cascade vs best fixed sweep"))
+    if CASCADE in policies:
+        pairs += [(CASCADE, p, "cascade vs fixed sweep") for p in fixed]
+        if FIXED_BEST in policies:
+            pairs.append((CASCADE, FIXED_BEST, "cascade vs fixed-best"))
+        if ORACLE in policies:
+            pairs.append((CASCADE, ORACLE, "cascade vs oracle cascade"))
+        if LEARNED in policies:
+            pairs.append((CASCADE, LEARNED, "cascade vs agent"))
     if ORACLE in policies and LEARNED in policies:
         pairs.append((ORACLE, LEARNED, "oracle cascade vs agent"))
-    if not pairs and fixed:  # neither the agent nor the cascade: the best fixed sweep against the next one
-        others = [p for p in policies if p != fixed]
-        if others:
-            runner = max(others, key=lambda p: _finite(scenario_scores[p][METRIC]["mean"], -math.inf))
-            pairs.append((fixed, runner, "best fixed sweep vs next"))
+    if not pairs and len(policies) > 1:  # neither the cascade nor the oracle: the best against the next
+        ranked = sorted(policies, key=lambda p: -_finite(scenario_scores[p][METRIC]["mean"], -math.inf))
+        pairs.append((ranked[0], ranked[1], "best vs next"))
     return pairs
 
 
@@ -343,7 +371,7 @@ def explain(sc: str, item: dict[str, Any]) -> str:
 
     a, b, n = item["a"], item["b"], item["n_pairs"]
     if n == 0:
-        return f"**{sc}**: {a} vs {b}: no seed where both define TAP×density."
+        return f"**{sc}**: {a} vs {b}: no seed where both define Q."
     v = verdict(item)
     diff = f"{item['mean_diff']:+.1f}"
     if math.isfinite(item["diff_ci95_low"]):
@@ -351,22 +379,14 @@ def explain(sc: str, item: dict[str, Any]) -> str:
     head = {1: f"{a} scans better than {b}", -1: f"{b} scans better than {a}",
             0: f"no clear winner between {a} and {b}"
             + (f" (only {n} seed{'s' if n > 1 else ''}: no verdict)" if n < MIN_PAIRS else " (the CI includes 0)")}[v]
-    text = (f"**{sc}**: {head}: TAP×density {_fmt(item['mean_a'])} vs {_fmt(item['mean_b'])} pts/m² "
+    text = (f"**{sc}**: {head}: Q {_fmt(item['mean_a'])} vs {_fmt(item['mean_b'])} pts/m² "
             f"(paired difference {diff}; {a} higher on {item['wins']}/{n} seeds).")
     s = item["scores"]
-    r_tap = _ratio(s["tap"]["mean_a"], s["tap"]["mean_b"])
-    r_den = _ratio(s["density"]["mean_a"], s["density"]["mean_b"])
-    if math.isfinite(r_tap) and math.isfinite(r_den) and (r_tap != 1.0 or r_den != 1.0):
-        driver = "TAP (catching the person at all)" if abs(math.log(r_tap or 1e-9)) >= abs(math.log(r_den or 1e-9)) \
-            else "density (points per catch)"
-        text += (f" The gap is mostly {driver}: TAP {_fmt(s['tap']['mean_a'])} vs {_fmt(s['tap']['mean_b'])} "
-                 f"(×{r_tap:.2f}), density {_fmt(s['density']['mean_a'])} vs {_fmt(s['density']['mean_b'])} "
-                 f"pts/m² (×{r_den:.2f}).")
     extras = []
-    for key in ("integrity", "deformation", "useful_ratio"):
+    for key in ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio"):
         ma, mb = s[key]["mean_a"], s[key]["mean_b"]
         if math.isfinite(ma) and math.isfinite(mb):
-            unit = " mm" if key == "deformation" else ""
+            unit = {"deformation": " mm", "density": " pts/m²"}.get(key, "")
             extras.append(f"{key.replace('_', ' ')} {_fmt(ma, key)} vs {_fmt(mb, key)}{unit}")
     sp, span = s["pitch_speed_deg_s"], s["pitch_span_deg"]
     if math.isfinite(sp["mean_a"]) and math.isfinite(sp["mean_b"]):
@@ -399,20 +419,19 @@ def findings(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequen
             parts.append(f"the {b_name} is better on {', '.join(t['b'])}")
         if t["tie"]:
             parts.append(f"no difference the seeds support on {', '.join(t['tie'])}")
-        overall.append(f"**{role}** (TAP×density, paired 95 % CI): " + "; ".join(parts) + ".")
+        overall.append(f"**{role}** (Q, paired 95 % CI): " + "; ".join(parts) + ".")
     if LEARNED in policies and len(policies) > 1:
         overall.append(objective_line(summary, scenarios, policies))
     if CASCADE not in policies:
-        then = ", so the agent is compared with the best fixed sweep" if LEARNED in policies else ""
-        overall.append(f"The cascade is not available (no policy named {CASCADE!r} is registered or it could not "
-                       f"be built: see the skipped policies){then}.")
+        overall.append(f"The cascade is not in this run (no policy named {CASCADE!r} was asked for, or it was "
+                       "skipped: see the skipped policies).")
     if LEARNED not in policies:
         overall.append(f"The learned agent ({LEARNED!r}) is not available: see the skipped policies.")
     return overall + lines
 
 
 def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str]) -> str:
-    """How the agent's own objective (the env's reward) and TAP×density rank it, and how it moves the head."""
+    """How the agent's own objective (the env's reward) and Q rank it, and how it moves the head."""
     def top(sc: str, key: str) -> str | None:
         means = {p: summary["scores"][sc][p][key]["mean"] for p in policies}
         means = {p: m for p, m in means.items() if math.isfinite(m)}
@@ -425,7 +444,7 @@ def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: 
     text = (f"**Objective**: the agent ({LEARNED}) was trained on the env's reward; it has the highest mean reward "
             f"on {len(best_reward)}/{len(scenarios)} scenarios"
             + (f" ({', '.join(best_reward)})" if best_reward else "")
-            + f" and the highest TAP×density on {len(best_metric)}/{len(scenarios)}"
+            + f" and the highest Q on {len(best_metric)}/{len(scenarios)}"
             + (f" ({', '.join(best_metric)})" if best_metric else "") + ".")
     if all(math.isfinite(x) for x in speed + span):
         text += (f" It moves the head at {np.mean(speed):.0f} deg/s on average (per scenario "
@@ -434,7 +453,7 @@ def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: 
 
 
 def score_table(sc: str, summary: dict[str, Any], policies: Sequence[str]) -> list[str]:
-    keys = (*SCORES, METRIC, "reward")
+    keys = (METRIC, *SCORES, "reward")
     lines = ["| policy | " + " | ".join(LABELS[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for p in policies:
         cells = [_cell(summary["scores"][sc][p][k], k) for k in keys]
@@ -442,8 +461,30 @@ def score_table(sc: str, summary: dict[str, Any], policies: Sequence[str]) -> li
     return lines
 
 
+def headline_table(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str],
+                   fixed_best: dict[str, str]) -> list[str]:
+    """Q per policy and scenario: mean [95 % CI] (n), and against the cascade: paired difference [CI], wins/n."""
+    lines = ["| policy | " + " | ".join(scenarios) + " |", "|---" * (len(scenarios) + 1) + "|"]
+    for p in policies:
+        cells = []
+        for sc in scenarios:
+            st = summary["scores"][sc][p][METRIC]
+            text = _cell(st, METRIC).split(" (n=")[0] + f" (n={st['n']})"
+            item = next((it for it in summary["paired"][sc] if it["a"] == CASCADE and it["b"] == p), None)
+            if item is not None and item["n_pairs"]:
+                text += f"; cascade − {p}: {_fmt(item['mean_diff'])}"
+                if math.isfinite(item["diff_ci95_low"]):
+                    text += f" [{_fmt(item['diff_ci95_low'])}, {_fmt(item['diff_ci95_high'])}]"
+                text += f", {item['wins']}/{item['n_pairs']}"
+            if p == FIXED_BEST and sc in fixed_best:
+                text += f" ({fixed_best[sc]})"
+            cells.append(text)
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def paired_table(summary: dict[str, Any], scenarios: Sequence[str]) -> list[str]:
-    lines = ["| scenario | A vs B | P(A beats B) [95 % CI] | A − B, TAP×density [95 % CI] | wins / ties / losses |",
+    lines = ["| scenario | A vs B | P(A beats B) [95 % CI] | A − B, Q [95 % CI] | wins / ties / losses |",
              "|---|---|---|---|---|"]
     for sc in scenarios:
         for it in summary["paired"][sc]:
@@ -461,7 +502,7 @@ def differences_table(summary: dict[str, Any], scenarios: Sequence[str]) -> list
     """Each comparison's paired difference A − B of every score, * where its CI excludes 0."""
     from experiments.stats import verdict
 
-    keys = (*SCORES, "pitch_speed_deg_s")
+    keys = (METRIC, *SCORES, "pitch_speed_deg_s")
     labels = {**LABELS, "pitch_speed_deg_s": "head speed (deg/s)"}
     lines = ["| scenario | A vs B | " + " | ".join(labels[k] for k in keys) + " |", "|---" * (len(keys) + 2) + "|"]
     for sc in scenarios:
@@ -492,10 +533,13 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
           f"{meta['wall_s']:.0f} s wall with {meta['workers']} worker(s)."
           + (" **Quick smoke run: too few episodes to conclude anything.**" if meta["quick"] else ""), "",
           "## Findings", "",
-          "Generated from the numbers below. TAP×density = expected returns per m² of a target per sweep that "
-          "had it in reach (a miss counts 0). A difference counts when its paired 95 % bootstrap CI excludes 0.",
+          "Generated from the numbers below. Q (scan quality, pts/m²) = the time-weighted usable density of a "
+          "target's frame over the time it was in reach: a frame counts only when complete (its returns span "
+          "90 % of the person's height), discounted by its deformation d as 1 / (1 + d / 0.1 m) "
+          "(`docs/models.md` §8). A difference counts when its paired 95 % bootstrap CI excludes 0.",
           ""]
     md += [f"- {line}" for line in summary["findings"]]
+    md += ["", "## Headline: Q", "", *headline_table(summary, scenarios, policies, meta.get("fixed_best", {})), ""]
     md += ["", "## Scores per scenario", "",
            "Mean [95 % bootstrap CI] over seeds; (n=k) when only k episodes define the score "
            "(e.g. deformation needs a complete sweep).", ""]
@@ -504,8 +548,8 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
     if figures.get("scores"):
         md += [f"![scores]({figures['scores']})", ""]
     md += ["## Paired comparisons", "",
-           "Per scenario on the same seeds: P(A beats B) = the fraction of seeds where A's TAP×density is higher; "
-           "the paired difference's CI is a bootstrap over seeds. The best fixed sweep is chosen per scenario on "
+           "Per scenario on the same seeds: P(A beats B) = the fraction of seeds where A's Q is higher; "
+           "the paired difference's CI is a bootstrap over seeds. `fixed-best` is chosen per scenario on "
            "these same episodes (in hindsight, which flatters it).", "", *paired_table(summary, scenarios), "",
            "Paired differences A − B of each score, mean [95 % CI] over the seeds where both define it; "
            "* where the CI excludes 0.", "", *differences_table(summary, scenarios), ""]
@@ -595,14 +639,14 @@ def curve_figure(path: Path, curve_csv: Path, summary: dict[str, Any], policies:
 
 
 def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], scenarios: Sequence[str]) -> Path:
-    """TAP, density and TAP × density per scenario and policy, with the 95 % CIs as error bars."""
+    """Q, TAP, integrity and density per scenario and policy, with the 95 % CIs as error bars."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = ("tap", "density", METRIC)
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    keys = (METRIC, "tap", "integrity", "density")
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(scenarios))
     for ax, key in zip(axes, keys, strict=True):
@@ -646,6 +690,9 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     if wanted is None:
         wanted = list(QUICK["policies"]) if quick else report_order(policy_names())
     policies, skipped, camera, fixed = check_policies(wanted)
+    if skipped and not args.skip_missing:
+        name, reason = next(iter(skipped.items()))
+        raise ValueError(f"policy {name!r} cannot be built ({reason}); pass --skip-missing to leave it out")
     if quick and args.policies is None and len(policies) < 2:
         extra = [p for p in QUICK["fallback"] if p not in policies]
         more, more_skipped, more_camera, more_fixed = check_policies(extra[: 2 - len(policies)])
@@ -658,8 +705,10 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     cloud = args.cloud_scenario or ("multi-target" if "multi-target" in scenarios else scenarios[0])
     if cloud not in scenarios:
         raise ValueError(f"cloud_scenario: {cloud!r} is not among the scenarios {scenarios}")
+    grid_text = (args.fixed_grid or "none").strip().lower()
+    grid = [] if grid_text == "none" else [_fixed_name(float(x)) for x in grid_text.split(",") if x.strip()]
     return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "scenarios": scenarios,
-            "seeds": seeds,
+            "seeds": seeds, "fixed_grid": grid,
             "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud}
 
 
@@ -669,7 +718,7 @@ def run(args: argparse.Namespace) -> Path:
     meta = resolve(args)
     meta["command"] = "python evaluate.py " + " ".join(sys.argv[1:])
     figures_on = not args.no_figures
-    n = len(meta["policies"]) * len(meta["scenarios"]) * len(meta["seeds"])
+    n = len({*meta["policies"], *meta["fixed_grid"]}) * len(meta["scenarios"]) * len(meta["seeds"])
     print(f"{n} episodes: {', '.join(meta['policies'])} on {', '.join(meta['scenarios'])}, "
           f"{len(meta['seeds'])} seeds, {meta['episode_s']:g} s, {meta['workers']} workers"
           + (f"; skipped {', '.join(meta['skipped'])}" if meta["skipped"] else ""), file=sys.stderr)
@@ -677,10 +726,17 @@ def run(args: argparse.Namespace) -> Path:
         cloud_dir = out / "clouds" if figures_on else None
         if cloud_dir is not None:
             cloud_dir.mkdir()
+        grid_only = [p for p in meta["fixed_grid"] if p not in meta["policies"]]
         tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
                      cloud_dir, meta["cloud_scenario"])
+        tasks += plan(grid_only, meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
         rows = run_tasks(tasks, meta["workers"])
         write_csv(out / "results.csv", rows)
+        if meta["fixed_grid"]:
+            best_rows, meta["fixed_best"] = fixed_best_rows(rows, meta["fixed_grid"], meta["scenarios"], meta["seeds"])
+            if best_rows:
+                meta["policies"] = [*meta["policies"], FIXED_BEST]
+            rows = [r for r in rows if r["policy"] not in grid_only] + best_rows
         summary = summarise(rows, meta["policies"], meta["scenarios"], meta["seeds"], meta["fixed"])
         summary["findings"] = findings(summary, meta["scenarios"], meta["policies"])
         figures: dict[str, Any] = {}

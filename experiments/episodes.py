@@ -15,7 +15,8 @@ from lidar_pitch_device.observation import ObservationCodec
 from lidar_pitch_env.config import EnvConfig
 from policies.base import Policy
 
-SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
+#: the scores an episode reports (version 2, docs/models.md §8), the headline first
+SCORE_KEYS = ("scan_quality", "tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
 
 
 @dataclass
@@ -67,7 +68,7 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
             steps += 1
             pitch.append(math.degrees(codec.pitch_now_rad(obs)))
             done = terminated or truncated
-        scores = {k: _number(info[k]) for k in (*SCORE_KEYS, "density_per_s", "sweeps", "in_reach")}
+        scores = {k: _number(info[k]) for k in (*SCORE_KEYS, "density_per_s", "sweeps", "in_reach", "in_reach_s")}
         return EpisodeResult(scores, total, steps, np.asarray(pitch), env if keep_env else None)
     finally:
         if not keep_env:

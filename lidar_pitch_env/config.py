@@ -114,37 +114,32 @@ class ScenarioConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward weights (see :class:`lidar_pitch_env.env.LidarPitchEnv`, section Rewards).
+    """The reward, consistent with the scan quality Q (``docs/models.md`` §8; see
+    :class:`lidar_pitch_env.env.LidarPitchEnv`, section Rewards).
 
-    Per step: ``density_weight * (returns on targets this step) / density_norm_points``.
-    At each sweep's end, per target in reach, in proportion to the sweep's duration ``T`` (s):
-    ``+acquired_bonus_per_s * T`` if acquired, else ``-missed_penalty_per_s * T``, and
-    ``+complete_bonus_per_s * T`` if the sweep captured it completely.
+    At each sweep's end, and at truncation for the unfinished tail, every (sweep, person) pair
+    pays ``T_sj * q_sj / quality_norm_points_m2``: its in-reach time (s) times its frame's
+    quality (points/m^2, 0 unless the frame is complete). Summed over the episode that is
+    ``Q * sum(T_sj) / quality_norm_points_m2``, and ``sum(T_sj)`` is the same for every policy on
+    a seed: a policy that earns more reward on a seed has a higher Q on it. (The reward v1 paid
+    per-step returns and flat per-second bonuses for acquired pairs; a 2 deg/s sweep over a
+    narrow band out-earned everyone while catching nobody whole.)
 
-    The sweep terms are paid per second of sweeping, not per sweep: a flat bonus per sweep
-    paid a policy for splitting its time into many short sweeps that each clip the target
-    (a PPO agent found exactly that: the highest reward and the thinnest clouds). Paid per
-    second, the sweep terms are the time-weighted TAP and integrity, whatever the sweep rate;
-    the cascade, fixed-12, fixed-24 and fixed-range-matched then out-earn the dithering
-    agent (``evaluate.py``).
-
-    :param density_weight: weight of the per-step returns on targets.
-    :param density_norm_points: returns that count as 1 (about a dense sweep of a person).
-    :param acquired_bonus_per_s: bonus per second of an acquired (sweep, target) pair.
-    :param missed_penalty_per_s: penalty per second of an in-reach (sweep, target) pair missed.
-    :param complete_bonus_per_s: bonus per second of a complete (sweep, target) pair.
+    :param quality_norm_points_m2: the frame quality that counts as 1 per second in reach.
+    :param returns_weight: optional shaping, per step, ``returns_weight * (returns on people) /
+        returns_norm_points``; 0 by default, which keeps the return exactly proportional to Q
+        on a seed (a non-zero weight pays for clipped, incomplete frames: check the ordering).
+    :param returns_norm_points: returns that count as 1 in the shaping term.
     """
 
-    density_weight: float = 1.0
-    density_norm_points: float = 200.0
-    acquired_bonus_per_s: float = 1.0
-    missed_penalty_per_s: float = 2.0
-    complete_bonus_per_s: float = 1.0
+    quality_norm_points_m2: float = 100.0
+    returns_weight: float = 0.0
+    returns_norm_points: float = 200.0
 
     def __post_init__(self) -> None:
-        for name in ("density_weight", "acquired_bonus_per_s", "missed_penalty_per_s", "complete_bonus_per_s"):
-            v.non_negative(getattr(self, name), name)
-        v.positive(self.density_norm_points, "density_norm_points")
+        v.positive(self.quality_norm_points_m2, "quality_norm_points_m2")
+        v.non_negative(self.returns_weight, "returns_weight")
+        v.positive(self.returns_norm_points, "returns_norm_points")
 
 
 ACTION_TYPES = ("sweep", "voltage")

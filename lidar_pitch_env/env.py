@@ -65,11 +65,13 @@ class LidarPitchEnv(gym.Env):
     Only what the real device measures: no target positions, no true pitch.
 
     ## Rewards
-    Per step ``density_weight * returns_on_people / density_norm_points``; at each sweep's end,
-    for every person in reach, ``+acquired_bonus_per_s * T`` if the sweep (of duration ``T``)
-    caught it else ``-missed_penalty_per_s * T``, and ``+complete_bonus_per_s * T`` if the catch
-    spanned 90 % of its height: paid per second of sweeping, so many short sweeps earn no more
-    than few long ones. Weights in :class:`~lidar_pitch_env.config.RewardConfig`.
+    Consistent with the headline score, the scan quality Q (``docs/models.md`` §8): at each
+    sweep's end, and at truncation for the unfinished tail, every (sweep, person) pair pays
+    ``T_sj * q_sj / quality_norm_points_m2``: the time ``T_sj`` (s) the person was in reach
+    during the sweep times the frame's quality ``q_sj = [complete] density / (1 + deformation /
+    0.1 m)`` (points/m^2). The episode's return is ``Q * sum(T_sj) / quality_norm_points_m2``,
+    and ``sum(T_sj)`` does not depend on the policy: on a seed, more reward means a higher Q.
+    Optional per-step shaping on returns (off by default): :class:`~lidar_pitch_env.config.RewardConfig`.
 
     ## Starting State
     The head at rest at ``initial_pitch_deg`` (0) with the rotor against the gear flank that
@@ -80,11 +82,14 @@ class LidarPitchEnv(gym.Env):
     No termination. Truncation after ``episode_s`` (20 s, 400 steps).
 
     ## Info
-    Running scores ``tap``, ``integrity``, ``density`` (points/m^2 per sweep), ``density_per_s``,
-    ``useful_ratio``, ``deformation`` (m) (None until defined), ``sweeps`` (finished so far),
-    ``sweeps_finished`` (this step), and ``ground_truth``: one dict per person with
-    ``position_m``, ``velocity_m_s``, ``height_m`` and, with the camera, ``bbox_px``
-    ([x1, y1, x2, y2] or None, in the latest frame). Ground truth is for training data and oracle policies only.
+    Running scores (version 2, ``docs/models.md`` §8; ``None`` until defined): ``scan_quality``
+    (Q, points/m^2, the headline), ``tap``, ``integrity``, ``usable_frames_per_s``, ``density``
+    (points/m^2, mean over acquired pairs), ``deformation`` (m, mean over complete pairs),
+    ``useful_ratio``, ``density_per_s``, ``in_reach_s`` (sum of ``T_sj``), ``in_reach`` (scored
+    pairs), ``sweeps`` (scored so far; the tail counts at truncation), ``sweeps_finished`` (this
+    step), and ``ground_truth``: one dict per person with ``position_m``, ``velocity_m_s``,
+    ``height_m`` and, with the camera, ``bbox_px`` ([x1, y1, x2, y2] or None, in the latest
+    frame). Ground truth is for training data and oracle policies only.
 
     ## Arguments
     ``gym.make("LidarPitch-v0", scenario="paper-3ms", camera=False, action_type="sweep",
@@ -204,6 +209,7 @@ class LidarPitchEnv(gym.Env):
             pitch_limits_rad=tuple(math.radians(a) for a in head.pitch_limits_deg),
             hysteresis_rad=_REVERSAL_COUNTS * self.device.encoder_quantum_rad,
             max_sweep_s=self.config.max_sweep_s,
+            start_s=0.0,
         )
         self._last_boxes = None
         self._image_time_s = 0.0
@@ -230,8 +236,10 @@ class LidarPitchEnv(gym.Env):
         if self.camera_enabled and self._time_s - self._image_time_s >= self._frame_period_s - 1e-6:
             self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, self._time_s)
             self._image_time_s = self._time_s
-        reward = self._reward(returns_on_people, finished)
         truncated = self._steps >= self._max_steps
+        if truncated:  # the unfinished tail is scored (and paid) too
+            finished = finished + self.scorer.finish(self._time_s)
+        reward = self._reward(returns_on_people, finished)
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, False, truncated, self._info(finished)
@@ -272,6 +280,7 @@ class LidarPitchEnv(gym.Env):
             encoder_rad=enc_pitch, beam=v_beam, range_m=v_range, owner=owner,
         )
         self.scorer.add_returns(v_time, owner, hits.segment[idx], v_true[:, 2], hits.local_m[idx], assembled)
+        self.scorer.add_reach(t0, t1)
         finished = self.scorer.add_pitch(t0 + self._sub_times[1:], self._enc_hist[1:])
         return int((owner >= 0).sum()), finished
 
@@ -300,14 +309,13 @@ class LidarPitchEnv(gym.Env):
                 self._scan_pitch = float(np.interp(mid - t0, self._sub_times, self._enc_hist))
 
     def _reward(self, returns_on_people: int, finished) -> float:
+        """``sum T_sj q_sj / quality_norm`` over the pairs of the sweeps scored this step, plus the
+        optional per-step shaping on returns (``RewardConfig``)."""
         w = self.config.reward
-        r = w.density_weight * returns_on_people / w.density_norm_points
+        r = w.returns_weight * returns_on_people / w.returns_norm_points
         for sweep in finished:
-            span_s = sweep.end_s - sweep.start_s
-            for reach, acq, comp in zip(sweep.in_reach, sweep.acquired, sweep.complete):
-                if reach:
-                    r += span_s * (w.acquired_bonus_per_s if acq else -w.missed_penalty_per_s)
-                    r += span_s * w.complete_bonus_per_s if comp else 0.0
+            for t, q in zip(sweep.reach_s, sweep.quality):
+                r += t * q / w.quality_norm_points_m2
         return float(r)
 
     def _observation(self) -> dict[str, np.ndarray]:

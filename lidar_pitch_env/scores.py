@@ -1,20 +1,30 @@
-"""The paper's scores, computed per sweep (docs/models.md §8).
+"""The scores, version 2: every (sweep, person) pair weighted by its time in reach (``docs/models.md`` §8).
 
-* Sweep: one monotonic pass of the *measured* pitch between two reversals (a reversal is a
+* **Sweep** s: one monotonic pass of the *measured* pitch between two reversals (a reversal is a
   retreat of ``hysteresis`` encoder counts from the running extreme), or ``max_sweep_s`` of no
-  reversal.
-* In reach: at the sweep's mid time the person is within the lidar's range, within its
-  +/-135 deg field, and the person's vertical band meets the mechanical pitch range.
-* Acquired: at least one return on the person during the sweep. **TAP** = acquired / in reach.
-* Complete: the sweep's returns on the person span at least ``complete_fraction`` of its
-  true height, the body's vertical extent at the sweep's mid time (a runner leaning forward or
-  in flight is shorter than standing). **Integrity** = complete / in reach.
-* **Density**: returns on the person per acquired sweep over its silhouette area (points/m^2);
-  ``density_per_s`` is returns on targets per second of episode.
+  reversal. At truncation the pass in progress is scored too (the tail, :meth:`ScanScorer.finish`),
+  so the sweeps partition the episode and no time goes unscored.
+* **Pair** (s, j) and its **in-reach time** ``T_sj``: the part of the sweep during which person
+  j is within the lidar's range, inside its +/-135 deg field, and its vertical band meets the
+  mechanical pitch range (judged once per env step, at the step's mid time). Pairs with
+  ``T_sj = 0`` are not scored; ``sum_s T_sj`` is the time j spent in reach, the same for every
+  policy on a seed.
+* **Acquired**: at least one return on j during s. **Complete**: those returns span at least
+  ``complete_fraction`` of j's true vertical extent at the sweep's mid time.
+* **TAP** = ``sum T_sj [acquired] / sum T_sj``; **integrity** = ``sum T_sj [complete] / sum T_sj``.
+* **Density** ``rho_sj``: returns on j in s over j's silhouette area (points/m^2), reported as
+  the mean over acquired pairs; ``density_per_s`` is returns on people per second of episode.
+* **Deformation** ``delta_sj``: the RMS distance between each of j's returns in s as an assembler
+  places it (measured range and encoder angle, no ground truth) and where that body point truly
+  is at the sweep's mid time; reported as the mean over complete pairs.
 * **Useful ratio**: returns on people over all returns within range.
-* **Deformation**: over complete sweeps, the RMS distance between each return on a person as an
-  assembler places it (measured range and encoder angle, no ground truth) and where that body
-  point truly is at the sweep's mid time.
+* **Usable frames per second**: complete pairs per second in reach, ``sum [complete] / sum T_sj``.
+* **Scan quality Q** (the headline, points/m^2)::
+
+      q_sj = [complete_sj] rho_sj / (1 + delta_sj / delta_0),    delta_0 = 0.1 m
+      Q    = sum T_sj q_sj / sum T_sj
+
+  0 for an episode with no complete frame; undefined (NaN) only when nobody was ever in reach.
 """
 
 from __future__ import annotations
@@ -27,17 +37,32 @@ import numpy as np
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people.person import AABB_MARGIN_M
 
+#: ``delta_0`` of the scan quality: a frame smeared by this much is worth half its density (m)
+DEFORMATION_SCALE_M = 0.1
+
 
 @dataclass
 class SweepResult:
-    """One finished sweep: its span and, per person, what it caught."""
+    """One scored sweep: its span and, per person, its in-reach time and what it caught.
+
+    ``quality`` is ``q_sj`` (points/m^2): the frame's density if complete, discounted by its
+    deformation; ``deformation_m`` is ``None`` where the frame is not complete.
+    """
 
     start_s: float
     end_s: float
-    in_reach: list[bool]
+    reach_s: list[float]
     acquired: list[bool]
     complete: list[bool]
     returns: list[int]
+    density: list[float]
+    deformation_m: list[float | None]
+    quality: list[float]
+
+    @property
+    def in_reach(self) -> list[bool]:
+        """The scored pairs: ``T_sj > 0``."""
+        return [t > 0.0 for t in self.reach_s]
 
 
 @dataclass
@@ -70,7 +95,10 @@ class _Buffer:
 
 
 class ScanScorer:
-    """Running scores of an episode.
+    """Running scores of an episode (version 2, ``docs/models.md`` §8).
+
+    Per env step, call :meth:`add_returns`, then :meth:`add_reach`, then :meth:`add_pitch`
+    (which scores the sweeps the step finished); at truncation, :meth:`finish` scores the tail.
 
     :param people: the episode's people (their poses are read at sweep mid times).
     :param pivot_m: the lidar's pivot (world).
@@ -80,11 +108,12 @@ class ScanScorer:
     :param hysteresis_rad: reversal threshold on the measured pitch.
     :param max_sweep_s: a pass with no reversal ends after this long.
     :param complete_fraction: the height fraction that makes a capture complete.
+    :param start_s: the episode's start: the first sweep begins here.
     """
 
     def __init__(self, people: list[Person], pivot_m: np.ndarray, range_m: tuple[float, float],
                  half_field_rad: float, pitch_limits_rad: tuple[float, float], hysteresis_rad: float,
-                 max_sweep_s: float, complete_fraction: float = 0.9) -> None:
+                 max_sweep_s: float, complete_fraction: float = 0.9, start_s: float = 0.0) -> None:
         self.people = people
         self.pivot_m = np.asarray(pivot_m, dtype=float)
         self.range_m = range_m
@@ -96,23 +125,28 @@ class ScanScorer:
         self._buffer = _Buffer()
         self._fast = True  # whole-step check for steps without a reversal (tests compare both paths)
         self._dir = 0
-        self._start_s = 0.0
+        self._start_s = float(start_s)
         self._start_angle = None
         self._extreme = 0.0
         self._extreme_s = 0.0
+        # in-reach intervals (t0, t1, reach per person) not yet consumed by a finished sweep
+        self._reach: list[tuple[float, float, list[bool]]] = []
         self.sweeps: list[SweepResult] = []
         #: per complete (sweep, person): the returns as assembled and where those body points
         #: truly are at the sweep's mid time (for deskewing studies)
         self.deformation_records: list[dict[str, np.ndarray | float | int]] = []
-        self.in_reach = 0
-        self.acquired = 0
-        self.complete = 0
-        self._density_sum = 0.0
-        self._deform_sq = 0.0
-        self._deform_n = 0
+        self.reach_s = 0.0  # sum T_sj
+        self._acquired_s = 0.0  # sum T_sj [acquired]
+        self._complete_s = 0.0  # sum T_sj [complete]
+        self._quality_s = 0.0  # sum T_sj q_sj
+        self.pairs = 0  # pairs with T_sj > 0
+        self.complete_pairs = 0
+        self._densities: list[float] = []  # rho_sj of acquired pairs
+        self._deformations: list[float] = []  # delta_sj of complete pairs
         self.target_returns = 0
         self.all_returns = 0
         self.elapsed_s = 0.0
+        self._finished = False
 
     # -- input ------------------------------------------------------------------------------
     def add_returns(self, times_s, owner, segment, true_z, local, assembled) -> None:
@@ -123,6 +157,11 @@ class ScanScorer:
         if people.any():
             self._buffer.add(times_s[people], owner[people], segment[people], true_z[people], local[people], assembled[people])
 
+    def add_reach(self, t0_s: float, t1_s: float) -> None:
+        """Record who is in reach during ``[t0, t1)`` (judged at its mid time)."""
+        mid = 0.5 * (t0_s + t1_s)
+        self._reach.append((t0_s, t1_s, [self.reach(p, mid) for p in self.people]))
+
     def add_pitch(self, times_s: np.ndarray, measured_rad: np.ndarray) -> list[SweepResult]:
         """Measured pitch samples of this step; returns the sweeps they finished."""
         finished: list[SweepResult] = []
@@ -130,7 +169,6 @@ class ScanScorer:
         if self._start_angle is None:
             self._start_angle = float(measured_rad[0])
             self._extreme = self._start_angle
-            self._start_s = float(times_s[0])
         if self._fast and self._dir != 0 and float(times_s[-1]) - self._start_s < self.max_sweep_s:
             # fast path (most steps): no reversal and no time-out within these samples; a plain
             # loop over a step's 50 samples beats numpy's per-call overhead
@@ -169,13 +207,16 @@ class ScanScorer:
 
     # -- per sweep --------------------------------------------------------------------------
     def reach(self, person: Person, t_s: float) -> bool:
-        """Is the person in reach at ``t_s`` (range, field and vertical band, docs/models.md §8)?"""
-        pose = person.pose(t_s)
-        rel = pose.root_position - self.pivot_m
-        d = float(math.hypot(rel[0], rel[1]))
+        """Is the person in reach at ``t_s`` (range, field and vertical band, ``docs/models.md`` §8)?
+
+        Judged on the person's position on the ground (its path), not its swaying pelvis.
+        """
+        x, y = person.ground_position(t_s)
+        rx, ry = x - self.pivot_m[0], y - self.pivot_m[1]
+        d = math.hypot(rx, ry)
         if not (self.range_m[0] <= d <= self.range_m[1]):
             return False
-        if abs(math.atan2(rel[1], rel[0])) > self.half_field_rad:
+        if abs(math.atan2(ry, rx)) > self.half_field_rad:
             return False
         h_p = self.pivot_m[2]
         band_lo = math.atan2(-h_p, d)
@@ -188,52 +229,95 @@ class ScanScorer:
         lo, hi = person.pose(t_s).aabb
         return float((hi[2] - AABB_MARGIN_M) - max(lo[2] + AABB_MARGIN_M, 0.0))
 
+    def _reach_times(self, start_s: float, end_s: float) -> list[float]:
+        """``T_sj`` of each person over ``[start, end]``; drops the intervals wholly before ``end``."""
+        times = [0.0] * len(self.people)
+        keep = []
+        for t0, t1, reach in self._reach:
+            overlap = min(t1, end_s) - max(t0, start_s)
+            if overlap > 0.0:
+                for k, r in enumerate(reach):
+                    if r:
+                        times[k] += overlap
+            if t1 > end_s:
+                keep.append((t0, t1, reach))
+        self._reach = keep
+        return times
+
     def _finish(self, start_s: float, end_s: float) -> SweepResult:
         pts = self._buffer.split(end_s)
         mid = 0.5 * (start_s + end_s)
-        result = SweepResult(start_s, end_s, [], [], [], [])
+        reach_s = self._reach_times(start_s, end_s)
+        result = SweepResult(start_s, end_s, reach_s, [], [], [], [], [], [])
         for k, person in enumerate(self.people):
             mine = pts["owner"] == k
             n = int(mine.sum())
-            reach = self.reach(person, mid)
             acquired = n > 0
             z = pts["true_z"][mine]
             complete = acquired and float(z.max() - z.min()) >= self.complete_fraction * self.extent(person, mid)
-            if reach:
-                self.in_reach += 1
-                self.acquired += int(acquired)
-                self.complete += int(complete)
-            if acquired:
-                self._density_sum += n / person.silhouette_area_m2
+            density = n / person.silhouette_area_m2
+            deformation = None
             if complete:
                 pose = person.pose(mid)
                 truth = person.to_world(pose, pts["segment"][mine], pts["local"][mine])
                 err = pts["assembled"][mine] - truth
-                self._deform_sq += float(np.sum(err * err))
-                self._deform_n += n
+                deformation = math.sqrt(float(np.sum(err * err)) / n)
                 self.deformation_records.append(
                     {"person": k, "mid_s": mid, "end_s": end_s, "times_s": pts["times"][mine],
                      "assembled": pts["assembled"][mine], "truth_at_mid": truth}
                 )
-            result.in_reach.append(reach)
+            quality = density / (1.0 + deformation / DEFORMATION_SCALE_M) if complete else 0.0
+            t = reach_s[k]
+            if t > 0.0:  # pairs out of reach for the whole sweep are not scored
+                self.pairs += 1
+                self.reach_s += t
+                self._acquired_s += t * acquired
+                self._complete_s += t * complete
+                self._quality_s += t * quality
+                if acquired:
+                    self._densities.append(density)
+                if complete:
+                    self.complete_pairs += 1
+                    self._deformations.append(deformation)
             result.acquired.append(acquired)
             result.complete.append(complete)
             result.returns.append(n)
+            result.density.append(density)
+            result.deformation_m.append(deformation)
+            result.quality.append(quality)
         self.sweeps.append(result)
         return result
+
+    def finish(self, end_s: float) -> list[SweepResult]:
+        """Score the tail: the pass in progress at truncation (``[]`` if it has no duration).
+
+        Call once, at the episode's end; later samples are not scored.
+        """
+        if self._finished:
+            return []
+        self._finished = True
+        self.elapsed_s = max(self.elapsed_s, float(end_s))
+        if end_s <= self._start_s:
+            return []
+        tail = self._finish(self._start_s, float(end_s))
+        self._start_s = float(end_s)
+        return [tail]
 
     # -- output -----------------------------------------------------------------------------
     def scores(self) -> dict[str, float]:
         """The running scores; NaN where nothing defines them yet."""
         nan = float("nan")
-        acquired_sweeps = sum(sum(s.acquired) for s in self.sweeps)
+        t = self.reach_s
         return {
-            "tap": self.acquired / self.in_reach if self.in_reach else nan,
-            "integrity": self.complete / self.in_reach if self.in_reach else nan,
-            "density": self._density_sum / acquired_sweeps if acquired_sweeps else nan,
+            "scan_quality": self._quality_s / t if t > 0 else nan,
+            "tap": self._acquired_s / t if t > 0 else nan,
+            "integrity": self._complete_s / t if t > 0 else nan,
+            "usable_frames_per_s": self.complete_pairs / t if t > 0 else nan,
+            "density": float(np.mean(self._densities)) if self._densities else nan,
             "density_per_s": self.target_returns / self.elapsed_s if self.elapsed_s > 0 else nan,
             "useful_ratio": self.target_returns / self.all_returns if self.all_returns else nan,
-            "deformation": math.sqrt(self._deform_sq / self._deform_n) if self._deform_n else nan,
+            "deformation": float(np.mean(self._deformations)) if self._deformations else nan,
             "sweeps": float(len(self.sweeps)),
-            "in_reach": float(self.in_reach),
+            "in_reach": float(self.pairs),
+            "in_reach_s": t,
         }

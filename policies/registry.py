@@ -2,12 +2,14 @@
 
 Builders are imported when a policy is built, not when this module is (the cascade pulls in
 torch, the agent Stable-Baselines3). Add your own with :func:`register_policy`; the shipped ones
-are the entries of :data:`BUILTIN`.
+are the entries of :data:`BUILTIN`, and ``fixed-<deg/s>`` names any full-range fixed sweep
+(``fixed-8``: 8 deg/s).
 """
 
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -38,10 +40,21 @@ def policy_names() -> list[str]:
     return sorted({*BUILTIN, *_USER})
 
 
+def _fixed_speed(name: str) -> float | None:
+    """The speed of a ``fixed-<deg/s>`` name (``fixed-8``, ``fixed-2.5``), else ``None``."""
+    m = re.fullmatch(r"fixed-(\d+(?:\.\d+)?)", name)
+    return float(m.group(1)) if m and float(m.group(1)) > 0 else None
+
+
 def load_policy(name: str, **options: Any) -> Policy:
     """Build the named policy; an unknown name raises ``ValueError`` listing the valid ones."""
     if name in _USER:
         return _USER[name](**options)
+    speed = _fixed_speed(name)
+    if name not in BUILTIN and speed is not None:  # "fixed-<deg/s>": any full-range fixed sweep
+        from policies.fixed import FixedSweep
+
+        return FixedSweep(**{"speed_deg_s": speed, **options})
     if name not in BUILTIN:
         raise ValueError(f"policy: unknown policy {name!r}; valid: {', '.join(policy_names())}")
     target, defaults = BUILTIN[name]

@@ -322,6 +322,11 @@ class Person:
         return _SHOULDER_WIDTH_M * self._scale
 
     # -- kinematics ---------------------------------------------------------------------------
+    def ground_position(self, t_s: float) -> tuple[float, float]:
+        """Where the person is on the ground at ``t_s``: its path's ``(x, y)`` (m), cheaper than a pose."""
+        x, y = self.path.sample(t_s)[:2]
+        return float(x), float(y)
+
     def pose(self, t_s: float) -> PersonPose:
         """The pose at time ``t_s`` (s; before 0 the initial motion is extrapolated)."""
         if not math.isfinite(t_s):
