@@ -1,13 +1,15 @@
 """The subcommand dispatch shared by ``train.py`` and ``evaluate.py``.
 
 Each command names a module with ``add_arguments(parser)`` and ``run(args)``; only the module of
-the command that runs is imported (some pull in torch).
+the command that runs is imported (some pull in torch). A ``ValueError`` or ``FileNotFoundError``
+(bad input) ends the command with one line on stderr and exit status 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
 
 def dispatch(prog: str, description: str, commands: dict[str, tuple[str, str]], argv: list[str],
@@ -23,5 +25,9 @@ def dispatch(prog: str, description: str, commands: dict[str, tuple[str, str]], 
         if name == chosen:
             importlib.import_module(module).add_arguments(p)
     args = parser.parse_args(argv)
-    importlib.import_module(commands[args.command][0]).run(args)
+    try:
+        importlib.import_module(commands[args.command][0]).run(args)
+    except (ValueError, FileNotFoundError) as err:  # bad input: one clear line, no traceback
+        print(f"{prog} {args.command}: error: {err}", file=sys.stderr)
+        return 1
     return 0

@@ -85,9 +85,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cloud-scenario", default=None,
                         help="scenario of the point-cloud pictures, on the first seed (default: multi-target or the first)")
     parser.add_argument("--no-figures", action="store_true", help="skip the figures (tables only)")
-    parser.add_argument("--fixed-grid", default=",".join(f"{v:g}" for v in DEFAULT_FIXED_GRID),
+    parser.add_argument("--fixed-grid", default=None,
                         help="pitch speeds (deg/s) of the full-range sweeps behind the fixed-best row; 'none' for no "
-                             "fixed-best row (default: %(default)s)")
+                             f"fixed-best row (default: {','.join(f'{v:g}' for v in DEFAULT_FIXED_GRID)}; none with "
+                             "--quick)")
     parser.add_argument("--skip-missing", action="store_true",
                         help="leave out a policy that cannot be built (missing weights...) instead of stopping")
 
@@ -285,7 +286,22 @@ def summarise(rows: Sequence[dict[str, Any]], policies: Sequence[str], scenarios
                     "scores": {k: paired(_values(rows, a, sc, k, seeds), _values(rows, b, sc, k, seeds))
                                for k in (METRIC, *SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
             comparisons[sc].append(item)
-    return {"scores": scores, "paired": comparisons}
+    return {"scores": scores, "paired": comparisons, "reward_vs_q": reward_vs_q(rows, scenarios)}
+
+
+def reward_vs_q(rows: Sequence[dict[str, Any]], scenarios: Sequence[str]) -> dict[str, dict[str, float]]:
+    """Per scenario, Spearman's rho between the episodes' return and their Q (every policy and seed):
+    the reward is built so that, on a seed, more reward means a higher Q."""
+    from scipy.stats import spearmanr
+
+    out = {}
+    for sc in scenarios:
+        pairs = [(r["reward"], r[METRIC]) for r in rows if r["scenario"] == sc
+                 and math.isfinite(r["reward"]) and math.isfinite(r[METRIC])]
+        rho = float(spearmanr(*zip(*pairs)).statistic) if len(pairs) >= 3 and len({q for _, q in pairs}) > 1 \
+            else math.nan
+        out[sc] = {"spearman_rho": rho, "episodes": len(pairs)}
+    return out
 
 
 def fixed_best_rows(rows: Sequence[dict[str, Any]], grid: Sequence[str], scenarios: Sequence[str],
@@ -539,7 +555,11 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
           "(`docs/models.md` §8). A difference counts when its paired 95 % bootstrap CI excludes 0.",
           ""]
     md += [f"- {line}" for line in summary["findings"]]
-    md += ["", "## Headline: Q", "", *headline_table(summary, scenarios, policies, meta.get("fixed_best", {})), ""]
+    md += ["", "## Headline: Q", "", *headline_table(summary, scenarios, policies, meta.get("fixed_best", {})), "",
+           "Each cell: mean Q [95 % CI] (n episodes); for the others, the paired difference cascade − policy "
+           "[95 % CI] and the seeds the cascade wins. Return against Q (Spearman's rho over every episode of the "
+           "scenario): " + ", ".join(f"{sc} {_fmt(v['spearman_rho'])}" for sc, v in summary["reward_vs_q"].items())
+           + ".", ""]
     md += ["", "## Scores per scenario", "",
            "Mean [95 % bootstrap CI] over seeds; (n=k) when only k episodes define the score "
            "(e.g. deformation needs a complete sweep).", ""]
@@ -690,7 +710,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     if wanted is None:
         wanted = list(QUICK["policies"]) if quick else report_order(policy_names())
     policies, skipped, camera, fixed = check_policies(wanted)
-    if skipped and not args.skip_missing:
+    if skipped and not getattr(args, "skip_missing", False):
         name, reason = next(iter(skipped.items()))
         raise ValueError(f"policy {name!r} cannot be built ({reason}); pass --skip-missing to leave it out")
     if quick and args.policies is None and len(policies) < 2:
@@ -705,7 +725,8 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     cloud = args.cloud_scenario or ("multi-target" if "multi-target" in scenarios else scenarios[0])
     if cloud not in scenarios:
         raise ValueError(f"cloud_scenario: {cloud!r} is not among the scenarios {scenarios}")
-    grid_text = (args.fixed_grid or "none").strip().lower()
+    default_grid = "none" if quick else ",".join(f"{v:g}" for v in DEFAULT_FIXED_GRID)
+    grid_text = (getattr(args, "fixed_grid", None) or default_grid).strip().lower()
     grid = [] if grid_text == "none" else [_fixed_name(float(x)) for x in grid_text.split(",") if x.strip()]
     return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "scenarios": scenarios,
             "seeds": seeds, "fixed_grid": grid,

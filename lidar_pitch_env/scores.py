@@ -109,11 +109,14 @@ class ScanScorer:
     :param max_sweep_s: a pass with no reversal ends after this long.
     :param complete_fraction: the height fraction that makes a capture complete.
     :param start_s: the episode's start: the first sweep begins here.
+    :param fast_path: check whole steps without a reversal at once (the default); ``False``
+        segments sample by sample, the reference the fast path must reproduce.
     """
 
     def __init__(self, people: list[Person], pivot_m: np.ndarray, range_m: tuple[float, float],
                  half_field_rad: float, pitch_limits_rad: tuple[float, float], hysteresis_rad: float,
-                 max_sweep_s: float, complete_fraction: float = 0.9, start_s: float = 0.0) -> None:
+                 max_sweep_s: float, complete_fraction: float = 0.9, start_s: float = 0.0,
+                 fast_path: bool = True) -> None:
         self.people = people
         self.pivot_m = np.asarray(pivot_m, dtype=float)
         self.range_m = range_m
@@ -123,7 +126,7 @@ class ScanScorer:
         self.max_sweep_s = max_sweep_s
         self.complete_fraction = complete_fraction
         self._buffer = _Buffer()
-        self._fast = True  # whole-step check for steps without a reversal (tests compare both paths)
+        self._fast = bool(fast_path)
         self._dir = 0
         self._start_s = float(start_s)
         self._start_angle = None

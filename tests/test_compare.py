@@ -59,7 +59,7 @@ def test_quick_run_writes_the_report(tmp_path: Path) -> None:
         assert summary["paired"][sc], "a paired comparison per scenario"
     assert summary["findings"]
     report = (out / "report.md").read_text()
-    assert "## Findings" in report and "## Paired comparisons" in report and "TAP" in report
+    assert "## Findings" in report and "## Paired comparisons" in report and "## Headline: Q" in report
     for p in policies:
         assert (out / "clouds" / f"{p}.png").is_file()
     assert not list(tmp_path.glob(".report.*")), "no temporary folder left behind"
@@ -69,17 +69,32 @@ def test_seeds_are_paired_and_missing_policies_skipped(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     args = argparse.Namespace(policies="fixed-12,fixed-24,no-such-policy", scenarios="paper-3ms", seeds="1000-1002",
                               episode_seconds=4.5, workers=1, out=out, quick=False, curve=tmp_path / "none.csv",
-                              cloud_scenario=None, no_figures=True)
+                              cloud_scenario=None, no_figures=True, fixed_grid="12,24", skip_missing=True)
     compare.run(args)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["config"]["policies"] == ["fixed-12", "fixed-24"]
+    assert summary["config"]["policies"] == ["fixed-12", "fixed-24", compare.FIXED_BEST]
     assert "no-such-policy" in summary["config"]["skipped"]
-    rows = _rows(out / "results.csv")
+    rows = _rows(out / "results.csv")  # the episodes run (fixed-best is derived from them, not run)
     assert len(rows) == 6
     _check_paired(rows)
     item = summary["paired"]["paper-3ms"][0]
     assert item["n_seeds"] == 3 and 0.0 <= item["p_a_beats_b"] <= 1.0
-    assert "not available" in (out / "report.md").read_text()
+    # fixed-best: the grid sweep with the best mean Q, its rows relabelled
+    chosen = summary["config"]["fixed_best"]["paper-3ms"]
+    means = {p: summary["scores"]["paper-3ms"][p]["scan_quality"]["mean"] for p in ("fixed-12", "fixed-24")}
+    assert means[chosen] == max(means.values())
+    assert summary["scores"]["paper-3ms"][compare.FIXED_BEST] == summary["scores"]["paper-3ms"][chosen]
+    report = (out / "report.md").read_text()
+    assert "## Headline: Q" in report and "not in this run" in report
+
+
+def test_a_policy_that_cannot_be_built_is_an_error_unless_skipped(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "evaluate.py", "--policies", "fixed-12,no-such-policy", "--quick",
+                           "--out", str(tmp_path / "r")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "no-such-policy" in proc.stderr and "--skip-missing" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "r").exists()
 
 
 def test_interrupted_run_leaves_no_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -90,7 +105,7 @@ def test_interrupted_run_leaves_no_report(tmp_path: Path, monkeypatch: pytest.Mo
     out = tmp_path / "cmp"
     args = argparse.Namespace(policies="fixed-12", scenarios="paper-3ms", seeds="1000", episode_seconds=1.0,
                               workers=1, out=out, quick=False, curve=tmp_path / "none.csv", cloud_scenario=None,
-                              no_figures=True)
+                              no_figures=True, fixed_grid="none", skip_missing=False)
     with pytest.raises(KeyboardInterrupt):
         compare.run(args)
     assert not out.exists()
@@ -114,4 +129,3 @@ def test_statistics_are_nan_aware() -> None:
     assert p["n_pairs"] == 4 and p["wins"] == 3 and p["losses"] == 1 and p["p_a_beats_b"] == 0.75
     big = paired(list(np.arange(10.0) + 5), list(np.arange(10.0)))
     assert verdict(big) == 1 and big["mean_diff"] == 5.0
-    assert compare.tap_x_density(0.0, math.nan) == 0.0 and math.isnan(compare.tap_x_density(math.nan, 3.0))

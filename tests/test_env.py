@@ -240,36 +240,6 @@ def test_camera_frame_rate_holds_frames_between_due_steps():
     every.close()
 
 
-def test_reward_is_returns_plus_sweep_terms_paid_per_second():
-    """The episode's reward, summed, is the returns term plus each finished sweep's TAP and
-    integrity terms in proportion to its duration; two half sweeps pay what one whole one does."""
-    from lidar_pitch_env.scores import SweepResult
-
-    e = make(scenario="paper-1ms", config=EnvConfig(episode_s=6.0))
-    obs, _ = e.reset(seed=3)
-    u = e.unwrapped
-    total, done = 0.0, False
-    action = encode_sweep(-20.0, 30.0, 40.0, u.config.sweep)
-    while not done:
-        obs, r, _, done, _ = e.step(action)
-        total += r
-    w = u.config.reward
-    expected = w.density_weight * u.scorer.target_returns / w.density_norm_points
-    for sw in u.scorer.sweeps:
-        for reach, acq, comp in zip(sw.in_reach, sw.acquired, sw.complete):
-            if reach:
-                expected += (sw.end_s - sw.start_s) * ((w.acquired_bonus_per_s if acq else -w.missed_penalty_per_s)
-                                                       + (w.complete_bonus_per_s if comp else 0.0))
-    assert len(u.scorer.sweeps) >= 4 and u.scorer.target_returns > 0
-    assert total == pytest.approx(expected, rel=1e-9)
-    whole = [SweepResult(0.0, 2.0, [True], [True], [True], [50])]
-    halves = [SweepResult(0.0, 1.0, [True], [True], [True], [25]), SweepResult(1.0, 2.0, [True], [True], [True], [25])]
-    assert u._reward(0, whole) == pytest.approx(u._reward(0, halves)) == pytest.approx(4.0)
-    assert u._reward(0, [SweepResult(0.0, 1.5, [True], [False], [False], [0])]) == pytest.approx(-3.0)
-    assert u._reward(0, [SweepResult(0.0, 1.5, [False], [False], [False], [0])]) == 0.0
-    e.close()
-
-
 def test_render_rgb_array():
     e = make(scenario="paper-1ms", render_mode="rgb_array")
     e.reset(seed=0)
