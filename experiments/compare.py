@@ -52,9 +52,10 @@ DEFAULT_OUT = Path("reports/compare")
 DEFAULT_CURVE = Path(__file__).resolve().parent.parent / "models" / "agent_learning_curve.csv"
 SCORES = ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
 METRIC = "scan_quality"
-SUMMARY_KEYS = (*SCORES, METRIC, "reward", "pitch_speed_deg_s", "pitch_span_deg")
+MOTION = ("pitch_speed_in_reach_deg_s", "command_speed_in_reach_deg_s", "at_plan_share", "search_share")
+SUMMARY_KEYS = (*SCORES, METRIC, "reward", "pitch_speed_deg_s", "pitch_span_deg", *MOTION)
 COLUMNS = ("policy", "scenario", "seed", METRIC, *SCORES, "density_per_s", "sweeps", "in_reach", "in_reach_s",
-           "reward", "pitch_speed_deg_s", "pitch_span_deg", "steps", "wall_s")
+           "reward", "pitch_speed_deg_s", "pitch_span_deg", *MOTION, "steps", "wall_s")
 FIXED_BEST = "fixed-best"  # the reference row: per scenario, the grid's best fixed speed in hindsight
 DEFAULT_FIXED_GRID = (5.0, 8.0, 12.0, 16.0, 24.0, 36.0, 60.0)
 LEARNED = "sb3"
@@ -231,7 +232,7 @@ def run_task(task: Task) -> dict[str, Any]:
                reward=result.total_reward,
                pitch_speed_deg_s=float(np.mean(np.abs(np.diff(pitch))) / dt) if len(pitch) > 1 else math.nan,
                pitch_span_deg=float(np.percentile(pitch, 95) - np.percentile(pitch, 5)) if len(pitch) else math.nan,
-               steps=result.steps, wall_s=wall)
+               **{k: result.motion.get(k, math.nan) for k in MOTION}, steps=result.steps, wall_s=wall)
     return row
 
 
@@ -442,7 +443,7 @@ def findings(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequen
         overall.append(f"The cascade is not in this run (no policy named {CASCADE!r} was asked for, or it was "
                        "skipped: see the skipped policies).")
     if LEARNED not in policies:
-        overall.append(f"The learned agent ({LEARNED!r}) is not available: see the skipped policies.")
+        overall.append(f"The learned agent ({LEARNED!r}) is not in this run (not asked for, or skipped).")
     return overall + lines
 
 
@@ -496,6 +497,18 @@ def headline_table(summary: dict[str, Any], scenarios: Sequence[str], policies: 
                 text += f" ({fixed_best[sc]})"
             cells.append(text)
         lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def motion_table(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str]) -> list[str]:
+    """How each policy moved the head: over the episode, while someone was in reach, and against its plan."""
+    lines = ["| scenario | policy | head speed, episode (deg/s) | head speed in reach | commanded in reach | "
+             "at plan (within 10 %) | searching |", "|---|---|---|---|---|---|---|"]
+    for sc in scenarios:
+        for p in policies:
+            st = summary["scores"][sc][p]
+            cells = [_fmt(st[k]["mean"]) for k in ("pitch_speed_deg_s", *MOTION)]
+            lines.append(f"| {sc} | {p} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -567,6 +580,12 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
         md += [f"### {sc}", "", *score_table(sc, summary, policies), ""]
     if figures.get("scores"):
         md += [f"![scores]({figures['scores']})", ""]
+    md += ["## How the head moved", "",
+           "Mean over seeds. Head speed from the encoder (least-squares slope over each step's 1 ms samples); "
+           "'in reach' = steps with someone in reach; 'at plan' = the share of those steps whose speed is within "
+           "10 % of the policy's commanded speed (policies that report a command); 'searching' = the share of "
+           "them commanding the full default range (nobody perceived).", "",
+           *motion_table(summary, scenarios, policies), ""]
     md += ["## Paired comparisons", "",
            "Per scenario on the same seeds: P(A beats B) = the fraction of seeds where A's Q is higher; "
            "the paired difference's CI is a bootstrap over seeds. `fixed-best` is chosen per scenario on "

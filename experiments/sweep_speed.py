@@ -2,20 +2,19 @@
 
 For each target speed (1, 3, 5 m/s: the scenarios ``paper-1ms`` ... ``paper-5ms``) and each
 pitch speed from 2 to 60 deg/s, the range model (fed the true distance class, so that only the
-speed varies) sweeps at that fixed speed for several seeds; TAP, integrity, density, useful
-ratio and deformation are measured. The **combined score** is
-``TAP x integrity x density / (1 + deformation / 0.1 m)``: a target caught, whole, densely and
-undistorted; its best pitch speed is compared with the matching speed model's omega*.
+speed varies) sweeps at that fixed speed for several seeds; every score is measured, and the
+study's metric is the headline scan quality Q (``docs/models.md`` §8).
 
-The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, docs/models.md §3) are
-chosen here: a grid search over (k, delta_max, omega_min) for the triple whose omega* lands, for
-every target speed, inside the band of pitch speeds whose combined score is within 10 % of the
-best measured (ties broken by the summed distance of omega* to the best pitch speed); the report
-states the pick. ``omega_min`` is searched because the two needs of the model are both linear in
-the target's speed, while the measured best speed is not: a slow target's best sweep is set by
-the scan's own density/coverage trade-off, a floor, not by the target.
+The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, ``docs/models.md`` §3) are
+*fitted* here, so the seeds are split: a grid search on the **tuning seeds** (default 100-109)
+picks the triple whose omega* lands, for the most target speeds, inside the band of pitch speeds
+whose Q is within 10 % of the best (ties broken by the summed distance of omega* to the best
+pitch speed); the **evaluation seeds** (default 1000-1009, the report's) then show omega* against
+the measured best on episodes no constant was fitted on. ``delta_max`` is searched only over
+lengths a person can be smeared by and still be recognised (0.1-1 m). The report also says which
+need (capture or deformation, or the floor/ceiling) sets omega* for each target speed.
 
-    python evaluate.py sweep-speed --out reports/sweep-speed [--seeds 4] [--workers 2]
+    python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-109] [--eval-seeds 1000-1009]
 """
 
 from __future__ import annotations
@@ -34,33 +33,30 @@ from experiments.io import atomic_dir, write_json
 
 TARGET_SPEEDS_M_S = (1.0, 3.0, 5.0)
 PITCH_SPEEDS_DEG_S = (2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 24.0, 32.0, 45.0, 60.0)
-SCORES = ("tap", "integrity", "density", "useful_ratio", "deformation")
+SCORES = ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
+METRIC = "scan_quality"
 DESKEW = ("deformation_raw_m", "deformation_deskewed_m")
-DEFORMATION_REF_M = 0.1
 BAND = 0.10  # within 10 % of the best
 K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
-DELTA_GRID_M = tuple(round(0.25 * 1.25**i, 3) for i in range(20))  # 0.25 m to 17 m, 25 % apart
+#: a smear a person can be recognised under: 0.1 m to 1 m, 25 % apart
+DELTA_GRID_M = tuple(round(0.1 * 1.25**i, 3) for i in range(11))
+DEFAULT_TUNING_SEEDS = "100-109"
+DEFAULT_EVAL_SEEDS = "1000-1009"
 OMEGA_MIN_GRID_DEG_S = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)  # 2 deg/s: the sweep action's own floor
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports/sweep-speed"))
-    parser.add_argument("--seeds", type=int, default=4, help="seeds per (target speed, pitch speed)")
-    parser.add_argument("--episode-seconds", type=float, default=20.0)
+    parser.add_argument("--tuning-seeds", default=DEFAULT_TUNING_SEEDS,
+                        help="seeds the constants are fitted on (default: %(default)s)")
+    parser.add_argument("--eval-seeds", default=DEFAULT_EVAL_SEEDS,
+                        help="seeds omega* is judged on, never fitted on (default: %(default)s)")
+    parser.add_argument("--episode-seconds", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--pitch-speeds", default=",".join(f"{w:g}" for w in PITCH_SPEEDS_DEG_S),
                         help="comma-separated pitch speeds (deg/s)")
     parser.add_argument("--from-csv", type=Path, default=None,
                         help="re-analyse the episodes.csv of an earlier run instead of running episodes")
-
-
-def combined(scores: dict[str, float]) -> float:
-    """``TAP x integrity x density / (1 + deformation / 0.1 m)``; undefined parts count as 0."""
-    tap, integ, dens, deform = (scores.get(k, math.nan) for k in ("tap", "integrity", "density", "deformation"))
-    if not (math.isfinite(tap) and math.isfinite(integ) and math.isfinite(dens)) or integ == 0:
-        return 0.0
-    penalty = 1.0 + (deform / DEFORMATION_REF_M if math.isfinite(deform) else 0.0)
-    return tap * integ * dens / penalty
 
 
 def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
@@ -80,7 +76,6 @@ def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
         result.env.close()
     row = {"target_speed_m_s": v, "pitch_speed_deg_s": w, "seed": seed, **result.scores,
            "deformation_raw_m": raw, "deformation_deskewed_m": deskewed}
-    row["combined"] = combined(result.scores)
     return row
 
 
@@ -122,13 +117,13 @@ def deskew_effect(cloud, records, dt_s: float) -> tuple[float, float]:
     return (math.sqrt(raw_sq / n), math.sqrt(desk_sq / n)) if n else (math.nan, math.nan)
 
 
-def _omega_star_samples(v: float, seeds: int, seconds: float, model=None) -> list[tuple[tuple[float, float], float, float]]:
+def _omega_star_samples(v: float, seeds, seconds: float) -> list[tuple[float, float]]:
     """The (range, v_hi, d_lo) the cascade-oracle plans with in ``paper-<v>ms``, sampled over its episodes."""
     from experiments.episodes import run_episode
     from policies.cascade import CascadeOracle
 
     samples = []
-    for seed in range(seeds):
+    for seed in seeds:
         policy = CascadeOracle(view="lidar")
         record: list[tuple[float, float]] = []
         plan = policy.plan
@@ -139,30 +134,55 @@ def _omega_star_samples(v: float, seeds: int, seconds: float, model=None) -> lis
             return plan(target)
 
         policy.plan = recording
-        run_episode(policy, f"paper-{v:g}ms", 1000 + seed, seconds)
+        run_episode(policy, f"paper-{v:g}ms", seed, seconds)
         samples += record
     return samples
 
 
-def omega_star(samples, k: float, delta_m: float, device=None, omega_min_deg_s: float | None = None) -> float:
-    """The mean omega* (deg/s) the model commands over the sampled targets, for (k, delta_max,
-    omega_min; the model's default floor when ``omega_min_deg_s`` is None)."""
+def _model(k: float, delta_m: float, omega_min_deg_s: float | None = None):
+    from policies.lmcs import SpeedModel
+
+    model = replace(SpeedModel(), k=k, delta_max_m=delta_m)
+    if omega_min_deg_s is not None:
+        model = replace(model, speed_min_rad_s=math.radians(omega_min_deg_s))
+    return model
+
+
+def _planned_ranges(samples, device=None):
+    """The (range, v_hi, d_lo) the range model gives each sampled target."""
     from lidar_pitch_device.config import DeviceConfig, SweepLimits
-    from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
+    from policies.lmcs import RangeModel, bionic_range
 
     device = device or DeviceConfig()
     head = device.head
     h = head.pivot_height_m + head.lidar_offset_m[2]
     limits = tuple(math.radians(a) for a in head.pitch_limits_deg)
     full = tuple(math.radians(a) for a in SweepLimits().pitch_range_deg)
-    model = replace(SpeedModel(), k=k, delta_max_m=delta_m)
-    if omega_min_deg_s is not None:
-        model = replace(model, speed_min_rad_s=math.radians(omega_min_deg_s))
-    rm = RangeModel()
-    out = []
-    for d_lo, v_hi in samples:
-        rng = bionic_range(d_lo, h, limits, full, rm)
-        out.append(math.degrees(matching_speed(rng, v_hi, d_lo, h, rm.person_height_max_m, model)))
+    return [(bionic_range(d_lo, h, limits, full, RangeModel()), v_hi, d_lo) for d_lo, v_hi in samples], h
+
+
+def binding_needs(samples, k: float, delta_m: float, omega_min_deg_s: float | None = None) -> dict[str, float]:
+    """The share of the sampled decisions whose omega* each need sets (capture, deformation, floor, ceiling)."""
+    from policies.lmcs import binding_need
+
+    model = _model(k, delta_m, omega_min_deg_s)
+    plans, _ = _planned_ranges(samples)
+    counts = {"capture": 0, "deformation": 0, "floor": 0, "ceiling": 0}
+    for rng, v_hi, d_lo in plans:
+        counts[binding_need(rng, v_hi, d_lo, model)] += 1
+    n = max(len(plans), 1)
+    return {key: c / n for key, c in counts.items()}
+
+
+def omega_star(samples, k: float, delta_m: float, device=None, omega_min_deg_s: float | None = None) -> float:
+    """The mean omega* (deg/s) the model commands over the sampled targets, for (k, delta_max,
+    omega_min; the model's default floor when ``omega_min_deg_s`` is None)."""
+    from policies.lmcs import RangeModel, matching_speed
+
+    model = _model(k, delta_m, omega_min_deg_s)
+    plans, h = _planned_ranges(samples, device)
+    out = [math.degrees(matching_speed(rng, v_hi, d_lo, h, RangeModel().person_height_max_m, model))
+           for rng, v_hi, d_lo in plans]
     return float(np.mean(out)) if out else math.nan
 
 
@@ -211,8 +231,28 @@ def choose_constants(samples: dict[float, list], tables: dict[float, dict[float,
     return results[0], results
 
 
+def _tables(rows, seeds, speeds):
+    """Per target speed: mean Q per pitch speed (the metric) and every score's mean, over ``seeds``."""
+    tables: dict[float, dict[float, float]] = {}
+    score_tables: dict[float, dict[float, dict[str, float]]] = {}
+    keep = set(seeds)
+    for v in TARGET_SPEEDS_M_S:
+        tables[v], score_tables[v] = {}, {}
+        for w in speeds:
+            sel = [r for r in rows if r["target_speed_m_s"] == v and r["pitch_speed_deg_s"] == w and r["seed"] in keep]
+            score_tables[v][w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel)
+                                  else math.nan for k in (METRIC, *SCORES, *DESKEW)}
+            tables[v][w] = score_tables[v][w][METRIC]
+    return tables, score_tables
+
+
 def run(args: argparse.Namespace) -> Path:
+    from experiments.compare import parse_seeds
+
     speeds = [float(x) for x in args.pitch_speeds.split(",") if x.strip()]
+    tuning, evaluation = parse_seeds(args.tuning_seeds), parse_seeds(args.eval_seeds)
+    if set(tuning) & set(evaluation):
+        raise ValueError(f"eval_seeds: must not overlap the tuning seeds ({sorted(set(tuning) & set(evaluation))})")
     rows: list[dict[str, Any]] = []
     if args.from_csv is not None:
         import csv
@@ -221,43 +261,44 @@ def run(args: argparse.Namespace) -> Path:
             rows = [{k: float(x) for k, x in r.items()} for r in csv.DictReader(f)]
         speeds = sorted({r["pitch_speed_deg_s"] for r in rows})
     else:
-        tasks = [(v, w, 1000 + s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds
-                 for s in range(args.seeds)]
+        tasks = [(v, w, s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds
+                 for s in (*tuning, *evaluation)]
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.workers) as pool:
             for row in tqdm(pool.imap_unordered(_episode, tasks), total=len(tasks), desc="sweep-speed episodes"):
                 rows.append(row)
     rows.sort(key=lambda r: (r["target_speed_m_s"], r["pitch_speed_deg_s"], r["seed"]))
-    tables: dict[float, dict[float, float]] = {}
-    score_tables: dict[float, dict[float, dict[str, float]]] = {}
-    for v in TARGET_SPEEDS_M_S:
-        tables[v], score_tables[v] = {}, {}
-        for w in speeds:
-            sel = [r for r in rows if r["target_speed_m_s"] == v and r["pitch_speed_deg_s"] == w]
-            tables[v][w] = float(np.mean([r["combined"] for r in sel]))
-            score_tables[v][w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel)
-                                  else math.nan for k in (*SCORES, "combined", *DESKEW)}
-    samples = {v: _omega_star_samples(v, 2, args.episode_seconds) for v in TARGET_SPEEDS_M_S}
-    pick, grid = choose_constants(samples, tables)
+    tune_tables, _ = _tables(rows, tuning, speeds)
+    eval_tables, score_tables = _tables(rows, evaluation, speeds)
+    tune_samples = {v: _omega_star_samples(v, tuning[:2], args.episode_seconds) for v in TARGET_SPEEDS_M_S}
+    eval_samples = {v: _omega_star_samples(v, evaluation[:2], args.episode_seconds) for v in TARGET_SPEEDS_M_S}
+    pick, grid = choose_constants(tune_samples, tune_tables)
+    k, delta, floor = pick["k"], pick["delta_max_m"], pick["omega_min_deg_s"]
     with atomic_dir(args.out) as out:
-        results = {"combined_score": "TAP x integrity x density / (1 + deformation / 0.1 m)",
-                   "constants": {"k": pick["k"], "delta_max_m": pick["delta_max_m"],
-                                 "omega_min_deg_s": pick["omega_min_deg_s"]}, "per_target_speed": {}}
+        results = {"metric": "scan quality Q (docs/models.md §8), mean over seeds",
+                   "constants": {"k": k, "delta_max_m": delta, "omega_min_deg_s": floor},
+                   "tuning_seeds": tuning, "eval_seeds": evaluation, "episode_seconds": args.episode_seconds,
+                   "per_target_speed": {}}
         for v in TARGET_SPEEDS_M_S:
-            best, lo, hi = band(tables[v])
-            star = pick["omega_star"][v]
+            best, lo, hi = band(eval_tables[v])
+            t_best, t_lo, t_hi = band(tune_tables[v])
+            star = omega_star(eval_samples[v], k, delta, omega_min_deg_s=floor)
             results["per_target_speed"][f"{v:g}"] = {
                 "omega_star_deg_s": star, "best_omega_deg_s": best, "band_deg_s": [lo, hi],
                 "omega_star_in_band": bool(lo - 1e-9 <= star <= hi + 1e-9),
+                "tuning": {"omega_star_deg_s": pick["omega_star"][v], "best_omega_deg_s": t_best,
+                           "band_deg_s": [t_lo, t_hi]},
+                "binding_need": binding_needs(eval_samples[v], k, delta, floor),
                 "scores": {f"{w:g}": score_tables[v][w] for w in speeds},
             }
-        results["grid"] = [{k: g[k] for k in ("k", "delta_max_m", "omega_min_deg_s", "inside", "log_distance")}
+        results["grid"] = [{key: g[key] for key in ("k", "delta_max_m", "omega_min_deg_s", "inside", "log_distance")}
                            for g in grid]
-        results["deskew"] = _deskew_summary(rows)
+        eval_rows = [r for r in rows if r["seed"] in set(evaluation)]
+        results["deskew"] = _deskew_summary(eval_rows)
         write_json(out / "results.json", results)
         _write_rows(out / "episodes.csv", rows)
         _figures(out, score_tables, results, speeds)
-        _pictures(out, results["per_target_speed"]["3"]["omega_star_deg_s"], args.episode_seconds)
+        _pictures(out, results["per_target_speed"]["3"]["omega_star_deg_s"], args.episode_seconds, evaluation[0])
         _report(out, results, speeds, args)
     print(f"wrote {args.out}/report.md")
     return Path(args.out)
@@ -303,7 +344,7 @@ def _sweep_points(policy, scenario: str, seed: int, seconds: float):
         result.env.close()
 
 
-def _pictures(out: Path, omega_star_3: float, seconds: float) -> None:
+def _pictures(out: Path, omega_star_3: float, seconds: float, seed: int) -> None:
     """Fig. 21 (a 3 m/s target at 5 deg/s, at omega*, at 24 deg/s) and Fig. 20 (range mismatch)."""
     from experiments.plots import plt
     from policies.cascade import CascadeConfig, CascadeOracle
@@ -312,7 +353,7 @@ def _pictures(out: Path, omega_star_3: float, seconds: float) -> None:
     fig = plt.figure(figsize=(15, 5))
     for i, w in enumerate((5.0, omega_star_3, 24.0)):
         rec, _, scores = _sweep_points(CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=w), view="lidar"),
-                                       "paper-3ms", 1000, seconds)
+                                       "paper-3ms", seed, seconds)
         ax = fig.add_subplot(1, 3, i + 1, projection="3d")
         if rec is not None:
             p, t = rec["assembled"], rec["truth_at_mid"]
@@ -332,7 +373,7 @@ def _pictures(out: Path, omega_star_3: float, seconds: float) -> None:
     for ax, (label, policy) in zip(axes, (("mismatched: full range", FixedSweep(omega_star_3)),
                                           ("matched: range model", CascadeOracle(
                                               config=CascadeConfig(fixed_speed_deg_s=omega_star_3), view="lidar")))):
-        _, (xyz, owner), scores = _sweep_points(policy, "paper-1ms", 1000, seconds)
+        _, (xyz, owner), scores = _sweep_points(policy, "paper-1ms", seed, seconds)
         for code, colour in ((-2, "#b59b6d"), (-1, "#6f83a6")):
             sel = owner == code
             ax.scatter(xyz[sel, 0], xyz[sel, 2], s=0.3, c=colour)
@@ -349,8 +390,9 @@ def _pictures(out: Path, omega_star_3: float, seconds: float) -> None:
 def _figures(out: Path, score_tables, results, speeds) -> None:
     from experiments.plots import plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    for ax, key in zip(axes.flat, (*SCORES, "combined")):
+    fig, axes = plt.subplots(2, 4, figsize=(19, 8))
+    fig.delaxes(axes.flat[-1]) if len(SCORES) + 1 < axes.size else None
+    for ax, key in zip(axes.flat, (METRIC, *SCORES)):
         for v in TARGET_SPEEDS_M_S:
             ys = [score_tables[v][w][key] for w in speeds]
             line = ax.plot(speeds, ys, marker="o", label=f"{v:g} m/s")[0]
@@ -361,7 +403,7 @@ def _figures(out: Path, score_tables, results, speeds) -> None:
         ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.grid(alpha=0.3)
     axes.flat[0].legend(title="target speed; dashed: omega*")
-    fig.suptitle("Scores against pitch speed (range model on the true distance, fixed speed)")
+    fig.suptitle("Scores against pitch speed on the evaluation seeds (range model on the true distance, fixed speed)")
     fig.tight_layout()
     fig.savefig(out / "scores_vs_pitch_speed.png", dpi=110)
     plt.close(fig)
@@ -369,41 +411,49 @@ def _figures(out: Path, score_tables, results, speeds) -> None:
 
 def _report(out: Path, results, speeds, args) -> None:
     c = results["constants"]
+    tuning, evaluation = results["tuning_seeds"], results["eval_seeds"]
     lines = [
         "# The pitch-speed study",
         "",
-        f"Command: `python evaluate.py sweep-speed --seeds {args.seeds} --episode-seconds {args.episode_seconds:g}`. "
-        f"{args.seeds} seeds per cell, {args.episode_seconds:g} s episodes, scenarios paper-1ms/3ms/5ms; the range "
-        "model is fed the true distance class and the pitch speed is fixed, so only the speed varies.",
+        f"Command: `python evaluate.py sweep-speed --tuning-seeds {args.tuning_seeds} --eval-seeds {args.eval_seeds} "
+        f"--episode-seconds {args.episode_seconds:g} --pitch-speeds {args.pitch_speeds}`. {len(tuning)} tuning and "
+        f"{len(evaluation)} evaluation seeds per cell, {args.episode_seconds:g} s episodes, scenarios "
+        "paper-1ms/3ms/5ms; the range model is fed the true distance class and the pitch speed is fixed, so only the "
+        "speed varies. Metric: the scan quality Q (pts/m², `docs/models.md` §8).",
         "",
-        f"Combined score: {results['combined_score']}.",
-        "",
-        f"**Constants chosen:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, omega_min = "
+        f"**Constants fitted on the tuning seeds:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, omega_min = "
         f"{c['omega_min_deg_s']:g} deg/s, by a grid search over k in {list(K_GRID)}, delta_max in "
-        f"{list(DELTA_GRID_M)} m and omega_min in {list(OMEGA_MIN_GRID_DEG_S)} deg/s for the triple whose omega* (averaged over the "
-        "targets the cascade-oracle plans for) lies inside the within-10 %-of-best band for the most target speeds, "
-        "ties broken by the summed |log(omega*/best)|.",
+        f"{list(DELTA_GRID_M)} m and omega_min in {list(OMEGA_MIN_GRID_DEG_S)} deg/s for the triple whose omega* "
+        "(averaged over the targets the cascade-oracle plans for) lies inside the within-10 %-of-best band for the "
+        "most target speeds, ties broken by the summed |log(omega*/best)|.",
         "",
-        "| target speed | omega* (deg/s) | best measured (deg/s) | band within 10 % (deg/s) | omega* in band |",
-        "|---|---|---|---|---|",
+        "**Judged on the evaluation seeds** (no constant was fitted on them):",
+        "",
+        "| target speed | omega* (deg/s) | best Q at (deg/s) | band within 10 % (deg/s) | omega* in band | "
+        "tuning: omega*, best, band | omega* set by |",
+        "|---|---|---|---|---|---|---|",
     ]
     for v, r in results["per_target_speed"].items():
         lo, hi = r["band_deg_s"]
+        t = r["tuning"]
+        needs = ", ".join(f"{k} {100 * x:.0f} %" for k, x in r["binding_need"].items() if x > 0)
         lines.append(f"| {v} m/s | {r['omega_star_deg_s']:.1f} | {r['best_omega_deg_s']:g} | {lo:.1f}-{hi:.1f} | "
-                     f"{'yes' if r['omega_star_in_band'] else 'no'} |")
+                     f"{'yes' if r['omega_star_in_band'] else 'no'} | {t['omega_star_deg_s']:.1f}, "
+                     f"{t['best_omega_deg_s']:g}, {t['band_deg_s'][0]:.1f}-{t['band_deg_s'][1]:.1f} | {needs} |")
     lines += ["", "![scores](scores_vs_pitch_speed.png)", "",
               "## Deskewing with the Kalman tracker", "",
-              "RMS deformation of the complete sweeps, as assembled and after deskewing each sweep to its mid time "
-              "with the velocity a constant-velocity Kalman filter (`policies/tracking.py`) estimated from the target's "
-              "returns (association by hit body), averaged over every pitch speed and seed:", "",
+              "RMS deformation of the complete sweeps (evaluation seeds), as assembled and after deskewing each sweep "
+              "to its mid time with the velocity a constant-velocity Kalman filter (`policies/tracking.py`) estimated "
+              "from the target's returns (association by hit body), averaged over every pitch speed and seed:", "",
               "| target speed | raw (m) | deskewed (m) | removed |", "|---|---|---|---|"]
     for v, d in results["deskew"].items():
         lines.append(f"| {v} m/s | {d['raw_m']:.3f} | {d['deskewed_m']:.3f} | {d['removed_pct']:.0f} % |")
     lines += ["", "![Fig. 21](fig21_target_3ms.png)", "", "![Fig. 20](fig20_range.png)", ""]
+    keys = (METRIC, *SCORES)
     for v, r in results["per_target_speed"].items():
-        lines += [f"## {v} m/s", "", "| pitch speed | " + " | ".join((*SCORES, "combined")) + " |",
-                  "|---" * (len(SCORES) + 2) + "|"]
+        lines += [f"## {v} m/s (evaluation seeds)", "", "| pitch speed | " + " | ".join(keys) + " |",
+                  "|---" * (len(keys) + 1) + "|"]
         for w, s in r["scores"].items():
-            lines.append(f"| {w} | " + " | ".join(f"{s[k]:.3g}" for k in (*SCORES, "combined")) + " |")
+            lines.append(f"| {w} | " + " | ".join(f"{s[k]:.3g}" for k in keys) + " |")
         lines.append("")
     (out / "report.md").write_text("\n".join(lines) + "\n")

@@ -89,7 +89,8 @@ class LidarPitchEnv(gym.Env):
     pairs), ``sweeps`` (scored so far; the tail counts at truncation), ``sweeps_finished`` (this
     step), and ``ground_truth``: one dict per person with ``position_m``, ``velocity_m_s``,
     ``height_m`` and, with the camera, ``bbox_px`` ([x1, y1, x2, y2] or None, in the latest
-    frame). Ground truth is for training data and oracle policies only.
+    frame), and ``people_in_reach`` (how many were in reach during this step). Ground truth and
+    ``people_in_reach`` are for training data, evaluation and oracle policies only.
 
     ## Arguments
     ``gym.make("LidarPitch-v0", scenario="paper-3ms", camera=False, action_type="sweep",
@@ -332,6 +333,7 @@ class LidarPitchEnv(gym.Env):
         # would make two identical episodes compare unequal
         info: dict[str, Any] = {k: (None if math.isnan(x) else x) for k, x in self.scorer.scores().items()}
         info["sweeps_finished"] = len(finished)
+        info["people_in_reach"] = self.scorer.in_reach_now
         truth = []
         for k, (person, pose) in enumerate(zip(self.world.people, self.world.poses(self._time_s))):
             item = {

@@ -165,6 +165,11 @@ class ScanScorer:
         mid = 0.5 * (t0_s + t1_s)
         self._reach.append((t0_s, t1_s, [self.reach(p, mid) for p in self.people]))
 
+    @property
+    def in_reach_now(self) -> int:
+        """How many people were in reach during the last step recorded by :meth:`add_reach`."""
+        return sum(self._reach[-1][2]) if self._reach else 0
+
     def add_pitch(self, times_s: np.ndarray, measured_rad: np.ndarray) -> list[SweepResult]:
         """Measured pitch samples of this step; returns the sweeps they finished."""
         finished: list[SweepResult] = []

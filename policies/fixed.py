@@ -25,6 +25,8 @@ class FixedSweep(Policy):
         self.range_deg = tuple(range_deg) if range_deg is not None else self.sweep.pitch_range_deg
         self.name = f"fixed-{speed_deg_s:g}"
         self._action = encode_sweep(self.range_deg[0], self.range_deg[1], self.speed_deg_s, self.sweep)
+        #: (low, high, speed) in degrees: what every step commands
+        self.last_command_deg = (float(self.range_deg[0]), float(self.range_deg[1]), self.speed_deg_s)
 
     def act(self, observation) -> np.ndarray:
         return self._action.copy()

@@ -109,24 +109,47 @@ def exit_length(distance_m: float, model: SpeedModel) -> float:
     return max(min(model.range_max_m - distance_m, distance_m - model.range_min_m), 0.01)
 
 
-def matching_speed(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
-                   lidar_height_m: float, person_height_m: float, model: SpeedModel = SpeedModel()) -> float:
-    """The minimum matching pitch speed ``omega*`` (docs/models.md §3, reconstructed).
+def speed_needs(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
+                model: SpeedModel = SpeedModel()) -> tuple[float, float]:
+    """The two needs of the matching speed model (rad/s): ``(omega_a, omega_b)``.
 
-    (a) capture before the target leaves: ``omega_a = k (theta_2 - theta_1) v / L_exit``;
-    (b) bounded deformation: ``omega_b = v dphi / delta_max``, ``dphi`` the band the plane must
-    cross on the target. docs/models.md takes the target's own band ``atan(l_2/d) + atan(l_1/d)``;
-    a target walking *towards* the scanner grows its band during the sweep, so here ``dphi`` is
-    the commanded range ``theta_2 - theta_1`` (the target's band plus margins, which holds the
-    target while the range covers it): conservative, as the brute-force check requires;
-    ``omega* = clamp(max(omega_a, omega_b), omega_min, omega_max)``: the slowest sweep, hence the
-    densest cloud, that still captures the target and keeps its smear under ``delta_max``.
-    Perception gives classes: pass the speed class's upper bound for ``v`` and ``d_lo`` for ``d``.
+    (a) capture before the target leaves: ``omega_a = k (theta_2 - theta_1) v / L_exit`` (``k``
+    passes of the range in the dwell time ``L_exit / v``); (b) bounded deformation: ``omega_b = v
+    dphi / delta_max``, ``dphi`` the band the plane must cross on the target. docs/models.md takes
+    the target's own band ``atan(l_2/d) + atan(l_1/d)``; a target walking *towards* the scanner grows
+    its band during the sweep, so here ``dphi`` is the commanded range ``theta_2 - theta_1`` (the
+    target's band plus margins, which holds the target while the range covers it): conservative,
+    as the brute-force check requires.
     """
     v.non_negative(target_speed_m_s, "target_speed_m_s")
     width = range_rad[1] - range_rad[0]
     omega_a = model.k * width * target_speed_m_s / exit_length(distance_m, model)
     omega_b = target_speed_m_s * width / model.delta_max_m
+    return omega_a, omega_b
+
+
+def binding_need(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
+                 model: SpeedModel = SpeedModel()) -> str:
+    """Which bound sets ``omega*``: ``"capture"`` (a), ``"deformation"`` (b), ``"floor"`` or ``"ceiling"``."""
+    omega_a, omega_b = speed_needs(range_rad, target_speed_m_s, distance_m, model)
+    need = max(omega_a, omega_b)
+    if need <= model.speed_min_rad_s:
+        return "floor"
+    if need >= model.speed_max_rad_s:
+        return "ceiling"
+    return "capture" if omega_a >= omega_b else "deformation"
+
+
+def matching_speed(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,
+                   lidar_height_m: float, person_height_m: float, model: SpeedModel = SpeedModel()) -> float:
+    """The minimum matching pitch speed ``omega*`` (docs/models.md §3, reconstructed):
+    ``omega* = clamp(max(omega_a, omega_b), omega_min, omega_max)`` (:func:`speed_needs`): the
+    slowest sweep, hence the densest cloud, that still captures the target and keeps its smear
+    under ``delta_max``. Perception gives classes: pass the speed class's upper bound for ``v`` and
+    ``d_lo`` for ``d``. (``lidar_height_m`` and ``person_height_m`` are kept for the signature the
+    callers share with :func:`brute_force_speed`.)
+    """
+    omega_a, omega_b = speed_needs(range_rad, target_speed_m_s, distance_m, model)
     return min(max(omega_a, omega_b, model.speed_min_rad_s), model.speed_max_rad_s)
 
 
@@ -137,9 +160,10 @@ def brute_force_speed(range_rad: tuple[float, float], target_speed_m_s: float, d
 
     The target starts at ``distance_m`` straight ahead and walks at ``heading_rad`` relative to
     the line of sight (default: straight out of reach by the shortest way); the plane sweeps
-    ``range_rad`` back and forth from its low end. A speed is enough when (a) ``k`` full passes
-    over the range finish while the target is in reach, and (b) every crossing of the target's
-    own band (as it is at that time) takes at most ``delta_max / v``. Bisection on the speed.
+    ``range_rad`` back and forth from its low end. A speed is enough when (a) ``k`` passes over
+    the range (``k`` may be fractional: the same meaning as in :func:`speed_needs`) finish while
+    the target is in reach, and (b) every crossing of the target's own band (as it is at that
+    time) takes at most ``delta_max / v``. Bisection on the speed.
     """
     if target_speed_m_s == 0:
         return model.speed_min_rad_s
@@ -151,22 +175,18 @@ def brute_force_speed(range_rad: tuple[float, float], target_speed_m_s: float, d
     width = hi_r - lo_r
 
     def enough(omega: float) -> bool:
-        t, passes = 0.0, 0
-        sweep_s = width / omega
+        t, t_needed = 0.0, model.k * width / omega  # k passes of the range
         while True:
             x, y = distance_m + vx * t, vy * t
             d = math.hypot(x, y)
             if not (model.range_min_m <= d <= model.range_max_m):
                 return False
-            t_pass_end = (passes + 1) * sweep_s
             theta1, theta2 = target_band(d, lidar_height_m, person_height_m)
             crossing_s = (min(theta2, hi_r) - max(theta1, lo_r)) / omega
             if crossing_s * target_speed_m_s > model.delta_max_m * (1 + 1e-9):
                 return False
-            if t >= t_pass_end:
-                passes += 1
-                if passes >= model.k:
-                    return True
+            if t >= t_needed:
+                return True
             t += dt_s
 
     lo, hi = model.speed_min_rad_s, model.speed_max_rad_s

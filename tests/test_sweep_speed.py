@@ -22,8 +22,8 @@ def test_band_interpolates_where_the_curve_crosses_ninety_percent():
 def test_grid_search_finds_constants_that_put_omega_star_in_every_band():
     """Bands centred on what a known (k, delta_max, omega_min) of the grid commands: the search
     must land omega* inside all three (the floor is what makes a slow target's band reachable)."""
-    samples = {1.0: [(5.0, 1.5), (6.0, 1.5)], 3.0: [(5.0, 3.5), (6.0, 3.5)], 5.0: [(5.0, 5.5), (6.0, 5.5)]}
-    truth = {v: omega_star(s, 0.5, 11.102, omega_min_deg_s=6.0) for v, s in samples.items()}
+    samples = {1.0: [(5.0, 0.2), (6.0, 0.2)], 3.0: [(5.0, 3.5), (6.0, 3.5)], 5.0: [(5.0, 5.5), (6.0, 5.5)]}
+    truth = {v: omega_star(s, 0.5, 0.931, omega_min_deg_s=6.0) for v, s in samples.items()}
     assert truth[1.0] == pytest.approx(6.0)  # the floor is active for the slow target
     tables = {}
     for v, star in truth.items():
