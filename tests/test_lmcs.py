@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -69,9 +70,12 @@ def test_faster_targets_need_faster_sweeps():
 @pytest.mark.parametrize("d", [3.0, 8.0, 16.0])
 @pytest.mark.parametrize("heading_deg", [None, 90.0, 180.0, 45.0])
 def test_closed_form_is_never_slower_than_brute_force(v, d, heading_deg):
-    model = SpeedModel(k=2.0, delta_max_m=1.0, speed_max_rad_s=math.radians(200))
+    """With the shipped constants (the ceiling lifted, so that clamping hides nothing)."""
+    model = replace(SpeedModel(), speed_max_rad_s=math.radians(200))
     rng = bionic_range(d, 0.6, LIMITS, FULL)
     closed = matching_speed(rng, v, d, 0.6, 1.9, model)
     heading = None if heading_deg is None else math.radians(heading_deg)
     brute = brute_force_speed(rng, v, d, 0.6, 1.9, model, heading_rad=heading, dt_s=2e-3)
-    assert closed >= brute * (1 - 2e-3)
+    # the capture need is exact in the closed form; the march's 2 ms step rounds the brute-force finish
+    # up by at most one step of a dwell of >= 0.4 s here, so the two may differ by up to 0.5 %
+    assert closed >= brute * (1 - 5e-3)
