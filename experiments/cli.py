@@ -2,14 +2,13 @@
 
 Each command names a module with ``add_arguments(parser)`` and ``run(args)``; only the module of
 the command that runs is imported (some pull in torch). A ``ValueError`` or ``FileNotFoundError``
-(bad input) ends the command with one line on stderr and exit status 1.
+(bad input) ends the command with one line on stderr and exit status 1 (``SystemExit``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
 
 def dispatch(prog: str, description: str, commands: dict[str, tuple[str, str]], argv: list[str],
@@ -28,6 +27,5 @@ def dispatch(prog: str, description: str, commands: dict[str, tuple[str, str]], 
     try:
         importlib.import_module(commands[args.command][0]).run(args)
     except (ValueError, FileNotFoundError) as err:  # bad input: one clear line, no traceback
-        print(f"{prog} {args.command}: error: {err}", file=sys.stderr)
-        return 1
+        raise SystemExit(f"{prog} {args.command}: error: {err}") from None
     return 0

@@ -10,8 +10,9 @@ The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, ``docs/
 picks the triple whose omega* lands, for the most target speeds, inside the band of pitch speeds
 whose Q is within 10 % of the best (ties broken by the summed distance of omega* to the best
 pitch speed); the **evaluation seeds** (default 1000-1009, the report's) then show omega* against
-the measured best on episodes no constant was fitted on. ``delta_max`` is searched only over
-lengths a person can be smeared by and still be recognised (0.1-1 m). The report also says which
+the measured best on episodes no constant was fitted on. ``delta_max`` (the displacement during
+the crossing; RMS smear about ``delta_max / sqrt(12)``) is searched only over lengths a person can
+be smeared by and still be recognised (0.1-4.4 m, an RMS smear up to about 1.3 m). The report also says which
 need (capture or deformation, or the floor/ceiling) sets omega* for each target speed.
 
     python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-109] [--eval-seeds 1000-1009]
@@ -38,8 +39,10 @@ METRIC = "scan_quality"
 DESKEW = ("deformation_raw_m", "deformation_deskewed_m")
 BAND = 0.10  # within 10 % of the best
 K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
-#: a smear a person can be recognised under: 0.1 m to 1 m, 25 % apart
-DELTA_GRID_M = tuple(round(0.1 * 1.25**i, 3) for i in range(11))
+#: delta_max is the target's displacement while the plane crosses it (its RMS smear is about
+#: delta_max / sqrt(12)): 0.1 m to 4.4 m, 25 % apart, up to an RMS smear of about a body's width
+#: and a half (beyond it a person is not recognisable as one)
+DELTA_GRID_M = tuple(round(0.1 * 1.25**i, 3) for i in range(18))
 DEFAULT_TUNING_SEEDS = "100-109"
 DEFAULT_EVAL_SEEDS = "1000-1009"
 OMEGA_MIN_GRID_DEG_S = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)  # 2 deg/s: the sweep action's own floor

@@ -42,14 +42,15 @@ class RangeModel:
 class SpeedModel:
     """Constants of the minimum matching speed model (docs/models.md §3).
 
-    ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are chosen from the simulator's
-    pitch-speed study (``python evaluate.py sweep-speed --seeds 24``: a grid search for the triple
-    whose omega* lies in the band of pitch speeds within 10 % of the best combined score for the
-    most target speeds, all three here; see its report). The large ``delta_max`` says what the
-    study found: the combined score peaks at speeds where a moving target is smeared by metres,
-    because a faster sweep thins it even more. The 4 deg/s floor: below it even a 1 m/s walker's
-    sweeps lose integrity and smear faster than they gain density (at 2 deg/s, integrity 0.32
-    and 1.07 m of deformation against 0.73 and 0.72 m at 4 deg/s).
+    ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are fitted by the pitch-speed study on
+    its tuning seeds (``python evaluate.py sweep-speed --tuning-seeds 100-105 --eval-seeds
+    1000-1005 --pitch-speeds 3,5,8,12,18,27,40,60``: a grid search for the triple whose omega* lies
+    in the band of pitch speeds within 10 % of the best scan quality Q for the most target
+    speeds) and judged on its evaluation seeds, where omega* lands inside the band for 1 and 3 m/s
+    and below it for 5 m/s (see the README). ``delta_max`` is the target's displacement while the
+    plane crosses it, 3.55 m (an RMS smear of about 1 m): Q's trade-off of density against smear
+    peaks there, at 8 and 18 deg/s for the 1 and 3 m/s targets; the deformation need sets omega*
+    for every target of the study, the capture need (``k`` = 0.25) for none.
 
     :param k: sweeps of the target's band wanted before it can leave reach.
     :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
@@ -59,11 +60,11 @@ class SpeedModel:
     :param speed_max_rad_s: ``omega_max``.
     """
 
-    k: float = 0.5
-    delta_max_m: float = 11.102
+    k: float = 0.25
+    delta_max_m: float = 3.553
     range_min_m: float = 0.5
     range_max_m: float = 20.0
-    speed_min_rad_s: float = math.radians(4.0)
+    speed_min_rad_s: float = math.radians(2.0)
     speed_max_rad_s: float = math.radians(60.0)
 
     def __post_init__(self) -> None:

@@ -67,8 +67,9 @@ def test_oracle_says_it_reads_ground_truth_and_the_cascade_does_not():
 def test_named_policies():
     for name in ("fixed-5", "fixed-12", "fixed-24", "fixed-range-matched", "cascade", "cascade-oracle"):
         assert name in policy_names()
-    with pytest.raises(ValueError, match="fixed-12"):
-        load_policy("fixed-13")
+    with pytest.raises(ValueError, match="fixed-12"):  # an unknown name lists the valid ones
+        load_policy("fixed-thirteen")
+    assert load_policy("fixed-13").speed_deg_s == 13.0  # fixed-<deg/s>: any fixed full-range sweep
 
 
 def test_cascade_detects_on_new_frames_only():

@@ -180,7 +180,11 @@ def test_points_land_on_a_static_person_and_cloud_saves(tmp_path):
     # assembled points on the person lie near its true surface (noise, encoder, backlash)
     err = np.linalg.norm(cloud.xyz[on_person] - cloud.true_xyz[on_person], axis=1)
     assert np.median(err) < 0.05
-    assert info["sweeps"] >= 1 and info["tap"] == 1.0
+    # every finished sweep caught the person; the tail (scored at truncation) may end before the
+    # plane reaches it again, so the time-weighted TAP may fall short of 1 by the tail's share
+    sweeps = e.unwrapped.scorer.sweeps
+    assert len(sweeps) >= 2 and all(s.acquired[0] for s in sweeps[:-1])
+    assert info["tap"] >= 1.0 - (sweeps[-1].end_s - sweeps[-1].start_s) / 3.0 - 1e-9
     path = e.unwrapped.save_cloud(tmp_path / "c.ply")
     ply = read_ply(path)
     assert len(ply) == len(cloud)

@@ -189,7 +189,7 @@ def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path:
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
     assert len((pieces / "log.jsonl").read_text().splitlines()) == 2
-    with pytest.raises(ValueError, match="already holds a run"):
+    with pytest.raises(SystemExit, match="already holds a run"):
         train_cli.main([*common, "--name", "whole"])
 
 
