@@ -21,9 +21,9 @@ from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 
 import lidar_pitch_env  # noqa: F401
+from lidar_pitch_env.bullet import pybullet as pb
 from lidar_pitch_env.config import EnvConfig
 from policies import load_policy
 

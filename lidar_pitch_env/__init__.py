@@ -21,6 +21,7 @@ from lidar_pitch_device.config import (
     MotorConfig,
     SweepLimits,
 )
+from lidar_pitch_env import bullet  # noqa: F401  (imports PyBullet without its banner, before any module that uses it)
 from lidar_pitch_env.config import EnvConfig, PersonConfig, RewardConfig, ScenarioConfig
 from lidar_pitch_env.scenarios import get_scenario, scenario_names
 

@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 import pybullet as pb
-from pybullet_utils import bullet_client
 
 from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.motor import GearedMotor
 
 GRAVITY_M_S2 = 9.81
@@ -42,7 +42,7 @@ class PitchDevice:
         self._bearing = config.motor.output_viscous_friction_nm_s
         self._quantum_rad = 2.0 * math.pi / config.encoder.counts_per_turn
         self._encoder_offset_rad = 0.0
-        self._client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+        self._client = connect()
         self._cid = self._client._client
         self._build()
         self.time_s = 0.0

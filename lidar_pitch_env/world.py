@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
-from pybullet_utils import bullet_client
 
 from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
 from lidar_pitch_env.config import ScenarioConfig
 from lidar_pitch_env.people import Person
@@ -54,8 +54,7 @@ class SensingWorld:
         self.device = device
         self.pose_period_s = pose_period_s
         self._gui = render_gui
-        mode = pb.GUI if render_gui else pb.DIRECT
-        self.client = bullet_client.BulletClient(connection_mode=mode)
+        self.client = connect(gui=render_gui)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
         self.camera = HeadCamera(device.camera, device.head)
         self.people: list[Person] = []

@@ -9,12 +9,12 @@ from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 import pytest
 
 import lidar_pitch_env
 from lidar_pitch_device.actions import encode_sweep
 from lidar_pitch_device.config import HeadConfig, LidarConfig
+from lidar_pitch_env.bullet import pybullet as pb
 from lidar_pitch_env.cloud import read_ply
 from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
 

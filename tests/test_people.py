@@ -6,11 +6,11 @@ import math
 import resource
 
 import numpy as np
-import pybullet as pb
 import pybullet_data
 import pytest
-from pybullet_utils import bullet_client
 
+from lidar_pitch_env.bullet import connect
+from lidar_pitch_env.bullet import pybullet as pb
 from lidar_pitch_env.config import PersonConfig
 from lidar_pitch_env.people import KEYPOINT_NAMES, SEGMENT, SEGMENT_NAMES, Person, make_people
 from lidar_pitch_env.people import _quat as quat
@@ -23,7 +23,7 @@ HEIGHT_M = 1.75
 
 @pytest.fixture
 def client():
-    c = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+    c = connect()
     yield c
     c.disconnect()
 

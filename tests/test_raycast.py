@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as pb
 import pytest
-from pybullet_utils import bullet_client
 
 from lidar_pitch_device.config import HeadConfig, LidarConfig
+from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.lidar import LidarModel
 from lidar_pitch_env.raycast import AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
 from lidar_pitch_env.scene import build_scene
@@ -17,7 +16,7 @@ from lidar_pitch_env.scene import build_scene
 
 @pytest.mark.parametrize("scene", ["outdoor", "lab"])
 def test_culling_is_exact(scene):
-    client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+    client = connect()
     try:
         scenery = build_scene(scene, client, np.random.default_rng(3))
         lidar = LidarModel(LidarConfig(), HeadConfig())
