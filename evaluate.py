@@ -1,6 +1,6 @@
 """Score policies and reproduce the paper's experiments.
 
-    python evaluate.py demo [--policy fixed-12 --scenario paper-3ms]   # one episode, its cloud
+    python evaluate.py demo [--policy fixed-12 --bag ep.mcap --video ep.mp4]  # one episode, its cloud
     python evaluate.py control --out DIR                              # the control experiments
     python evaluate.py sweep-speed --out DIR                          # the pitch-speed study
     python evaluate.py [compare] [--quick]                            # the comparison report (default)
@@ -14,7 +14,7 @@ from experiments.cli import dispatch
 
 # subcommand -> module in experiments/ (each has add_arguments(parser) and run(args))
 COMMANDS = {
-    "demo": ("experiments.demo", "one episode of a policy: scores, cloud (PLY) and a picture"),
+    "demo": ("experiments.demo", "one episode of a policy: scores, cloud (PLY, LAS), a picture; a ROS 2 bag, a video"),
     "control": ("experiments.control", "the paper's control experiments (Figs. 17-19) on the simulated head"),
     "sweep-speed": ("experiments.sweep_speed", "the pitch-speed study: scores against pitch speed, omega*"),
     "compare": ("experiments.compare", "every policy on the paper's scenarios, paired seeds: the report"),

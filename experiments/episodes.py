@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -81,20 +81,29 @@ def make_env(scenario, episode_s: float | None = None, camera: bool = False, act
 
 
 def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = None, camera: bool = False,
-                keep_env: bool = False, **env_kwargs) -> EpisodeResult:
-    """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores."""
+                keep_env: bool = False, wrapper: Callable[[gym.Env], gym.Env] | None = None,
+                on_step: Callable[[gym.Env, Policy], None] | None = None, **env_kwargs) -> EpisodeResult:
+    """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores.
+
+    ``wrapper`` wraps the env (e.g. an :class:`~lidar_pitch_env.recorder.EpisodeRecorder`);
+    ``on_step(env, policy)`` is called after the reset and after every step.
+    """
     camera = camera or policy.requires_camera
     rate = getattr(policy, "camera_frame_rate_hz", None)
     if camera and rate is not None and "device" not in env_kwargs:  # the camera rate the policy is run with
         dev = DeviceConfig()
         env_kwargs["device"] = replace(dev, camera=replace(dev.camera, frame_rate_hz=float(rate)))
     env = make_env(scenario, episode_s, camera=camera, action_type=policy.action_type, **env_kwargs)
+    if wrapper is not None:
+        env = wrapper(env)
     try:
         obs, info = env.reset(seed=seed)
         policy.reset()
         policy.observe_info(info)
         codec = ObservationCodec(env.unwrapped.device_config)
         sample_s = 1.0 / env.unwrapped.config.physics_hz
+        if on_step is not None:
+            on_step(env, policy)
         total, steps, pitch, moves = 0.0, 0, [], []
         done = False
         while not done:
@@ -102,6 +111,8 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
             command = getattr(policy, "last_command_deg", None)
             obs, reward, terminated, truncated, info = env.step(action)
             policy.observe_info(info)
+            if on_step is not None:
+                on_step(env, policy)
             total += reward
             steps += 1
             pitch.append(math.degrees(codec.pitch_now_rad(obs)))

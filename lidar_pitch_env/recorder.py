@@ -4,7 +4,8 @@
 keeps what the scanner measured (encoder samples, camera frames), the env's cloud and sweeps,
 and, on a separate track, the people's ground truth, so that after the episode
 ``recorder.write_bag("episode.mcap")`` (or :func:`lidar_pitch_env.ros2bag.write_bag`) writes it
-all out. It reads the environment, never the policy: whoever drives the env may add per-step
+all out, ``recorder.write_video("episode.mp4")`` films it, and ``recorder.cloud`` saves as PLY or
+LAS (:meth:`~lidar_pitch_env.cloud.PointCloud.save_ply`, ``save_las``). It reads the environment, never the policy: whoever drives the env may add per-step
 annotations of their own (a detector's boxes) with :meth:`EpisodeRecorder.annotate`.
 
 ::
@@ -199,6 +200,12 @@ class EpisodeRecorder(gym.Wrapper):
         from lidar_pitch_env.ros2bag import write_bag
 
         return write_bag(self, path, **kwargs)
+
+    def write_video(self, path, **kwargs) -> Any:
+        """Write the episode as a video (see :func:`lidar_pitch_env.video.write_video`)."""
+        from lidar_pitch_env.video import write_video
+
+        return write_video(self, path, **kwargs)
 
 
 __all__ = ["DeviceFacts", "EpisodeRecorder", "PersonTruth", "StepRecord"]

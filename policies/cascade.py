@@ -271,6 +271,11 @@ class CascadePolicy(_CascadeBase):
         v_hi = self.sdsn.speed_bounds(s_cls)[1]
         return max(d_lo, self.device.lidar.range_min_m), v_hi
 
+    @property
+    def detections(self) -> np.ndarray:
+        """The latest frame's detections kept (K, 5): ``x1, y1, x2, y2, score`` in pixels."""
+        return self._boxes.copy()
+
 
 class CascadeOracle(_CascadeBase):
     """The cascade's models and controller fed the ground-truth distance and speed (an oracle).

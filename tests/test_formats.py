@@ -206,3 +206,81 @@ def test_bag_sqlite3_and_directory_storage(episode, tmp_path):
         assert counts["/tf"] == 1 + 50 * STEPS and counts["/camera/image_raw"] == STEPS + 1
     with pytest.raises(ValueError, match="storage"):
         env.write_bag(tmp_path / "x.mcap", storage="sqlite3")
+
+
+def test_ply_reads_back_with_plyfile(episode, tmp_path):
+    plyfile = pytest.importorskip("plyfile")
+    env, _ = episode
+    cloud = env.cloud
+    path = env.unwrapped.save_cloud(tmp_path / "cloud.ply")
+    vertex = plyfile.PlyData.read(str(path))["vertex"]
+    assert vertex.count == len(cloud) > 1000
+    assert [p.name for p in vertex.properties] == ["x", "y", "z", "time", "pitch", "beam", "range", "owner"]
+    np.testing.assert_array_equal(vertex["x"], cloud.xyz[:, 0].astype(np.float32))
+    np.testing.assert_array_equal(vertex["time"], cloud.time_s)  # double: each ray's own firing time
+    np.testing.assert_array_equal(vertex["pitch"], cloud.encoder_rad.astype(np.float32))
+    np.testing.assert_array_equal(vertex["beam"], cloud.beam)
+    np.testing.assert_array_equal(vertex["owner"], cloud.owner)
+    assert set(np.unique(vertex["owner"])) >= {0, -2}  # the person and the ground
+
+
+def test_las_reads_back_with_laspy(episode, tmp_path):
+    laspy = pytest.importorskip("laspy")
+    env, _ = episode
+    cloud = env.cloud
+    path = cloud.save_las(tmp_path / "cloud.las")
+    las = laspy.read(str(path))
+    assert (las.header.version.major, las.header.version.minor) == (1, 4) and las.header.point_format.id == 6
+    assert las.header.point_count == len(cloud)
+    np.testing.assert_allclose(np.stack([las.x, las.y, las.z], axis=1), cloud.xyz, atol=0.6e-4)  # 0.1 mm grid
+    np.testing.assert_array_equal(np.asarray(las.gps_time), cloud.time_s)
+    np.testing.assert_array_equal(np.asarray(las.owner), cloud.owner)
+    np.testing.assert_array_equal(np.asarray(las.beam), cloud.beam)
+    np.testing.assert_allclose(np.asarray(las.pitch), cloud.encoder_rad, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(las.classification) == 2, cloud.owner == -2)
+
+
+def test_video_mp4_has_a_frame_per_step(episode, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    import json
+    import shutil
+    import subprocess
+
+    env, _ = episode
+    path = env.write_video(tmp_path / "episode.mp4", title="test")
+    ffprobe = shutil.which("ffprobe")
+    if ffprobe is not None:  # Debian's ffmpeg: an independent reader
+        out = subprocess.run([ffprobe, "-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries",
+                              "stream=nb_read_frames,width,height,codec_name,avg_frame_rate", "-of", "json",
+                              str(path)], capture_output=True, text=True, check=True)
+        stream = json.loads(out.stdout)["streams"][0]
+        assert int(stream["nb_read_frames"]) == STEPS + 1
+        assert (stream["width"], stream["height"], stream["codec_name"]) == (1072, 400, "h264")
+        assert stream["avg_frame_rate"] == "20/1"
+    else:  # the ffmpeg binary imageio-ffmpeg ships
+        import imageio.v2 as imageio
+
+        with imageio.get_reader(path) as reader:
+            assert sum(1 for _ in reader) == STEPS + 1
+
+
+def test_video_gif_and_its_boxes(episode, tmp_path):
+    from PIL import Image
+
+    from lidar_pitch_env.video import _DETECTION, _TRUTH, frames
+
+    env, _ = episode
+    gif = Image.open(env.write_video(tmp_path / "episode.gif"))
+    assert gif.n_frames == STEPS // 2 + 1  # every other step at half size
+    assert gif.size == (536, 200)
+    # without detections the camera panel draws the ground-truth boxes in their colour, with them the detector's
+    seen_truth = any(p.bbox_px is not None for r in env.records for p in r.people)
+    assert seen_truth
+    first = next(frames(env))  # the reset's frame: the person in view
+    assert np.any(np.all(first == _TRUTH, axis=-1))
+    env.annotate(detections=np.array([[10.0, 20.0, 60.0, 120.0, 0.9]]))
+    try:
+        shown = list(frames(env))[-1]
+        assert np.any(np.all(shown == _DETECTION, axis=-1))
+    finally:
+        env.records[-1].annotations.clear()
