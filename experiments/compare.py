@@ -220,6 +220,9 @@ def run_task(task: Task) -> dict[str, Any]:
             env = result.env.unwrapped
             cloud_figure(env.cloud.xyz, env.cloud.owner, Path(task.cloud_path),
                          f"{task.policy} on {task.scenario}, seed {task.seed}")
+            from experiments.html_report import save_cloud_sample  # for report.html's 3D view
+
+            save_cloud_sample(env, Path(task.cloud_path).with_suffix(".npz"))
         finally:
             result.env.close()
     s = result.scores
@@ -752,6 +755,17 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
             "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud}
 
 
+def _write_html(out: Path, summary: dict[str, Any], meta: dict[str, Any]) -> None:
+    """report.html beside report.md (experiments/html_report.py), when plotly is installed."""
+    try:
+        from experiments.html_report import write_html
+
+        write_html(out / "report.html", (out / "report.md").read_text(), summary, meta["policies"], meta["scenarios"],
+                   clouds={p: out / "clouds" / f"{p}.npz" for p in meta["policies"]}, labels=LABELS)
+    except ImportError as exc:
+        print(f"report.html not written: {exc}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> Path:
     """``evaluate.py compare`` (the default): run the episodes, then write the report atomically."""
     start = time.time()
@@ -790,6 +804,8 @@ def run(args: argparse.Namespace) -> Path:
         meta["episodes"] = len(rows)
         write_json(out / "summary.json", {"config": {k: v for k, v in meta.items() if k != "camera"}, **summary})
         write_report(out, meta, summary, rows, figures)
+        if figures_on:
+            _write_html(out, summary, meta)
     print(f"wrote {args.out}/report.md, results.csv, summary.json in {time.time() - start:.0f} s", file=sys.stderr)
     for line in summary["findings"]:
         print("  " + line.replace("**", ""))
