@@ -142,6 +142,9 @@ def _atomic_write(path: str | os.PathLike, write) -> Path:
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes the file private; the cloud is not
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

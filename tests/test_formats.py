@@ -284,3 +284,32 @@ def test_video_gif_and_its_boxes(episode, tmp_path):
         assert np.any(np.all(shown == _DETECTION, axis=-1))
     finally:
         env.records[-1].annotations.clear()
+
+
+def test_recording_does_not_change_the_episode(episode):
+    env, seen = episode
+    plain = gym.make("LidarPitch-v0", scenario="paper-3ms", camera=True, disable_env_checker=True)
+    policy = load_policy("fixed-24")
+    obs, _ = plain.reset(seed=3)
+    policy.reset()
+    for k in range(1, 11):
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, *_ = plain.step(action)
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], seen[k][key])
+    n = len(plain.unwrapped.cloud)
+    np.testing.assert_array_equal(plain.unwrapped.cloud.xyz, env.cloud.xyz[:n])
+    plain.close()
+
+
+def test_cloud_files_are_not_private(episode, tmp_path):
+    import os
+    import stat
+
+    env, _ = episode
+    umask = os.umask(0o022)
+    try:
+        for path in (env.cloud.save_ply(tmp_path / "c.ply"), env.cloud.save_las(tmp_path / "c.las")):
+            assert stat.S_IMODE(path.stat().st_mode) == 0o644
+    finally:
+        os.umask(umask)
