@@ -64,7 +64,8 @@ class _Stamps:
             if len(self._cache) > 4096:
                 self._cache.clear()
             self._cache[key] = stamp
-        canvas.paste(stamp, (int(xy[0]), int(xy[1])), stamp)
+        x = min(int(xy[0]), canvas.width - stamp.width)  # a label near the right edge stays whole
+        canvas.paste(stamp, (max(x, 0), int(xy[1])), stamp)
 
 
 class _CloudLayer:
