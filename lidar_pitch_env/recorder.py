@@ -25,6 +25,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from lidar_pitch_device import calibration
+from lidar_pitch_device.observation import ObservationCodec
+
+#: the running scores kept per step (those the env's info has; docs/models.md §8)
+SCORE_KEYS = ("scan_quality", "tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio",
+              "sweeps")
+
 
 @dataclass
 class PersonTruth:
@@ -87,19 +94,20 @@ class EpisodeRecorder(gym.Wrapper):
         base = env.unwrapped
         dev = base.device_config
         self.images = bool(images)
+        self._codec = ObservationCodec(dev)
         self.facts = DeviceFacts(
-            beam_angles_rad=base.lidar.beam_angles_rad.copy(),
-            fire_offsets_s=base.lidar.fire_offsets_s.copy(),
-            scan_period_s=base.lidar.scan_period_s,
+            beam_angles_rad=calibration.beam_angles_rad(dev.lidar),
+            fire_offsets_s=calibration.fire_offsets_s(dev.lidar),
+            scan_period_s=dev.lidar.scan_period_s,
             range_min_m=dev.lidar.range_min_m,
             range_max_m=dev.lidar.range_max_m,
             pivot_height_m=dev.head.pivot_height_m,
             lidar_offset_m=tuple(dev.head.lidar_offset_m),
             camera_offset_m=tuple(dev.head.camera_offset_m),
-            camera_intrinsics=base.world.camera.intrinsics.copy(),
+            camera_intrinsics=calibration.camera_intrinsics(dev.camera)[0],
             image_size_px=(dev.camera.width_px, dev.camera.height_px),
             dt_s=base.dt,
-            encoder_quantum_rad=2.0 * math.pi / dev.encoder.counts_per_turn,
+            encoder_quantum_rad=self._codec.quantum_rad,
         )
         self._h = 1.0 / base.config.physics_hz
         self.records: list[StepRecord] = []
@@ -129,8 +137,7 @@ class EpisodeRecorder(gym.Wrapper):
     def _record(self, obs, info, reward: float, first: bool) -> None:
         base = self.env.unwrapped
         t = float(base.time_s)
-        counts = np.asarray(obs["encoder"], dtype=np.float64)
-        angles = (counts + 0.5) * self.facts.encoder_quantum_rad  # a count stands for its quantum's middle
+        angles = np.asarray(self._codec.encoder_rad(obs))  # the 1 ms samples of obs["encoder"], in rad
         if first:  # at reset every sample is the resting reading: one sample at t = 0
             times, angles = np.array([t]), angles[-1:]
         else:
@@ -146,7 +153,7 @@ class EpisodeRecorder(gym.Wrapper):
         image = None
         if self.images and "image" in obs and float(obs["image_age_s"][0]) == 0.0:
             image = np.array(obs["image"], copy=True)
-        scores = {k: info.get(k) for k in ("tap", "integrity", "density", "useful_ratio", "deformation", "sweeps")}
+        scores = {k: info.get(k) for k in SCORE_KEYS}
         self.records.append(StepRecord(len(self.records), t, times, angles, people, scores, reward, image))
         # the episode's cloud and sweeps: the env replaces both at reset, so these stay this episode's
         self._cloud = base.cloud

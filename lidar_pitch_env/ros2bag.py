@@ -33,14 +33,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lidar_pitch_device.calibration import HEAD_TO_CV
+
 if TYPE_CHECKING:
     from lidar_pitch_env.recorder import EpisodeRecorder
 
 FRAMES = {"base": "base_link", "head": "head_link", "laser": "laser", "camera": "camera_link",
           "optical": "camera_optical_frame"}
 JOINT = "head_pitch"
-#: head axes (x forward, y left, z up) -> OpenCV optical axes (x right, y down, z forward)
-_HEAD_TO_CV = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 _POINT_FIELDS = (("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("t", 12, 7), ("ring", 16, 4), ("beam", 18, 4))
 _TRUTH_FIELDS = (("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("owner", 12, 3))  # 7 FLOAT32, 4 UINT16, 3 INT16
 
@@ -171,7 +171,7 @@ def _episode_messages(rec: EpisodeRecorder, m: _Messages) -> list[tuple[int, str
 
     T = m.T
     # static transforms, at the episode's start
-    optical_q = _quaternion_of(_HEAD_TO_CV.T)  # the optical axes expressed in camera_link
+    optical_q = _quaternion_of(HEAD_TO_CV.T)  # the optical axes expressed in camera_link
     static = T["tf2_msgs/msg/TFMessage"](transforms=[
         m.transform(0.0, FRAMES["head"], FRAMES["laser"], f.lidar_offset_m, (0.0, 0.0, 0.0, 1.0)),
         m.transform(0.0, FRAMES["head"], FRAMES["camera"], f.camera_offset_m, (0.0, 0.0, 0.0, 1.0)),

@@ -144,10 +144,11 @@ def frames(rec: EpisodeRecorder, title: str = "", every: int = 1, scale: float =
             text(canvas, (x0 + 6, _CAMERA_H - 16), label, 12, colour)
         s = r.scores
         line1 = (f"t {r.time_s:5.2f} s   pitch {math.degrees(pitch):6.1f} deg   sweeps {_fmt(s.get('sweeps'), '.0f')}"
-                 f"   points {n}   reward {reward:.1f}")
+                 f"   points {n}   reward {reward:.2f}   scan quality Q {_fmt(s.get('scan_quality'), '.1f')} pts/m^2")
         line2 = (f"TAP {_fmt(s.get('tap'), '.2f')}   integrity {_fmt(s.get('integrity'), '.2f')}   "
-                 f"density {_fmt(s.get('density'), '.0f')} pts/m^2   useful {_fmt(s.get('useful_ratio'), '.3f')}   "
-                 f"deformation {_fmt(s.get('deformation'), '.0f', 1000.0)} mm")
+                 f"usable frames {_fmt(s.get('usable_frames_per_s'), '.2f')}/s   "
+                 f"density {_fmt(s.get('density'), '.0f')} pts/m^2   "
+                 f"deformation {_fmt(s.get('deformation'), '.0f', 1000.0)} mm   useful {_fmt(s.get('useful_ratio'), '.3f')}")
         text(canvas, (8, _BAR_Y), line1, 15, (20, 20, 20))
         text(canvas, (8, _BAR_Y + 24), line2, 15, (20, 20, 20))
         text(canvas, (8, _BAR_Y + 50), "scores so far (info), per sweep of the measured pitch", 12, (110, 110, 110))
