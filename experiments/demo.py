@@ -4,6 +4,7 @@ with ``--bag`` a ROS 2 bag and with ``--video`` a video of it."""
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 from pathlib import Path
 
@@ -28,9 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run the head camera even if the policy does not need it (on with --video)")
 
 
-def _suffix_check(args: argparse.Namespace) -> None:
+def _check(args: argparse.Namespace) -> None:
+    """Bad options and missing optional packages, before the episode runs (one line each)."""
     if args.video is not None and args.video.suffix.lower() not in (".mp4", ".gif"):
-        raise SystemExit(f"evaluate.py demo: error: --video: must end in .mp4 or .gif, got {args.video}")
+        raise ValueError(f"--video: must end in .mp4 or .gif, got {str(args.video)!r}")
+    if args.bag is not None and args.bag.is_dir() and args.bag.suffix.lower() in (".mcap", ".db3"):
+        raise ValueError(f"--bag: {str(args.bag)!r} is a directory; a {args.bag.suffix} path names a file")
+    needs = {"--bag": ("rosbags",) if args.bag else (), "--video": ("imageio", "imageio_ffmpeg") if args.video else (),
+             "--las": ("laspy",) if args.las else ()}
+    for option, modules in needs.items():
+        missing = [m for m in modules if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(f"{option} needs {', '.join(missing)}: pip install 'lidar-pitch[formats]'")
 
 
 def _annotate_detections(env, policy) -> None:
@@ -41,7 +51,7 @@ def _annotate_detections(env, policy) -> None:
 
 
 def run(args: argparse.Namespace) -> Path:
-    _suffix_check(args)
+    _check(args)
     policy = load_policy(args.policy)
     record = args.bag is not None or args.video is not None
     camera = bool(args.camera or args.video is not None)

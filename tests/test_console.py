@@ -40,10 +40,16 @@ def test_env_and_its_clients_print_no_banner():
     assert "a real warning on stderr" in proc.stderr
 
 
-def test_evaluate_demo_prints_no_banner(tmp_path):
-    proc = _run([str(ROOT / "evaluate.py"), "demo", "--episode-seconds", "0.5", "--out", str(tmp_path / "demo")], ROOT)
+def test_evaluate_demo_prints_no_banner_and_writes_every_format(tmp_path):
+    demo = [str(ROOT / "evaluate.py"), "demo", "--episode-seconds", "0.5", "--out", str(tmp_path / "demo")]
+    proc = _run([*demo, "--bag", str(tmp_path / "ep.mcap"), "--video", str(tmp_path / "ep.gif"), "--las"], ROOT)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout + proc.stderr
-    assert "wrote" in proc.stdout
     for noise in _NOISE:
         assert noise not in out, out
+    for name in ("demo/scores.json", "demo/cloud.ply", "demo/cloud.las", "demo/cloud.png", "ep.mcap", "ep.gif"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert f"wrote {tmp_path / 'ep.mcap'}" in proc.stdout
+    bad = _run([*demo, "--video", str(tmp_path / "ep.avi")], ROOT)  # bad input: one line, before the episode
+    assert bad.returncode == 1 and bad.stderr.strip().splitlines() == [
+        f"evaluate.py demo: error: --video: must end in .mp4 or .gif, got '{tmp_path / 'ep.avi'}'"]
