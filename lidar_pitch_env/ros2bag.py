@@ -108,7 +108,8 @@ def write_bag(recording: EpisodeRecorder, path: str | os.PathLike, storage: str 
     :param path: ``*.mcap`` or ``*.db3`` for one storage file, else a rosbag2 directory.
     :param storage: ``"mcap"`` (default, or as the suffix says) or ``"sqlite3"``.
     :param time_origin_ns: added to every stamp (e.g. a wall-clock epoch); 0 keeps the env's clock.
-    :returns: the path written. An existing target is replaced.
+    :returns: the path written. An existing bag (file, or directory with ``metadata.yaml``) is
+        replaced; any other existing directory is refused.
     """
     StoragePlugin, Writer, typestore = _import_rosbags()
     path = Path(path)
@@ -121,6 +122,8 @@ def write_bag(recording: EpisodeRecorder, path: str | os.PathLike, storage: str 
         raise ValueError(f"storage: {storage!r} does not write a {suffix} file")
     if suffix in (".mcap", ".db3") and path.is_dir():
         raise ValueError(f"path: {path} is a directory; a {suffix} path must name a file")
+    if suffix not in (".mcap", ".db3") and path.exists() and not (path / "metadata.yaml").is_file():
+        raise ValueError(f"path: {path} exists and is not a rosbag2 directory (no metadata.yaml): not replacing it")
     if not recording.records:
         raise ValueError("recording: no episode recorded (call reset() and step() first)")
     m = _Messages(typestore, time_origin_ns)
@@ -143,8 +146,8 @@ def write_bag(recording: EpisodeRecorder, path: str | os.PathLike, storage: str 
         if suffix in (".mcap", ".db3"):
             os.replace(next(p for p in bag_dir.iterdir() if p.suffix == suffix), path)
         else:
-            if path.exists():
-                shutil.rmtree(path) if path.is_dir() else path.unlink()
+            if path.exists():  # an earlier bag (checked above)
+                shutil.rmtree(path)
             os.replace(bag_dir, path)
     finally:
         shutil.rmtree(work, ignore_errors=True)

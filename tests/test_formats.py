@@ -206,6 +206,13 @@ def test_bag_sqlite3_and_directory_storage(episode, tmp_path):
         assert counts["/tf"] == 1 + 50 * STEPS and counts["/camera/image_raw"] == STEPS + 1
     with pytest.raises(ValueError, match="storage"):
         env.write_bag(tmp_path / "x.mcap", storage="sqlite3")
+    assert env.write_bag(directory, storage="sqlite3") == directory  # an earlier bag is replaced
+    other = tmp_path / "not_a_bag"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    with pytest.raises(ValueError, match="not a rosbag2 directory"):
+        env.write_bag(other)
+    assert (other / "keep.txt").exists()
 
 
 def test_ply_reads_back_with_plyfile(episode, tmp_path):
