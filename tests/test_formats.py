@@ -60,10 +60,30 @@ def _points(msg, dtype) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def bag(episode, tmp_path_factory):
+def bag_path(episode, tmp_path_factory):
     env, _ = episode
-    path = env.write_bag(tmp_path_factory.mktemp("bag") / "episode.mcap")
-    return _read(path)
+    return env.write_bag(tmp_path_factory.mktemp("bag") / "episode.mcap")
+
+
+@pytest.fixture(scope="module")
+def bag(bag_path):
+    return _read(bag_path)
+
+
+def test_bag_is_an_mcap_file_foxglove_can_decode(bag_path, bag):
+    """Foxglove's own MCAP reader (the ``mcap`` package): CRCs, ros2msg schemas with their text, CDR,
+    messages in log-time order through the file."""
+    reader_mod = pytest.importorskip("mcap.reader")
+    msgs, _ = bag
+    with open(bag_path, "rb") as f:
+        reader = reader_mod.make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        logs = [message.log_time for _, _, message in reader.iter_messages(log_time_order=False)]
+    assert summary.statistics.message_count == len(logs) == sum(len(v) for v in msgs.values())
+    assert logs == sorted(logs)
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg" and len(schema.data) > 0
 
 
 def test_bag_topics_types_and_counts(episode, bag):
