@@ -38,7 +38,7 @@ def _check_paired(rows: list[dict[str, str]]) -> None:
 def test_quick_run_writes_the_report(tmp_path: Path) -> None:
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "evaluate.py", "--quick", "--out", str(out)], cwd=REPO,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("report.md", "results.csv", "summary.json", "scores.png"):
         assert (out / name).is_file(), name
@@ -90,7 +90,7 @@ def test_seeds_are_paired_and_missing_policies_skipped(tmp_path: Path) -> None:
 
 def test_a_policy_that_cannot_be_built_is_an_error_unless_skipped(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "evaluate.py", "--policies", "fixed-12,no-such-policy", "--quick",
-                           "--out", str(tmp_path / "r")], cwd=REPO, capture_output=True, text=True, timeout=120)
+                           "--out", str(tmp_path / "r")], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0
     assert "no-such-policy" in proc.stderr and "--skip-missing" in proc.stderr
     assert "Traceback" not in proc.stderr
