@@ -168,7 +168,9 @@ def _score_numbers() -> list[tuple[str, list[str]]]:
 
     person = Person(PersonConfig(motion="static", speed_m_s=0.0, start_xy_m=(5.0, 0.0), height_m=1.75),
                     np.random.default_rng(0))
-    complete = ScanScorer.__init__.__defaults__[-1]
+    import inspect
+
+    complete = inspect.signature(ScanScorer).parameters["complete_fraction"].default
     return [
         ("reversal", [f"{_REVERSAL_COUNTS} encoder counts ({_REVERSAL_COUNTS * 360 / 4096:.2f}°)"]),
         ("complete fraction", [f"`complete_fraction` = {complete:g}"]),
