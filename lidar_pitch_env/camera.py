@@ -61,23 +61,35 @@ class HeadCamera:
             w, h, view, self._projection, renderer=pb.ER_TINY_RENDERER, shadow=0, **lighting
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
-        return rgb, np.asarray(seg, dtype=np.int64).reshape(h, w)
+        return rgb, np.asarray(seg).reshape(h, w)
 
     def boxes_from_mask(self, seg: np.ndarray, owner_of_body: np.ndarray, count: int) -> list[list[float] | None]:
         """Ground-truth box ``[x1, y1, x2, y2]`` of each of ``count`` owners, ``None`` when unseen.
 
         ``owner_of_body[body_id]`` gives the owner (person index) of each body id, -1 for none.
+        One pass over the mask, then per owner over its own pixels only.
         """
-        valid = (seg >= 0) & (seg < len(owner_of_body))
-        owner = np.full(seg.shape, -1, dtype=np.int64)
-        owner[valid] = owner_of_body[seg[valid]]
-        boxes: list[list[float] | None] = []
-        for k in range(count):
-            rows, cols = np.nonzero(owner == k)
-            if len(rows) < self.config.min_box_pixels:
-                boxes.append(None)
-            else:
-                boxes.append([float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1)])
+        n_bodies = len(owner_of_body)
+        # body id -> owner, with -1 (background) and out-of-range ids mapped to -1
+        lut = np.concatenate([[-1], np.where(owner_of_body < count, owner_of_body, -1)]).astype(np.int64)
+        ids = seg.ravel().astype(np.int64) + 1
+        ids[(ids < 0) | (ids > n_bodies)] = 0
+        owner = lut[ids]
+        idx = np.flatnonzero(owner >= 0)
+        boxes: list[list[float] | None] = [None] * count
+        if not len(idx):
+            return boxes
+        own = owner[idx]
+        order = np.argsort(own, kind="stable")
+        own, idx = own[order], idx[order]
+        starts = np.flatnonzero(np.r_[True, own[1:] != own[:-1]])
+        ends = np.r_[starts[1:], len(own)]
+        width = seg.shape[1]
+        rows, cols = idx // width, idx % width
+        for a, b in zip(starts.tolist(), ends.tolist()):
+            if b - a >= self.config.min_box_pixels:
+                r, c = rows[a:b], cols[a:b]
+                boxes[int(own[a])] = [float(c.min()), float(r.min()), float(c.max() + 1), float(r.max() + 1)]
         return boxes
 
 

@@ -16,6 +16,7 @@ from lidar_pitch_device.control import CONTROLLER_KINDS
 # --- people and scenes ----------------------------------------------------------------------
 
 MOTIONS = ("line", "random", "stop_and_go", "static")
+MAX_PEOPLE = 64  # people in one scenario
 GAITS = ("auto", "walk", "run")
 
 
@@ -92,7 +93,7 @@ class ScenarioConfig:
     :param name: a label for reports.
     :param scene: ``outdoor`` (open ground, poles, trees, a building at distance), ``lab``
         (a room with walls and furniture) or ``empty`` (ground only).
-    :param people: one :class:`PersonConfig` per person (may be empty).
+    :param people: one :class:`PersonConfig` per person (may be empty; at most ``MAX_PEOPLE``, 64).
     :param randomize_appearance: randomise colours and lighting for the camera at reset.
     """
 
@@ -104,7 +105,7 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         v.one_of(self.scene, SCENES, "scene")
         v.require(isinstance(self.people, tuple), "people", "must be a tuple of PersonConfig")
-        v.require(len(self.people) <= 8, "people", "at most 8 people")
+        v.require(len(self.people) <= MAX_PEOPLE, "people", f"at most {MAX_PEOPLE} people, got {len(self.people)}")
         for p in self.people:
             v.require(isinstance(p, PersonConfig), "people", f"items must be PersonConfig, got {type(p).__name__}")
 

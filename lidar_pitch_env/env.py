@@ -251,7 +251,7 @@ class LidarPitchEnv(gym.Env):
         dev, ctrl = self.device, self.controller
         if self.config.action_type == "sweep":  # the onboard MCU turns the sweep into volts
             ctrl.set_command(*decode_sweep(act, self.config.sweep))
-            pitch, enc = dev.run(self._n_sub, 0.0, ctrl.update, t0)
+            pitch, enc = dev.run(self._n_sub, 0.0, ctrl, t0)
         else:  # a Python float: numpy scalars make the loop's scalar math several times slower
             pitch, enc = dev.run(self._n_sub, float(act[0]) * self.device_config.motor.supply_v)
         self._pitch_hist[:] = pitch

@@ -5,6 +5,8 @@ the camera's view) walking away from it at that speed, radially or obliquely (he
 60 deg of straight away), walking at 1 m/s and running at 3 and 5 m/s, as in Tables 10-12, where
 the target leaves the detection range at different speeds; ``paper-random`` is Table 13's random
 motion. Each seed draws the start, heading (within the stated spread), height and scenery.
+``crowd`` fills the scene in front of the scanner with 20 people (:func:`crowd`): 16 walking
+between random waypoints at 0.8-2 m/s, in random directions across the scene, and 4 standing.
 """
 
 from __future__ import annotations
@@ -18,6 +20,21 @@ def _leaving(speed_m_s: float, start_range_m: tuple[float, float]) -> PersonConf
         motion="line", speed_m_s=speed_m_s, heading_deg=0.0, heading_spread_deg=60.0,
         start_range_m=start_range_m, start_azimuth_deg=(-20.0, 20.0),
     )
+
+
+def crowd(people: int = 20, standing: int | None = None, name: str = "crowd") -> ScenarioConfig:
+    """``people`` people in the outdoor scene, 3-16 m in front (+/-60 deg): a fifth of them (or
+    ``standing``) stand, facing any way; the others walk between random waypoints of that band
+    at 0.8-2 m/s (``random`` motion, a new waypoint and speed every 4 s)."""
+    if not isinstance(people, int) or people < 0:
+        raise ValueError(f"people: must be a non-negative integer, got {people!r}")
+    standing = people // 5 if standing is None else standing
+    if not isinstance(standing, int) or not 0 <= standing <= people:
+        raise ValueError(f"standing: must be an integer in [0, {people}], got {standing!r}")
+    band = {"start_range_m": (3.0, 16.0), "start_azimuth_deg": (-60.0, 60.0)}
+    walker = PersonConfig(motion="random", speed_m_s=2.0, segment_s=4.0, **band)
+    still = PersonConfig(motion="static", speed_m_s=0.0, heading_deg=0.0, heading_spread_deg=180.0, **band)
+    return ScenarioConfig(name, "outdoor", (walker,) * (people - standing) + (still,) * standing)
 
 
 SCENARIOS: dict[str, ScenarioConfig] = {
@@ -45,6 +62,7 @@ SCENARIOS: dict[str, ScenarioConfig] = {
         (PersonConfig(motion="random", speed_m_s=1.5, segment_s=2.0, start_range_m=(3.0, 6.0), start_azimuth_deg=(-20.0, 20.0)),),
     ),
     "empty": ScenarioConfig("empty", "outdoor", ()),
+    "crowd": crowd(20),
 }
 
 

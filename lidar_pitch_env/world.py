@@ -18,6 +18,7 @@ from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
 from lidar_pitch_env.config import ScenarioConfig
 from lidar_pitch_env.people import Person
+from lidar_pitch_env.people.person import fill_aabbs, poses_at
 from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
 from lidar_pitch_env.scene import build_scene
 
@@ -61,6 +62,7 @@ class SensingWorld:
         self.people: list[Person] = []
         self.lighting = DEFAULT_LIGHTING
         self._owner_of_body = np.full(1, STATIC, dtype=np.int64)
+        self._segment_of_body = np.full(1, -1, dtype=np.int64)
         self._static_mask: AngularMask | None = None
         self._pose_cache: dict[float, list] = {}
         self._applied: list = []
@@ -81,7 +83,7 @@ class SensingWorld:
         self._pose_cache: dict[float, list] = {}
         for person in self.people:
             person.spawn(c)
-        self._applied = [p.pose(0.0) for p in self.people]  # the pose each person's bodies hold
+        self._applied = poses_at(self.people, 0.0)  # the pose each person's bodies hold
         for person, pose in zip(self.people, self._applied):
             person.apply(pose)
         self.lighting = random_lighting(look_rng) if scenario.randomize_appearance else DEFAULT_LIGHTING
@@ -89,9 +91,12 @@ class SensingWorld:
         n_bodies = max([c.getBodyUniqueId(i) for i in range(c.getNumBodies())] + [0]) + 1
         owner = np.full(n_bodies, STATIC, dtype=np.int64)
         owner[scenery.ground_id] = GROUND
+        segment = np.full(n_bodies, -1, dtype=np.int64)
         for k, person in enumerate(self.people):
             owner[list(person.body_ids)] = k
+            segment[list(person.body_ids)] = np.arange(len(person.body_ids))
         self._owner_of_body = owner
+        self._segment_of_body = segment  # body id -> the person's segment (Person.segment_of)
         # the static mask: every obstacle's angular bounds, widened for the lidar's lever arm
         lever = float(np.linalg.norm(self.device.head.lidar_offset_m))
         mask = AngularMask(self.pivot_m, margin_rad=math.asin(min(1.0, lever / 1.0)) if lever > 0 else 0.0)
@@ -112,8 +117,19 @@ class SensingWorld:
         if t_s not in cache:
             if len(cache) >= 4:
                 cache.pop(next(iter(cache)))
-            cache[t_s] = [p.pose(t_s) for p in self.people]
+            cache[t_s] = poses_at(self.people, t_s)
         return cache[t_s]
+
+    def _pose_some(self, who: list[int], t_s: float) -> dict[int, object]:
+        """Pose the people ``who`` at ``t_s`` in PyBullet; return their poses by index."""
+        people = self.people
+        posed = poses_at([people[j] for j in who], t_s)
+        for j, pose in zip(who, posed):
+            now = self._applied[j]  # a standing person's bodies are where they should be already
+            if not (np.array_equal(now.positions, pose.positions) and np.array_equal(now.orientations, pose.orientations)):
+                people[j].apply(pose)
+            self._applied[j] = pose
+        return dict(zip(who, posed))
 
     # -- rays -------------------------------------------------------------------------------
     def cast(self, times_s: np.ndarray, origins: np.ndarray, directions: np.ndarray, t0_s: float, t1_s: float,
@@ -126,43 +142,45 @@ class SensingWorld:
         k = len(times_s)
         az, el = direction_angles(directions)
         need_static = self._static_mask.contains(az, el)
-        person_rays = np.zeros(k, dtype=bool)
         poses0 = self.poses(t0_s)
         poses1 = self.poses(t1_s)
+        fill_aabbs([*poses0, *poses1, *self._applied])
         # A ray may meet a person if it passes the box that holds the person over the step, or
         # the box of the pose the person's bodies stand in now (left from an earlier batch):
-        # every other ray provably misses every person, whatever pose the bodies hold.
+        # every other ray provably misses that person, whatever pose its bodies hold.
         dt = t1_s - t0_s
-        for p0, p1, now in zip(poses0, poses1, self._applied):
+        masks = np.zeros((len(self.people), k), dtype=bool)  # ray may meet person j
+        for j, (p0, p1, now) in enumerate(zip(poses0, poses1, self._applied)):
             v = max(math.hypot(*p0.velocity.tolist()), math.hypot(*p1.velocity.tolist()))
             margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
             (lo0, hi0), (lo1, hi1), (lo2, hi2) = p0.aabb, p1.aabb, now.aabb
             lo = np.minimum(np.minimum(lo0, lo1) - margin, lo2).tolist()
             hi = np.maximum(np.maximum(hi0, hi1) + margin, hi2).tolist()
-            person_rays |= inside_bounds(az, el, angular_bounds(lo, hi, self._pivot), margin_rad=0.01)
+            masks[j] = inside_bounds(az, el, angular_bounds(lo, hi, self._pivot), margin_rad=0.01)
+        person_rays = masks.any(axis=0) if len(self.people) else np.zeros(k, dtype=bool)
         if not cull:
             person_rays[:] = True
+            masks[:] = True
         body = np.full(k, NO_HIT, dtype=np.int64)
         link = np.full(k, NO_HIT, dtype=np.int64)
         frac = np.full(k, np.inf)
-        # Bullet batches: one per pose slot of the rays that may meet a person, people posed at
-        # the slot's centre. The rays that may meet only static bodies join the first batch:
-        # they provably miss every person in any pose within the step, so its pose is as good.
+        # Bullet batches: one per pose slot of the rays that may meet a person. In each, the
+        # people those rays may meet are posed at the slot's centre; the others keep their
+        # bodies where they are, which no ray of the batch can reach (its masks say so). The
+        # rays that may meet only static bodies join the first batch: they provably miss every
+        # person in any pose within the step, so its pose is as good.
         static_only = need_static & ~person_rays
-        batches: list[tuple[np.ndarray, list]] = []  # (rays, the people's poses they met)
+        batches: list[tuple[np.ndarray, dict]] = []  # (rays, the poses of the people they may meet)
         if person_rays.any():
             slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
             for n, s in enumerate(np.unique(slot[person_rays]).tolist()):
                 sel = person_rays & (slot == s)
+                who = np.flatnonzero(masks[:, sel].any(axis=1)).tolist()
                 if n == 0:
                     sel |= static_only
                 t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
-                applied = [person.pose(t_pose) for person in self.people]
-                for person, pose in zip(self.people, applied):
-                    person.apply(pose)
-                self._applied = applied
                 idx = np.flatnonzero(sel)
-                batches.append((idx, applied))
+                batches.append((idx, self._pose_some(who, t_pose)))
                 self._bullet_into(idx, origins, directions, body, link, frac)
         elif static_only.any():
             self._bullet_into(np.flatnonzero(static_only), origins, directions, body, link, frac)
@@ -177,15 +195,22 @@ class SensingWorld:
         owner[hit] = self._owner_of_body[body[hit]]
         segment = np.full(k, -1, dtype=np.int64)
         local = np.zeros((k, 3))
-        on_person = owner >= 0
-        if on_person.any():
-            for idx, poses in batches:
-                for j, (person, pose) in enumerate(zip(self.people, poses)):
-                    sub = idx[owner[idx] == j]
-                    if len(sub):
-                        seg = person.segment_of(body[sub], link[sub])
-                        segment[sub] = seg
-                        local[sub] = person.to_local(pose, seg, position[sub])
+        if (owner >= 0).any():
+            for idx, posed in batches:  # each hit into its segment's frame, at the pose it met
+                hit_idx = idx[owner[idx] >= 0]
+                if not len(hit_idx):
+                    continue
+                own = owner[hit_idx]
+                seg = self._segment_of_body[body[hit_idx]]
+                met = np.unique(own).tolist()
+                row = np.zeros(len(self.people), dtype=np.int64)
+                row[met] = np.arange(len(met))
+                r = row[own]
+                origin = np.stack([posed[j].positions for j in met])[r, seg]
+                frame = np.stack([posed[j].matrices for j in met])[r, seg]
+                segment[hit_idx] = seg
+                # Person.to_local, all people at once: p_local = R_s^T (p - x_s)
+                local[hit_idx] = ((position[hit_idx] - origin)[:, None, :] @ frame)[:, 0, :]
         return RayHits(dist, position, owner, segment, local)
 
     def _bullet_into(self, idx, origins, directions, body, link, frac) -> None:

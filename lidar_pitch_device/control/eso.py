@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from lidar_pitch_device import validate as v
+from lidar_pitch_device._jit import jit
 
 #: The exponents chi of the two fal terms (Eq. 19).
 CHI_SPEED = 0.5
@@ -94,6 +95,42 @@ def check_eso_stable(betas: tuple[float, float, float], delta: float, h: float, 
     rho = eso_spectral_radius(betas, delta, h)
     v.require(rho < 1.0, field, f"the ESO is unstable at a {h * 1e3:g} ms step (spectral radius {rho:.3f})")
     v.require(betas[0] * h < 2.0, field, f"beta1 h = {betas[0] * h:.3f} must be below 2 at a {h * 1e3:g} ms step")
+
+
+@jit
+def _eso_run(z, ys, dts, b0u, p):  # pragma: no cover - compiled; py_func is tested
+    """:meth:`ExtendedStateObserver.update` for each ``(ys[i], dts[i])``, operation for operation.
+
+    ``z`` = ``[z1, z2, z3]`` (updated in place); ``p`` = ``[beta1, beta2, beta3, delta, lin2,
+    lin3, max_step]``.
+    """
+    beta1, beta2, beta3, delta, lin2, lin3, max_step = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    z1, z2, z3 = z[0], z[1], z[2]
+    for i in range(len(ys)):
+        y, dt = ys[i], dts[i]
+        split = dt > max_step
+        if not split:
+            n, h, offset = 1, dt, 0.0
+        else:
+            n = math.ceil(dt / max_step - 1e-9)
+            h = dt / n
+            offset = y - z1
+        p1, p2, p3 = z1, z2, z3
+        for _ in range(n):
+            e = z1 - (p1 + offset) if split else z1 - y
+            if -delta <= e <= delta:
+                g2 = lin2 * e
+                g3 = lin3 * e
+            else:
+                r2 = math.sqrt(-e if e < 0.0 else e)
+                r4 = math.sqrt(r2)
+                if e < 0.0:
+                    r2, r4 = -r2, -r4
+                g2 = beta2 * r2
+                g3 = beta3 * r4
+            z1, z2, z3 = z1 + h * (z2 - beta1 * e), z2 + h * (z3 - g2 + b0u), z3 - h * g3
+            p1, p2 = p1 + h * p2, p2 + h * (p3 + b0u)
+    z[0], z[1], z[2] = z1, z2, z3
 
 
 class ExtendedStateObserver:
@@ -254,6 +291,18 @@ class ExtendedStateObserver:
         for _ in range(n):
             self._step(self._z1 - (p1 + offset), h, b0u)
             p1, p2 = p1 + h * p2, p2 + h * (p3 + b0u)  # free motion: p1' = p2, p2' = p3 + b0 u
+        return self._z2
+
+    def update_many(self, ys: np.ndarray, dts: np.ndarray, u: float = 0.0) -> float:
+        """:meth:`update` for each sample ``(ys[i], dts[i])`` in turn with the same ``u``, compiled;
+        returns the last speed estimate."""
+        if len(dts) and not float(np.min(dts)) > 0.0:
+            raise ValueError(f"dts: must be > 0, got {float(np.min(dts))!r}")
+        self._u = u
+        z = np.array([self._z1, self._z2, self._z3])
+        p = np.array([self._beta1, self._beta2, self._beta3, self._delta, self._lin2, self._lin3, self._max_step])
+        _eso_run(z, np.asarray(ys, dtype=float), np.asarray(dts, dtype=float), self._b0 * u, p)
+        self._z1, self._z2, self._z3 = float(z[0]), float(z[1]), float(z[2])
         return self._z2
 
     def _step(self, e: float, h: float, b0u: float) -> None:

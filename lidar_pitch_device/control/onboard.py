@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from lidar_pitch_device import validate as v
 from lidar_pitch_device.control.config import ControlConfig
 from lidar_pitch_device.control.eso import ExtendedStateObserver
@@ -198,6 +200,45 @@ class OnboardController:
             return
         v.finite(speed_rad_s, "speed_rad_s")
         self._external_speed = float(speed_rad_s)
+
+    def hold_steps(self, times_s: np.ndarray) -> int:
+        """How many of the coming calls at ``times_s`` (increasing) return the held voltage.
+
+        The leading times at which :meth:`update` would not tick the PID: at those the MCU only
+        samples the encoder, which :meth:`observe` does for a batch. The physics uses this to run
+        the steps between PID ticks in one compiled loop.
+        """
+        if not len(times_s):
+            return 0
+        due = np.floor((times_s - self._t0) * self._pid_rate + _TICK_TOL) > self._k_pid
+        return int(np.argmax(due)) if due.any() else len(times_s)
+
+    def observe(self, encoder_angle_rad: np.ndarray, times_s: np.ndarray) -> None:
+        """:meth:`update` at each sample, for samples before the next PID tick (see :meth:`hold_steps`).
+
+        The same observer ticks with the same arguments as one call per sample, in one batch
+        (the ESO's compiled :meth:`~.eso.ExtendedStateObserver.update_many`).
+        """
+        if not len(times_s):
+            return
+        if float(times_s[0]) < self._t_last:
+            raise ValueError(f"t_s: time went backwards, {float(times_s[0])!r} after {self._t_last!r}")
+        if self.hold_steps(times_s) < len(times_s):
+            raise ValueError("observe: a PID tick falls within the samples; call update() there")
+        ks = np.floor((times_s - self._t0) * self._observer_rate + _TICK_TOL).astype(np.int64)
+        previous = np.maximum.accumulate(np.concatenate([[self._k_observer], ks]))
+        ticks = np.flatnonzero(ks > previous[:-1])
+        self._t_last = float(times_s[-1])
+        if not len(ticks):
+            return
+        dts = (ks[ticks] - previous[ticks]) / self._observer_rate
+        many = getattr(self.observer, "update_many", None)
+        if many is not None:
+            many(encoder_angle_rad[ticks], dts, self._voltage)
+        else:
+            for y, dt in zip(encoder_angle_rad[ticks].tolist(), dts.tolist()):
+                self.observer.update(y, dt, self._voltage)
+        self._k_observer = int(ks[ticks[-1]])
 
     def update(self, encoder_angle_rad: float, t_s: float) -> float:
         """The encoder angle (rad) at time ``t_s`` (s); return the motor voltage (V)."""

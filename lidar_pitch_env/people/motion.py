@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_env.config import PersonConfig
 
 DT_S = 0.01  # integration grid of the path (s)
@@ -52,6 +53,61 @@ X, Y, HEADING, SPEED, PHASE, RUN = range(6)
 def _wrap(angle_rad: float) -> float:
     """Angle into ``[-pi, pi)``."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+_MOTION_CODE = {"line": 0, "static": 1, "stop_and_go": 2, "random": 3}
+_GAIT_CODE = {"auto": 0, "walk": 1, "run": 2}
+
+
+@jit
+def _integrate(state, n0, out, motion, gait, speed_c, go_s, stop_s, segment_s, walk_m, run_m,
+               pieces, headings, reached):  # pragma: no cover - compiled; py_func is tested
+    """:meth:`Path._extend_python`'s loop, operation for operation, for ``len(out)`` grid steps.
+
+    ``state`` = ``[x, y, heading, speed, phase, run]`` (updated in place); ``pieces`` the
+    ``random`` pattern's waypoints and speeds drawn so far, ``headings[:reached]`` the headings
+    of those reached (the others are set here, from the state where each is first needed).
+    Returns the new ``reached``.
+    """
+    x, y, heading, speed, phase, run = state[0], state[1], state[2], state[3], state[4], state[5]
+    dt = DT_S
+    two_pi = 2.0 * math.pi
+    for i in range(len(out)):
+        t = (n0 + i) * dt
+        # the pattern's target (Path._target)
+        if motion == 0:
+            v_t, h_t, g_speed = speed_c, heading, speed_c
+        elif motion == 1:
+            v_t, h_t, g_speed = 0.0, heading, speed_c
+        elif motion == 2:
+            v_t = speed_c if (t % (go_s + stop_s)) < go_s else 0.0
+            h_t, g_speed = heading, speed_c
+        else:
+            k = int(t // segment_s)
+            while reached <= k:
+                headings[reached] = math.atan2(pieces[reached, 1] - y, pieces[reached, 0] - x)
+                reached += 1
+            v_t, h_t = pieces[k, 2], headings[k]
+            g_speed = v_t
+        if gait == 0:
+            r_t = 1.0 if g_speed > RUN_ABOVE_M_S else 0.0
+        else:
+            r_t = 1.0 if gait == 2 else 0.0
+        dv = max(-ACCEL_M_S2 * dt, min(ACCEL_M_S2 * dt, v_t - speed))
+        turn = (h_t - heading + math.pi) % two_pi - math.pi
+        if abs(turn) < HEADING_SNAP_RAD:
+            dh = turn
+        else:
+            dh = max(-TURN_RATE_RAD_S * dt, min(TURN_RATE_RAD_S * dt, TURN_GAIN_1_S * turn * dt))
+        dr = max(-dt / GAIT_BLEND_S, min(dt / GAIT_BLEND_S, r_t - run))
+        v_mid, h_mid, r_mid = speed + 0.5 * dv, heading + 0.5 * dh, run + 0.5 * dr
+        x += v_mid * math.cos(h_mid) * dt
+        y += v_mid * math.sin(h_mid) * dt
+        phase += v_mid / (walk_m + r_mid * (run_m - walk_m)) * dt
+        speed, heading, run = speed + dv, heading + dh, run + dr
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = x, y, heading, speed, phase, run
+    state[0], state[1], state[2], state[3], state[4], state[5] = x, y, heading, speed, phase, run
+    return reached
 
 
 class Path:
@@ -80,6 +136,7 @@ class Path:
         self.strides_m = strides_m
         self._rng = rng
         self._pieces: list[tuple[float, float, float]] = []  # (waypoint x, y, speed) per piece
+        self._drawn: list[tuple[float, float, float]] = []  # drawn ahead, not reached yet
         self._piece_heading: list[float] = []
         x, y = start_xy_m
         speed, heading, run = self._target(0.0, x, y, heading_rad)
@@ -87,6 +144,7 @@ class Path:
             heading = self._piece_heading[0]
         self._heading0 = heading
         self._rows = np.array([[x, y, heading, speed, phase0, run]])
+        self._row_list = self._rows.tolist()  # the same grid as Python floats (sample's hot path)
         self._state = [x, y, heading, speed, phase0, run]
 
     # -- targets ------------------------------------------------------------------------------
@@ -113,13 +171,22 @@ class Path:
         return speed, self._piece_heading[k], self._gait(speed)
 
     def _draw_piece(self, x: float, y: float) -> None:
+        wx, wy, speed = self._draw_waypoint()
+        self._pieces.append((wx, wy, speed))
+        self._piece_heading.append(math.atan2(wy - y, wx - x))
+
+    def _draw_waypoint(self) -> tuple[float, float, float]:
+        """The next piece's waypoint and speed (the only draws of this path's generator)."""
+        if self._drawn:  # drawn ahead by the compiled integration, not reached yet
+            return self._drawn.pop(0)
+        return self._draw_new()
+
+    def _draw_new(self) -> tuple[float, float, float]:
         c = self.config
         r = self._rng.uniform(*c.start_range_m)
         az = math.radians(self._rng.uniform(*c.start_azimuth_deg))
         speed = c.speed_m_s * self._rng.uniform(*RANDOM_SPEED_FRACTION)
-        wx, wy = r * math.cos(az), r * math.sin(az)
-        self._pieces.append((wx, wy, speed))
-        self._piece_heading.append(math.atan2(wy - y, wx - x))
+        return r * math.cos(az), r * math.sin(az), speed
 
     # -- integration --------------------------------------------------------------------------
     def _stride(self, run: float) -> float:
@@ -127,7 +194,29 @@ class Path:
         return walk_m + run * (run_m - walk_m)
 
     def _extend(self) -> None:
-        """Integrate ``CHUNK_STEPS`` more grid steps (explicit midpoint rule)."""
+        """Integrate ``CHUNK_STEPS`` more grid steps: :meth:`_extend_python` in a compiled loop."""
+        c = self.config
+        n0 = len(self._rows) - 1
+        if c.motion == "random":  # draw, in order, every piece the chunk may reach
+            last = int(((n0 + CHUNK_STEPS - 1) * DT_S) // c.segment_s)
+            while len(self._pieces) + len(self._drawn) <= last:
+                self._drawn.append(self._draw_new())
+        pieces = np.array(self._pieces + self._drawn, dtype=float).reshape(-1, 3)
+        headings = np.array(self._piece_heading + [math.nan] * len(self._drawn))
+        state = np.array(self._state, dtype=float)
+        out = np.empty((CHUNK_STEPS, 6))
+        reached = _integrate(state, n0, out, _MOTION_CODE[c.motion], _GAIT_CODE[c.gait], float(c.speed_m_s),
+                             float(c.go_s), float(c.stop_s), float(c.segment_s), float(self.strides_m[0]),
+                             float(self.strides_m[1]), pieces, headings, len(self._pieces))
+        for k in range(len(self._pieces), reached):
+            self._pieces.append(self._drawn.pop(0))
+            self._piece_heading.append(float(headings[k]))
+        self._state = state.tolist()
+        self._rows = np.concatenate([self._rows, out])
+        self._row_list.extend(out.tolist())
+
+    def _extend_python(self) -> None:
+        """Integrate ``CHUNK_STEPS`` more grid steps (explicit midpoint rule): the reference."""
         x, y, heading, speed, phase, run = self._state
         n0 = len(self._rows) - 1
         out = np.empty((CHUNK_STEPS, 6))
@@ -150,6 +239,7 @@ class Path:
             out[i] = (x, y, heading, speed, phase, run)
         self._state = [x, y, heading, speed, phase, run]
         self._rows = np.concatenate([self._rows, out])
+        self._row_list.extend(out.tolist())
 
     def sample(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """``(x, y, heading, speed, phase, run)`` at time ``t_s`` (linear between grid steps)."""
@@ -165,8 +255,8 @@ class Path:
             )
         s = t_s / DT_S
         i = int(s)
-        while i + 1 >= len(self._rows):
+        while i + 1 >= len(self._row_list):
             self._extend()
         f = s - i
-        a, b = self._rows[i], self._rows[i + 1]
-        return tuple((a + f * (b - a)).tolist())
+        a, b = self._row_list[i], self._row_list[i + 1]
+        return tuple([p + f * (q - p) for p, q in zip(a, b)])  # a + f (b - a), in Python floats

@@ -304,7 +304,6 @@ class Person:
         self._bodies: tuple[int, ...] = ()
         self._lookup_base = 0
         self._lookup = np.zeros(0, dtype=np.int64)
-        self._reset = None
 
     # -- appearance ---------------------------------------------------------------------------
     @property
@@ -329,6 +328,10 @@ class Person:
 
     def pose(self, t_s: float) -> PersonPose:
         """The pose at time ``t_s`` (s; before 0 the initial motion is extrapolated)."""
+        return poses_at([self], t_s)[0]
+
+    def _pose_row(self, t_s: float) -> tuple[float, float, float, float, np.ndarray]:
+        """``(x, y, heading, speed, row)``: the path point and the packed person-frame row at ``t_s``."""
         if not math.isfinite(t_s):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         x, y, heading, speed, phase, run = self.path.sample(t_s)
@@ -347,19 +350,7 @@ class Person:
                 rows.append(poses.stand().rows[0])
                 weights.append(1.0 - moving)
             row = poses.blend_rows(rows, weights)
-        c, sn = math.cos(heading), math.sin(heading)
-        k = self._scale
-        to_world = np.array([[k * c, -k * sn, 0.0], [k * sn, k * c, 0.0], [0.0, 0.0, k]])
-        positions = row[poses.POS].reshape(NUM_SEGMENTS, 3) @ to_world.T
-        positions[:, 0] += x
-        positions[:, 1] += y
-        # quat.left_matrix(quat.yaw(heading)), written out from Python floats (a hot path)
-        ch, sh = math.cos(0.5 * heading), math.sin(0.5 * heading)
-        yaw_left = np.array([[ch, -sh, 0.0, 0.0], [sh, ch, 0.0, 0.0], [0.0, 0.0, ch, sh], [0.0, 0.0, -sh, ch]])
-        rot = row[poses.ROT].reshape(NUM_SEGMENTS, 4) @ yaw_left.T
-        orientations = rot / np.sqrt(np.einsum("ij,ij->i", rot, rot))[:, None]
-        velocity = np.array([speed * c, speed * sn, 0.0])
-        return PersonPose(t_s, positions, orientations, velocity, k)
+        return x, y, heading, speed, row
 
     @staticmethod
     def _points(segments: np.ndarray, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -435,7 +426,6 @@ class Person:
         self._lookup_base = min(bodies)
         self._lookup = np.full(max(bodies) - self._lookup_base + 1, -1, dtype=np.int64)
         self._lookup[np.array(bodies) - self._lookup_base] = np.arange(NUM_SEGMENTS)
-        self._reset = client.resetBasePositionAndOrientation
 
     @staticmethod
     def _create(client, collision: list[int], visual: list[int], pose: PersonPose) -> list[int]:
@@ -456,9 +446,9 @@ class Person:
         """Move the PyBullet bodies to ``pose`` (one reset per segment)."""
         if not self._bodies:
             raise ValueError("apply: the person is not spawned (call spawn(client) first)")
-        reset = self._reset
+        reset, cid = pb.resetBasePositionAndOrientation, self._client._client  # raw: no wrapper
         for body, pos, orn in zip(self._bodies, pose.positions.tolist(), pose.orientations.tolist(), strict=True):
-            reset(body, pos, orn)
+            reset(body, pos, orn, physicsClientId=cid)
 
     def remove(self) -> None:
         """Remove the bodies from their client (safe to call twice, and after a client reset)."""
@@ -475,3 +465,60 @@ class Person:
                     client.removeBody(body)
             except pb.error:
                 return  # the client is gone
+
+
+def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
+    """Every person's pose at ``t_s``, computed together (one stacked transform for all).
+
+    :meth:`Person.pose` is this for one person: the same arithmetic whatever the batch.
+    """
+    if not people:
+        return []
+    parts = [p._pose_row(t_s) for p in people]
+    n = len(parts)
+    xs, ys, headings, speeds, rows = zip(*parts)
+    k = [p._scale for p in people]
+    c = [math.cos(h) for h in headings]
+    sn = [math.sin(h) for h in headings]
+    ch = [math.cos(0.5 * h) for h in headings]  # quat.left_matrix(quat.yaw(heading)), written out
+    sh = [math.sin(0.5 * h) for h in headings]
+    kc = np.array([a * b for a, b in zip(k, c)])
+    ksn = np.array([a * b for a, b in zip(k, sn)])
+    to_world = np.zeros((n, 3, 3))  # [[k c, -k sn, 0], [k sn, k c, 0], [0, 0, k]]
+    to_world[:, 0, 0] = kc
+    to_world[:, 0, 1] = -ksn
+    to_world[:, 1, 0] = ksn
+    to_world[:, 1, 1] = kc
+    to_world[:, 2, 2] = k
+    ch_a, sh_a = np.array(ch), np.array(sh)
+    yaw_left = np.zeros((n, 4, 4))  # [[ch, -sh, 0, 0], [sh, ch, 0, 0], [0, 0, ch, sh], [0, 0, -sh, ch]]
+    yaw_left[:, 0, 0] = yaw_left[:, 1, 1] = yaw_left[:, 2, 2] = yaw_left[:, 3, 3] = ch_a
+    yaw_left[:, 0, 1] = yaw_left[:, 3, 2] = -sh_a
+    yaw_left[:, 1, 0] = yaw_left[:, 2, 3] = sh_a
+    velocity = np.zeros((n, 3))
+    velocity[:, 0] = [v * a for v, a in zip(speeds, c)]
+    velocity[:, 1] = [v * b for v, b in zip(speeds, sn)]
+    table = np.stack(rows)
+    positions = table[:, poses.POS].reshape(n, NUM_SEGMENTS, 3) @ to_world.transpose(0, 2, 1)
+    positions[:, :, 0] += np.array(xs)[:, None]
+    positions[:, :, 1] += np.array(ys)[:, None]
+    rot = table[:, poses.ROT].reshape(n, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
+    orientations = rot / np.sqrt(np.einsum("pij,pij->pi", rot, rot))[:, :, None]
+    return [PersonPose(t_s, positions[i], orientations[i], velocity[i], k[i]) for i in range(n)]
+
+
+def fill_aabbs(pose_list: list[PersonPose]) -> None:
+    """Compute the :attr:`PersonPose.aabb` of many poses together (each as it would alone)."""
+    todo = [p for p in pose_list if p._aabb is None]
+    if not todo:
+        return
+    orientations = np.stack([p.orientations for p in todo])
+    matrices = quat.matrices(orientations)
+    scale = np.array([p._scale for p in todo])[:, None, None, None]
+    centres = matrices @ (scale * _BOUND_COLUMNS)
+    centres += np.stack([p.positions for p in todo])[:, :, :, None]
+    r = scale * _BOUND_RADII + AABB_MARGIN_M
+    lo, hi = (centres - r).min(axis=(1, 3)), (centres + r).max(axis=(1, 3))
+    for i, p in enumerate(todo):
+        p._matrices = matrices[i]
+        p._aabb = (lo[i], hi[i])

@@ -1,0 +1,300 @@
+"""How a LidarPitch-v0 step's cost grows with the work, in one run, rounds interleaved.
+
+Prints, each the best of ``--rounds`` rounds interleaved over all settings (a shared machine's
+load changes from minute to minute; the best round is the least disturbed):
+
+* step time against the number of people (``crowd`` scenarios of 0, 1, 3, 8, 16, 32 people, a
+  fifth standing, the others walking 0.8-2 m/s in front of the scanner), as a ratio to the
+  one-person step;
+* step time at 541 and 1081 beams (0.5 deg at 50 Hz, 0.25 deg at 25 Hz: the same rays a second,
+  so the same rays a step, in scans of twice the beams), one person;
+* step time with and without the camera (320 x 240 at 20 Hz), one person;
+* ``gym.make_vec(..., vectorization_mode="async")`` steps per second with 1 and 2 envs (best of
+  3 rounds, after the step rounds);
+* our step against the bare ``rayTestBatch`` of the same rays (every ray of a step in one batch);
+* the share of a step by stage (physics, poses, ray casting, camera, scoring, bookkeeping),
+  timed by wrapping the stages' functions (exclusive time; the wrappers add a little).
+
+Writes the table to ``--out`` (JSON) and a log-log plot to ``--plot``.
+
+    python benchmarks/bench_scaling.py [--steps 20] [--rounds 12] [--plot docs/bench_scaling.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+from collections import defaultdict
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import lidar_pitch_env  # noqa: F401
+import lidar_pitch_env.world as world_module
+from lidar_pitch_device.config import DeviceConfig, LidarConfig
+from lidar_pitch_env.env import LidarPitchEnv
+from lidar_pitch_env.people.person import Person
+from lidar_pitch_env.raycast import RayCaster
+from lidar_pitch_env.scenarios import crowd
+from lidar_pitch_env.scores import ScanScorer
+from lidar_pitch_env.world import SensingWorld
+from policies import load_policy
+
+PEOPLE = (0, 1, 3, 8, 16, 32)
+STAGES = ("physics", "poses", "rays: Bullet", "rays: culling, attribution", "camera", "scoring", "bookkeeping")
+
+
+def make(people: int = 1, camera: bool = False, beams: int = 541) -> gym.Env:
+    device = DeviceConfig(lidar=LidarConfig(resolution_deg=0.5 if beams == 541 else 0.25))
+    return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device, disable_env_checker=True)
+
+
+class Runner:
+    """One env, stepped by the fixed 12 deg/s sweep; episodes restart with the next seed."""
+
+    def __init__(self, env: gym.Env, seed: int = 0) -> None:
+        self.env, self.seed = env, seed
+        self.policy = load_policy("fixed-12")
+        self.obs, _ = env.reset(seed=seed)
+
+    def run(self, steps: int) -> float:
+        """Seconds per step over ``steps`` steps (the resets between episodes not counted)."""
+        start = time.perf_counter()
+        resets = 0.0
+        for _ in range(steps):
+            self.obs, _, _, truncated, _ = self.env.step(self.policy.predict(self.obs)[0])
+            if truncated:
+                self.seed += 1
+                t = time.perf_counter()
+                self.obs, _ = self.env.reset(seed=self.seed)
+                resets += time.perf_counter() - t
+        return (time.perf_counter() - start - resets) / steps
+
+
+class StageTimer:
+    """Exclusive wall time per stage: a wrapped call charges its time to its stage, minus the
+    time of wrapped calls inside it (charged to theirs)."""
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = defaultdict(float)
+        self._stack: list[str] = []
+        self._mark = 0.0
+        self._patched: list[tuple[object, str, object]] = []
+
+    def patch(self, owner, name: str, stage: str) -> None:
+        original = getattr(owner, name)
+
+        @functools.wraps(original)
+        def timed(*args, **kwargs):
+            now = time.perf_counter()
+            if self._stack:
+                self.totals[self._stack[-1]] += now - self._mark
+            self._stack.append(stage)
+            self._mark = now
+            try:
+                return original(*args, **kwargs)
+            finally:
+                now = time.perf_counter()
+                self.totals[self._stack.pop()] += now - self._mark
+                self._mark = now
+
+        setattr(owner, name, timed)
+        self._patched.append((owner, name, original))
+
+    def __enter__(self) -> StageTimer:
+        for owner, name, stage in (
+            (LidarPitchEnv, "step", "bookkeeping"),
+            (LidarPitchEnv, "_run_motor", "physics"),
+            (world_module, "poses_at", "poses"),
+            (world_module, "fill_aabbs", "poses"),
+            (Person, "apply", "poses"),
+            (SensingWorld, "cast", "rays: culling, attribution"),
+            (RayCaster, "bullet", "rays: Bullet"),
+            (SensingWorld, "render_camera", "camera"),
+            (ScanScorer, "add_returns", "scoring"),
+            (ScanScorer, "add_pitch", "scoring"),
+            (ScanScorer, "scores", "scoring"),
+            (LidarPitchEnv, "_reward", "scoring"),
+        ):
+            self.patch(owner, name, stage)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for owner, name, original in reversed(self._patched):
+            setattr(owner, name, original)
+        self._patched.clear()
+
+    def shares(self) -> dict[str, float]:
+        total = sum(self.totals.values())
+        return {s: self.totals.get(s, 0.0) / total for s in STAGES}
+
+
+def stage_shares(people: int, camera: bool, steps: int) -> tuple[dict[str, float], float]:
+    """Shares of a step by stage, and the instrumented step time (s)."""
+    runner = Runner(make(people, camera))
+    runner.run(10)
+    with StageTimer() as timer:
+        step_s = runner.run(steps)
+    runner.env.close()
+    return timer.shares(), step_s
+
+
+def bare_ray_ratio(people: int, steps: int, rounds: int) -> tuple[float, float, float]:
+    """(our step s, bare rayTestBatch s of the same rays, rays a step), best of rounds each."""
+    env = make(people)
+    world = env.unwrapped.world
+    rays: list[tuple[np.ndarray, np.ndarray]] = []
+    inner = world.cast
+
+    def recording(times, origins, directions, t0, t1):
+        rays.append((origins.copy(), directions.copy()))
+        return inner(times, origins, directions, t0, t1)
+
+    runner = Runner(env)
+    runner.run(5)
+    world.cast = recording
+    runner.run(steps)
+    world.cast = inner
+    r_max = env.unwrapped.device_config.lidar.range_max_m
+    batches = [(o, o + d * r_max) for o, d in rays]
+    client = world.client
+    best_step, best_bare = float("inf"), float("inf")
+    for _ in range(rounds):
+        runner2 = Runner(make(people))
+        best_step = min(best_step, runner2.run(steps))
+        runner2.env.close()
+        start = time.perf_counter()
+        for frm, to in batches:
+            client.rayTestBatch(frm, to)
+        best_bare = min(best_bare, (time.perf_counter() - start) / len(batches))
+    env.close()
+    return best_step, best_bare, float(np.mean([len(o) for o, _ in rays]))
+
+
+def vector_rate(num_envs: int, steps: int) -> float:
+    """Env steps per second (all envs together) of an async vector env."""
+    envs = gym.make_vec("LidarPitch-v0", num_envs=num_envs, vectorization_mode="async",
+                        scenario="paper-3ms", disable_env_checker=True)
+    obs, _ = envs.reset(seed=0)
+    single = {k: v[0] for k, v in obs.items()}
+    action = np.tile(load_policy("fixed-12").predict(single)[0], (num_envs, 1))
+    for _ in range(5):
+        envs.step(action)
+    start = time.perf_counter()
+    for _ in range(steps):
+        envs.step(action)
+    rate = steps * num_envs / (time.perf_counter() - start)
+    envs.close()
+    return rate
+
+
+def plot(results: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
+    people = [n for n in PEOPLE if n > 0]
+    ms = [results["people_ms"][str(n)] for n in people]
+    ax.loglog(people, ms, "o-", label="step (no camera)")
+    ax.loglog(people, [ms[0] * n for n in people], ":", color="grey", label="linear in people")
+    ax.axhline(results["people_ms"]["0"], color="C2", ls="--", lw=1, label="no people")
+    ax.axhline(3 * ms[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person")
+    ax.set_xlabel("people in the scene")
+    ax.set_ylabel("ms a step")
+    ax.set_title("step time against people")
+    ax.legend(fontsize=7)
+    labels = ["no people", "1 person\n541 beams", "1 person\n1081 beams", "1 person\ncamera 20 Hz"]
+    values = [results["people_ms"]["0"], results["beams"]["541"]["ms"], results["beams"]["1081"]["ms"],
+              results["camera_ms"]]
+    bx.bar(range(len(values)), values, color=["C2", "C0", "C0", "C1"])
+    bx.set_yscale("log")
+    bx.set_xticks(range(len(values)), labels, fontsize=7)
+    bx.set_ylabel("ms a step")
+    bx.set_title(f"same rays a step ({results['beams']['541']['rays']:.0f}), other work")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20, help="steps per setting and round")
+    parser.add_argument("--rounds", type=int, default=12)
+    parser.add_argument("--vec-steps", type=int, default=300)
+    parser.add_argument("--out", default=None, help="write the results as JSON")
+    parser.add_argument("--plot", default=None, help="write the log-log plot (PNG)")
+    parser.add_argument("--replot", default=None, help="only redraw the plot from a JSON written by --out")
+    args = parser.parse_args()
+    if args.replot:
+        with open(args.replot) as f:
+            plot(json.load(f), args.plot)
+        return
+
+    settings = {f"people {n}": (lambda n=n: make(n)) for n in PEOPLE}
+    settings["beams 1081"] = lambda: make(1, beams=1081)
+    settings["camera 20 Hz"] = lambda: make(1, camera=True)
+    runners = {name: Runner(build()) for name, build in settings.items()}
+    for r in runners.values():
+        r.run(5)  # warm: compiled kernels, first path chunks
+    best = dict.fromkeys(runners, float("inf"))
+    # short bursts, many rounds: a load spike then spoils one burst of one setting, not a round
+    for _ in tqdm(range(args.rounds), desc="rounds"):
+        for name, runner in runners.items():
+            steps = args.steps // 4 if name == "camera 20 Hz" else args.steps
+            best[name] = min(best[name], runner.run(max(steps, 5)))
+    vec = {1: 0.0, 2: 0.0}
+    for _ in tqdm(range(3), desc="make_vec rounds"):
+        for n in vec:
+            vec[n] = max(vec[n], vector_rate(n, args.vec_steps))
+    dt = runners["people 1"].env.unwrapped.dt
+    rays_541 = float(np.mean([len(runners["people 1"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
+                              for k in range(50)]))
+    rays_1081 = float(np.mean([len(runners["beams 1081"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
+                               for k in range(50)]))
+    for r in runners.values():
+        r.env.close()
+    one = best["people 1"]
+    print(f"best of {args.rounds} interleaved rounds, {args.steps} steps each (camera: a quarter), fixed 12 deg/s sweep")
+    print("make_vec: best of 3 rounds")
+    print(f"{'setting':26s}{'ms a step':>11s}{'x one person':>14s}{'real-time x':>13s}")
+    for name, s in best.items():
+        print(f"{name:26s}{s * 1e3:11.2f}{s / one:14.2f}{dt / s:13.1f}")
+    print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")
+
+    ray_rows = {}
+    for people in (1, 32):
+        step_s, bare_s, n_rays = bare_ray_ratio(people, 3 * args.steps, 4)
+        ray_rows[people] = (step_s, bare_s, n_rays)
+        print(f"people {people}: step {step_s * 1e3:.2f} ms, bare rayTestBatch of its {n_rays:.0f} rays "
+              f"{bare_s * 1e3:.2f} ms: step / bare = {step_s / bare_s:.2f}")
+
+    shares = {}
+    for label, people, camera in (("1 person", 1, False), ("32 people", 32, False), ("1 person, camera", 1, True)):
+        share, step_s = stage_shares(people, camera, 6 * args.steps // (4 if camera else 1))
+        shares[label] = share
+        parts = ", ".join(f"{s} {100 * f:.0f} %" for s, f in share.items() if f >= 0.005)
+        print(f"stages, {label} ({step_s * 1e3:.2f} ms a step instrumented): {parts}")
+
+    results = {
+        "people_ms": {str(n): best[f"people {n}"] * 1e3 for n in PEOPLE},
+        "beams": {"541": {"ms": one * 1e3, "rays": rays_541}, "1081": {"ms": best["beams 1081"] * 1e3, "rays": rays_1081}},
+        "camera_ms": best["camera 20 Hz"] * 1e3,
+        "vec_steps_s": {str(k): v for k, v in vec.items()},
+        "bare_rays": {str(k): {"step_ms": v[0] * 1e3, "bare_ms": v[1] * 1e3, "rays": v[2]} for k, v in ray_rows.items()},
+        "shares": shares,
+        "dt_s": dt,
+    }
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1)
+    if args.plot:
+        plot(results, args.plot)
+        print(f"plot: {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
