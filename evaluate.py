@@ -2,6 +2,7 @@
 
     python evaluate.py demo [--policy fixed-12 --scenario paper-3ms]   # one episode, its cloud
     python evaluate.py control --out DIR                              # the control experiments
+    python evaluate.py control-cascade --out DIR                      # the cascade on each speed controller
     python evaluate.py sweep-speed --out DIR                          # the pitch-speed study
     python evaluate.py [compare] [--quick]                            # the comparison report (default)
 """
@@ -16,6 +17,8 @@ from experiments.cli import dispatch
 COMMANDS = {
     "demo": ("experiments.demo", "one episode of a policy: scores, cloud (PLY) and a picture"),
     "control": ("experiments.control", "the paper's control experiments (Figs. 17-19) on the simulated head"),
+    "control-cascade": ("experiments.control_cascade",
+                        "the cascade on the learned speed controller against ESO + IS-PID, paired seeds"),
     "sweep-speed": ("experiments.sweep_speed", "the pitch-speed study: scores against pitch speed, omega*"),
     "compare": ("experiments.compare", "every policy on the paper's scenarios, paired seeds: the report"),
     "perception": ("experiments.perception", "the detector and SDSN on held-out data: AP, accuracies, latency"),

@@ -5,6 +5,7 @@
     python train.py detector-size CKPT ...  # its input size at inference, chosen on validation data
     python train.py sdsn ...       # the SDSN distance and speed nets
     python train.py agent ...      # the Stable-Baselines3 baseline
+    python train.py controller ... # the learned speed controller (SAC on LidarPitchTracking-v0)
 
 Each subcommand's module has ``add_arguments(parser)`` and ``run(args)``; ``--help`` on a
 subcommand lists its options.
@@ -19,6 +20,8 @@ from experiments.cli import dispatch
 # subcommand -> (module, one-line help); modules are imported only when their command runs
 COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("training.agent", "the Stable-Baselines3 baseline (PPO, SAC, RecurrentPPO) on LidarPitch-v0"),
+    "controller": ("training.controller",
+                   "the learned speed controller (SAC or PPO on LidarPitchTracking-v0), exported to numpy"),
     "dataset": ("training.datasets", "perception datasets (frames, boxes, box-selected scans) from the simulator"),
     "detector": ("training.detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
     "detector-size": ("training.detector_size",

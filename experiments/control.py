@@ -1,6 +1,7 @@
 """The paper's control experiments (section 5.2.1, Figs. 17-19), reproduced on the simulated head.
 
-    python evaluate.py control --out reports/control [--seeds 5] [--seconds S]
+    python evaluate.py control --out reports/control [--seeds 5] [--seed-start 1000] [--seconds S]
+                                [--learned PATH | --no-learned] [--robustness]
 
 Every run drives the simulated device (:class:`~lidar_pitch_env.device.PitchDevice`: PyBullet
 head, geared motor with backlash, dead zone, current limit and Coulomb friction, 4096-count
@@ -18,6 +19,14 @@ spread, hence its gains and friction, and the encoder's zero offset, hence where
    every few seconds.
 3. Observers: on the square-wave runs of the paper's controller (ESO + IS-PID), the Kalman filter
    and the raw encoder difference listen to the same encoder samples as the ESO.
+
+With the learned speed controller (``models/speed_controller.npz``, ``controller="learned"``;
+``--learned PATH`` for another, ``--no-learned`` without) it runs beside them on the same units,
+and the report gives its paired 95 % CIs against the IS-PID
+(:mod:`experiments.control_learned`); ``--robustness`` adds the four device changes (backlash
+x2, friction x0.5, head mass x1.5, a 20 % weaker motor) for both, neither adapted. Seeds start at
+``--seed-start`` (1000: the evaluation seeds; the gains were tuned on 100-101 and the learned
+controller trained on units of its own env's generator).
 
 Definitions (also in the report). The reference ``w_ref(t)`` is the ideal curve: the speed mode's
 steps, or the sweep's trapezoidal profile (reconstructed exactly between the PID ticks). A
@@ -49,6 +58,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from experiments import control_learned
 from experiments.io import atomic_dir, write_json
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_device.control import ControlConfig, OnboardController, SweepEvent, make_observer
@@ -60,6 +70,7 @@ PLATEAU_MIN_S = 0.1  # a constant reference this long is a plateau
 WARMUP_S = 0.5  # observers: samples before this are left out (start from rest)
 MIN_STEP_RAD_S = math.radians(2.0)  # smaller reference changes are not transitions
 TURN_WINDOW_S = 0.3  # the head's extreme angle is looked for this close to a reversal
+TRANSIENT_S = 0.1  # the mean |speed error| is split into the first 0.1 s after each departure and the rest
 
 #: The paper's figures (section 5.2.1).
 PAPER = {
@@ -335,15 +346,21 @@ def run_metrics(run: Run) -> dict[str, float]:
     out: dict[str, float] = {"transitions": float(len(trs))}
     if not trs:
         nan = math.nan
-        out.update(mean_abs_speed_error_deg_s=nan, overshoot_pct=nan, overshoot_max_pct=nan,
-                   response_time_s=nan, response_time_mean_s=nan, response_time_worst_step_deg_s=nan, unsettled=nan)
+        out.update(mean_abs_speed_error_deg_s=nan, error_transient_deg_s=nan, error_steady_deg_s=nan,
+                   overshoot_pct=nan, overshoot_max_pct=nan, response_time_s=nan, response_time_mean_s=nan, response_time_worst_step_deg_s=nan, unsettled=nan)
     else:
         err = np.abs(run.speed - run.reference)[trs[0].depart :]
+        near = np.zeros(len(run.speed), dtype=bool)  # within TRANSIENT_S after a departure
+        for tr in trs:
+            near[tr.depart : tr.depart + int(round(TRANSIENT_S / PHYSICS_DT_S))] = True
+        near = near[trs[0].depart :]
         per = [transition_metrics(run, tr) for tr in trs]
         overshoot = [p[0] for p in per]
         response = [p[1] for p in per]
         out.update(
             mean_abs_speed_error_deg_s=math.degrees(float(err.mean())),
+            error_transient_deg_s=math.degrees(float(err[near].sum() / len(err))),
+            error_steady_deg_s=math.degrees(float(err[~near].sum() / len(err))),
             overshoot_pct=float(np.mean(overshoot)),
             overshoot_max_pct=float(np.max(overshoot)),
             response_time_s=float(np.max(response)),
@@ -505,14 +522,15 @@ def _plt() -> Any:
     return plt
 
 
-_COLOURS = {"reference": "k", "pid": "#d62728", "is_pid": "#1f77b4", "kalman_is_pid": "#2ca02c"}
-_LABELS = {"pid": "PID", "is_pid": "integral-separation PID (ESO)", "kalman_is_pid": "IS-PID (Kalman)"}
+_COLOURS = {"reference": "k", "pid": "#d62728", "is_pid": "#1f77b4", "kalman_is_pid": "#2ca02c", "learned": "#9467bd"}
+_LABELS = {"pid": "PID", "is_pid": "integral-separation PID (ESO)", "kalman_is_pid": "IS-PID (Kalman)",
+           "learned": "learned (SAC)"}
 
 
 def square_figure(runs: dict[str, Run], path: Path) -> Path:
     """Figs. 17-18: the square-wave speed responses of PID and IS-PID against the reference."""
     plt = _plt()
-    keys = [k for k in ("pid", "is_pid") if k in runs]
+    keys = [k for k in ("pid", "is_pid", "learned") if k in runs]
     fig, axes = plt.subplots(len(keys) + 1, 1, figsize=(11, 3.0 * (len(keys) + 1)))
     for ax, key in zip(axes, keys, strict=False):
         r = runs[key]
@@ -546,7 +564,7 @@ def varying_figure(runs: dict[str, Run], path: Path) -> Path:
     """Fig. 19: speed and range changing together; speeds and angles against the references."""
     plt = _plt()
     fig, (ax_w, ax_a) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
-    keys = [k for k in ("pid", "is_pid") if k in runs]
+    keys = [k for k in ("pid", "is_pid", "learned") if k in runs]
     ref = runs[keys[0]]
     ax_w.plot(ref.t_s, np.degrees(ref.reference), color="k", lw=1.0, label="reference")
     for key in keys:
@@ -771,7 +789,14 @@ DEFINITIONS = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports/control"), help="report folder")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
+    parser.add_argument("--seeds", type=int, default=5, help="number of seeds (default 5)")
+    parser.add_argument("--seed-start", type=int, default=1000,
+                        help="first seed (default 1000: the evaluation seeds; nothing was tuned or trained on them)")
+    parser.add_argument("--learned", type=Path, default=None,
+                        help="the learned speed controller (default: models/speed_controller.npz when it exists)")
+    parser.add_argument("--no-learned", action="store_true", help="leave the learned controller out")
+    parser.add_argument("--robustness", action="store_true",
+                        help="also run IS-PID and the learned controller under the four device changes")
     parser.add_argument("--seconds", type=float, default=None,
                         help="length of every run in s (default: 12 s square wave, 19 s varying); for smoke tests")
 
@@ -783,24 +808,56 @@ def run(args: argparse.Namespace) -> Path:
     if args.seconds is not None and not args.seconds >= 1.0:
         raise ValueError(f"--seconds: must be >= 1, got {args.seconds}")
     config = ControlConfig(encoder_counts_per_turn=DeviceConfig().encoder.counts_per_turn)
-    ex = run_experiments(list(range(args.seeds)), args.seconds, config)
+    controllers = dict(CONTROLLERS)
+    learned_meta: dict[str, Any] = {}
+    if not args.no_learned:
+        from lidar_pitch_device.control.learned import DEFAULT_MODEL, load_model
+
+        path = args.learned
+        if path is not None or DEFAULT_MODEL.is_file():
+            learned_meta = load_model(path).meta  # a missing --learned file raises here, with its name
+            config = replace(config, learned_model_path="" if path is None else str(path))
+            controllers["learned"] = "learned"
+    seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+    ex = run_experiments(seeds, args.seconds, config, controllers=controllers)
     results = summarise(ex, config)
-    command = f"python evaluate.py control --out {args.out} --seeds {args.seeds}"
+    results["setup"]["controllers"] = controllers
+    robustness = None
+    if "learned" in controllers:
+        results["learned_vs_is_pid"] = control_learned.paired_table(ex.metrics)
+        results["learned_meta"] = learned_meta
+        if args.robustness:
+            pair = {k: controllers[k] for k in ("is_pid", "learned")}
+            runs = control_learned.run_robustness(seeds, config, args.seconds, pair)
+            robustness = control_learned.robustness_summary(ex.metrics, runs)
+            results["robustness"] = robustness
+    command = (f"python evaluate.py control --out {args.out} --seeds {args.seeds} --seed-start {args.seed_start}"
+               + (f" --learned {args.learned}" if args.learned is not None else "")
+               + (" --no-learned" if args.no_learned else "") + (" --robustness" if args.robustness else ""))
     if args.seconds is not None:
         command += f" --seconds {args.seconds:g}"
     with atomic_dir(args.out) as out:
         write_json(out / "results.json", results)
-        (out / "report.md").write_text(report_markdown(results, config, command))
+        report = report_markdown(results, config, command)
+        if "learned_vs_is_pid" in results:
+            extra = control_learned.report_lines(results["learned_vs_is_pid"], robustness, learned_meta)
+            report = report.replace("\n## Observers", "\n" + "\n".join(extra) + "\n## Observers", 1)
+        (out / "report.md").write_text(report)
         square_figure(ex.examples["square_wave"], out / "square_wave.png")
         varying_figure(ex.examples["varying"], out / "varying.png")
         observers_figure(ex.examples["square_wave"]["is_pid"], out / "observers.png")
     sq = results["square_wave"]
     print(f"wrote {args.out}/report.md, results.json, square_wave.png, varying.png, observers.png")
-    for key in ("pid", "is_pid"):
+    for key in [k for k in ("pid", "is_pid", "learned") if k in sq]:
         e = sq[key]
         print(f"  square {key:7s} mean |e| {e['mean_abs_speed_error_deg_s']:.3f} deg/s, overshoot "
               f"{e['overshoot_pct']:.1f} %, worst response {e['response_time_s']:.3f} s")
     for name, g in results["goals"].items():
         print(f"  goal {name}: {'met' if g['met'] else 'NOT met'} (margin {g['margin_mean']:.3g} ± "
               f"{g['margin_std']:.3g} {g['unit']}, {g['wins']}/{g['seeds']} seeds)")
+    for exp, rows in results.get("learned_vs_is_pid", {}).items():
+        for metric in ("mean_abs_speed_error_deg_s", "overshoot_pct"):
+            r = rows[metric]
+            print(f"  {exp} learned - IS-PID {metric}: {r['mean_diff']:+.3f} [{r['diff_ci95_low']:+.3f}, "
+                  f"{r['diff_ci95_high']:+.3f}] ({r['losses']}/{r['n_pairs']} seeds lower)")
     return Path(args.out)

@@ -1,6 +1,7 @@
 """lidar-pitch: a 2D lidar (SICK LMS111) and camera on a pitching head, simulated in PyBullet.
 
-``import lidar_pitch_env`` registers ``LidarPitch-v0``::
+``import lidar_pitch_env`` registers ``LidarPitch-v0`` and ``LidarPitchTracking-v0`` (the speed
+loop alone, for a learned speed controller: :mod:`lidar_pitch_env.speed_tracking`)::
 
     import gymnasium as gym
     import lidar_pitch_env
@@ -26,11 +27,15 @@ from lidar_pitch_env.scenarios import get_scenario, scenario_names
 
 __version__ = "0.1.0"
 
-ENV_IDS = ["LidarPitch-v0"]
+ENV_IDS = ["LidarPitch-v0", "LidarPitchTracking-v0"]
+_ENTRY_POINTS = {
+    "LidarPitch-v0": "lidar_pitch_env.env:LidarPitchEnv",
+    "LidarPitchTracking-v0": "lidar_pitch_env.speed_tracking:SpeedTrackingEnv",
+}
 
 for _env_id in ENV_IDS:
     if _env_id not in registry:
-        register(id=_env_id, entry_point="lidar_pitch_env.env:LidarPitchEnv", max_episode_steps=None)
+        register(id=_env_id, entry_point=_ENTRY_POINTS[_env_id], max_episode_steps=None)
 
 __all__ = [
     "ENV_IDS",

@@ -157,7 +157,8 @@ class EnvConfig:
     :param action_type: ``sweep`` (range and speed, run by the onboard controller) or
         ``voltage`` (the motor voltage directly).
     :param controller: the onboard controller of ``sweep``: ``eso_is_pid`` (the paper's),
-        ``pid`` (plain PID on the ESO's estimate), ``kalman_is_pid`` (Kalman speed estimate).
+        ``pid`` (plain PID on the ESO's estimate), ``kalman_is_pid`` (Kalman speed estimate),
+        ``learned`` (the learned speed controller, ``models/speed_controller.npz``).
     :param max_sweep_s: a pass with no reversal for this long still counts as a sweep for the
         scores (a head that stands still must not hide missed targets).
     :param sweep: mapping of the ``sweep`` action.

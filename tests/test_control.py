@@ -370,7 +370,9 @@ class FirstOrderMotor:
         self.speed = target + (self.speed - target) * a
 
 
-@pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
+# the learned controller was trained on the PitchDevice, not on this first-order motor: its closed-loop
+# tests run on the device (test_learned_controller.py, test_control_closed_loop.py)
+@pytest.mark.parametrize("kind", sorted(k for k in CONTROLLER_KINDS if k != "learned"))
 def test_closed_loop_tracks_a_sweep(kind):
     low, high, speed = math.radians(-10.0), math.radians(15.0), math.radians(20.0)
     motor = FirstOrderMotor()

@@ -10,6 +10,7 @@ code (:mod:`policies`) never imports it. ``python train.py <command>`` dispatche
   validation data (``train.py detector-size``);
 - :mod:`.sdsn`: the SDSN's resumable training (``train.py sdsn``);
 - :mod:`.agent`: the Stable-Baselines3 agent (``train.py agent``);
+- :mod:`.controller`: the learned speed controller (``train.py controller``);
 - :mod:`.bench`: perception latency and training-step timing (``python -m training.bench``);
 - :mod:`.common`: run folders, epoch loops, losses and metrics shared by the fits.
 """

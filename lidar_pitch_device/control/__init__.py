@@ -5,6 +5,7 @@
 - :mod:`.pid`: the integral-separation speed PID (Eq. 21);
 - :mod:`.trajectory`: the sweep's speed reference;
 - :mod:`.config`: every gain and rate (:class:`ControlConfig`);
+- :mod:`.learned`: the learned speed controller (numpy MLP) and its observation;
 - :mod:`.onboard`: the MCU that runs them (:class:`OnboardController`).
 """
 
@@ -15,6 +16,15 @@ from lidar_pitch_device.control.eso import (
     check_eso_stable,
     eso_spectral_radius,
     fal,
+)
+from lidar_pitch_device.control.learned import (
+    LearnedModel,
+    LearnedSpeedController,
+    MLPPolicy,
+    ObservationSpec,
+    TrackingObservation,
+    load_model,
+    save_model,
 )
 from lidar_pitch_device.control.observers import (
     FiniteDifferenceObserver,
@@ -32,14 +42,21 @@ __all__ = [
     "ExtendedStateObserver",
     "FiniteDifferenceObserver",
     "KalmanSpeedObserver",
+    "LearnedModel",
+    "LearnedSpeedController",
+    "MLPPolicy",
+    "ObservationSpec",
     "OnboardController",
     "SpeedObserver",
     "SpeedPID",
     "SweepEvent",
     "SweepTrajectory",
+    "TrackingObservation",
     "bandwidth_gains",
     "check_eso_stable",
     "eso_spectral_radius",
     "fal",
+    "load_model",
     "make_observer",
+    "save_model",
 ]

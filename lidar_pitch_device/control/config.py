@@ -89,6 +89,8 @@ class ControlConfig:
     :param sweep_accel_rad_s2: the sweep reference's largest acceleration at the turn-arounds and
         speed changes (229 deg/s^2: a 60 deg/s sweep turns in 0.52 s over 7.9 deg).
     :param sweep_anchor_time_constant_s: ``T_a`` anchoring the reference angle to the encoder.
+    :param learned_model_path: the learned controller's file (``controller="learned"``); empty:
+        the shipped ``models/speed_controller.npz``.
     """
 
     pid_rate_hz: float = 20.0
@@ -109,6 +111,7 @@ class ControlConfig:
     encoder_counts_per_turn: int = 4096
     sweep_accel_rad_s2: float = 4.0
     sweep_anchor_time_constant_s: float = 0.5
+    learned_model_path: str = ""
 
     def __post_init__(self) -> None:
         v.positive(self.pid_rate_hz, "pid_rate_hz")

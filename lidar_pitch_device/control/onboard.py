@@ -7,6 +7,7 @@ import math
 from lidar_pitch_device import validate as v
 from lidar_pitch_device.control.config import ControlConfig
 from lidar_pitch_device.control.eso import ExtendedStateObserver
+from lidar_pitch_device.control.learned import LearnedModel, LearnedSpeedController, load_model, next_reference
 from lidar_pitch_device.control.observers import FiniteDifferenceObserver, KalmanSpeedObserver, SpeedObserver
 from lidar_pitch_device.control.pid import SpeedPID
 from lidar_pitch_device.control.trajectory import SweepEvent, SweepTrajectory
@@ -16,7 +17,10 @@ CONTROLLER_KINDS: dict[str, tuple[str, bool]] = {
     "eso_is_pid": ("eso", True),  # the paper's: ESO + integral-separation PID
     "pid": ("eso", False),  # plain PID on the ESO's estimate
     "kalman_is_pid": ("kalman", True),  # integral-separation PID on a Kalman estimate
+    "learned": ("eso", True),  # the learned actor (control/learned.py) instead of the PID; the ESO only listens
 }
+LEARNED_KIND = "learned"
+SAMPLE_RATE_HZ = 1000.0  # the learned controller's encoder samples (the env's 1 ms readings)
 
 #: The speed observers :func:`make_observer` builds.
 OBSERVER_KINDS = ("eso", "kalman", "finite_difference")
@@ -64,7 +68,12 @@ class OnboardController:
     PID period after ``reset``; until then the output is 0 V.
 
     ``kind`` picks the observer and the separation from :data:`CONTROLLER_KINDS`; the gains are
-    the same for all kinds (``config``).
+    the same for all kinds (``config``). ``"learned"`` replaces the PID by the learned actor
+    (:class:`~lidar_pitch_device.control.learned.LearnedSpeedController`, numpy only): the MCU keeps
+    every 1 ms encoder reading (a sample clock of its own at 1 kHz; called more slowly, a
+    reading stands for the samples it missed) and at each PID tick the actor turns the last
+    readings, its past voltages and the same ``w_ref`` and ``dw_ref`` the PID gets into the
+    voltage. The ESO still runs beside it (``speed_estimate``), but nothing reads it.
 
     Speed mode (:meth:`set_speed_reference`) replaces the sweep by a speed reference given from
     outside, for tests of the speed loop alone (the paper's square wave, Figs. 17-18): the
@@ -80,10 +89,13 @@ class OnboardController:
     1.519
 
     :param config: gains and rates.
-    :param kind: ``"eso_is_pid"``, ``"pid"`` or ``"kalman_is_pid"``.
+    :param kind: ``"eso_is_pid"``, ``"pid"``, ``"kalman_is_pid"`` or ``"learned"``.
+    :param model: the learned controller (``kind="learned"``); default: the file
+        ``config.learned_model_path`` names, or the shipped ``models/speed_controller.npz``.
     """
 
-    def __init__(self, config: ControlConfig | None = None, kind: str = "eso_is_pid") -> None:
+    def __init__(self, config: ControlConfig | None = None, kind: str = "eso_is_pid",
+                 model: LearnedModel | None = None) -> None:
         v.one_of(kind, CONTROLLER_KINDS, "kind")
         self._config = ControlConfig() if config is None else config
         self._kind = kind
@@ -100,6 +112,10 @@ class OnboardController:
             separation_threshold=c.separation_threshold_rad_s if separated else None,
         )
         self.trajectory = SweepTrajectory(c.sweep_accel_rad_s2, c.sweep_anchor_time_constant_s)
+        self.learned: LearnedSpeedController | None = None
+        if kind == LEARNED_KIND:
+            self.learned = LearnedSpeedController(model or load_model(c.learned_model_path), c.voltage_limit_v,
+                                                  c.pid_rate_hz)
         self._observer_rate = c.observer_rate_hz
         self._pid_rate = c.pid_rate_hz
         self.reset(0.0)
@@ -174,6 +190,9 @@ class OnboardController:
         self._t_last = float(t_s)
         self._k_observer = 0
         self._k_pid = 0
+        self._k_sample = 0
+        if self.learned is not None:
+            self.learned.reset(encoder_angle_rad)
         self._voltage = 0.0
         self._speed_ref = 0.0
         self._accel_ref = 0.0
@@ -205,6 +224,11 @@ class OnboardController:
             raise ValueError(f"t_s: time went backwards, {t_s!r} after {self._t_last!r}")
         self._t_last = t_s
         elapsed = t_s - self._t0
+        if self.learned is not None:  # the learned controller's 1 ms samples
+            k = math.floor(elapsed * SAMPLE_RATE_HZ + _TICK_TOL)
+            for _ in range(k - self._k_sample):
+                self.learned.add_sample(encoder_angle_rad)
+            self._k_sample = max(k, self._k_sample)
         k = math.floor(elapsed * self._observer_rate + _TICK_TOL)
         if k > self._k_observer:  # observer tick
             self.observer.update(encoder_angle_rad, (k - self._k_observer) / self._observer_rate, self._voltage)
@@ -221,7 +245,20 @@ class OnboardController:
                 speed_ref, accel_ref = self.trajectory.update(encoder_angle_rad, dt)
                 self._events.extend(self.trajectory.events)
             self._speed_ref, self._accel_ref = speed_ref, accel_ref
-            obs = self.observer
-            self._voltage = self.pid.update(speed_ref, obs.speed, dt, accel_ref, obs.acceleration)
+            if self.learned is not None:
+                self._voltage = self._learned_update(speed_ref, accel_ref, dt)
+            else:
+                obs = self.observer
+                self._voltage = self.pid.update(speed_ref, obs.speed, dt, accel_ref, obs.acceleration)
             self._k_pid = k
         return self._voltage
+
+    def _learned_update(self, speed_ref: float, accel_ref: float, dt: float) -> float:
+        """The learned actor's voltage at a PID tick: the references as the PID gets them, the range."""
+        assert self.learned is not None
+        command = self.trajectory.command
+        if self._external_speed is not None:  # speed mode: a step reference, nothing ahead, no range
+            return self.learned.update(speed_ref, speed_ref, None)
+        ends = None if command is None else (command[0], command[1])
+        speed_next = next_reference(speed_ref, accel_ref, dt, 0.0 if command is None else command[2])
+        return self.learned.update(speed_ref, speed_next, ends)
