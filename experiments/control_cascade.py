@@ -6,10 +6,10 @@ The paper's cascade (``load_policy("cascade")``: camera, YOLOv3-tiny, SDSN, rang
 speed models) commands sweeps (``action_type="sweep"``); the env's onboard MCU runs them with
 ``controller="eso_is_pid"`` (the paper's) or ``controller="learned"``
 (``models/speed_controller.npz``). Same seeds for both (same scene, person, unit and noise): the
-comparison is paired. Scores: the comparison report's headline **TAP x density**
-(``experiments.compare.tap_x_density``), and TAP x integrity x density beside it, with
-integrity, deformation and the head's mean speed; paired differences (learned minus ESO +
-IS-PID) with 95 % bootstrap CIs (:func:`experiments.stats.paired`).
+comparison is paired. Scores: the comparison report's headline, the scan quality **Q**
+(``scan_quality``, docs/models.md §8), and beside it TAP x density, TAP x integrity x density,
+TAP, integrity, density, deformation and the head's mean speed; paired differences (learned
+minus ESO + IS-PID) with 95 % bootstrap CIs (:func:`experiments.stats.paired`).
 """
 
 from __future__ import annotations
@@ -23,13 +23,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from experiments.compare import parse_seeds, tap_x_density
+from experiments.compare import parse_seeds
 from experiments.io import atomic_dir, write_json
 from experiments.stats import mean_ci, paired, verdict
 
 CONTROLLERS = ("eso_is_pid", "learned")
-METRICS = ("tap_x_density", "tap_x_integrity_x_density", "tap", "integrity", "density", "deformation",
-           "pitch_speed_deg_s")
+METRICS = ("scan_quality", "tap_x_density", "tap_x_integrity_x_density", "tap", "integrity", "density",
+           "deformation", "pitch_speed_deg_s")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", default="paper-3ms,paper-5ms", help="comma-separated (default paper-3ms,paper-5ms)")
     parser.add_argument("--episode-seconds", type=float, default=None, help="episode length (default: the env's 20 s)")
     parser.add_argument("--out", type=Path, default=Path("reports/control-cascade"), help="report folder")
+
+
+def tap_x_density(tap: float, density: float) -> float:
+    """TAP x density; NaN when no target was ever in reach, 0 when none was caught (density undefined)."""
+    if not math.isfinite(tap):
+        return math.nan
+    return tap * density if math.isfinite(density) else 0.0
 
 
 def episode_row(scenario: str, seed: int, controller: str, episode_s: float | None, policy: Any) -> dict[str, Any]:
@@ -67,13 +74,13 @@ def run(args: argparse.Namespace) -> Path:
     rows = [episode_row(sc, seed, c, args.episode_seconds, policy)
             for sc, seed, c in tqdm(jobs, desc="cascade episodes", unit="ep")]
     results: dict[str, Any] = {"seeds": seeds, "scenarios": scenarios, "controllers": list(CONTROLLERS),
-                               "headline": "tap_x_density (the comparison report's)", "rows": rows, "by_scenario": {}}
+                               "headline": "scan_quality (Q, the comparison report's)", "rows": rows, "by_scenario": {}}
     lines = ["# The cascade on the learned speed controller against ESO + IS-PID", "",
              f"`python evaluate.py control-cascade --seeds {args.seeds} --scenarios {args.scenarios}"
              + (f" --episode-seconds {args.episode_seconds:g}" if args.episode_seconds is not None else "")
              + "`: the cascade "
              "(camera, YOLOv3-tiny, SDSN, range and matching-speed models) commanding sweeps, run by the env's MCU "
-             "with each speed controller, on the same seeds. Headline: TAP x density (the comparison report's). "
+             "with each speed controller, on the same seeds. Headline: the scan quality Q (the comparison report's). "
              "Paired: learned minus ESO + IS-PID, mean [95 % bootstrap CI], seeds where the learned one is higher.",
              "", "| scenario | metric | ESO + IS-PID | learned | learned - IS-PID | learned higher |", "|---|---|---|---|---|---|"]
     for sc in scenarios:
