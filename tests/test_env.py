@@ -35,7 +35,8 @@ def env():
 
 def test_registered():
     assert "LidarPitch-v0" in gym.registry
-    assert lidar_pitch_env.ENV_IDS == ["LidarPitch-v0"]
+    assert lidar_pitch_env.ENV_IDS == ["LidarPitch-v0", "LidarPitchTracking-v0"]
+    assert "LidarPitchTracking-v0" in gym.registry
 
 
 def test_gymnasium_env_checker():

@@ -72,6 +72,14 @@ def test_tracking_env_spaces_and_a_hand_worked_step():
     env.close()
 
 
+def test_tracking_env_passes_the_gymnasium_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    env = SpeedTrackingEnv(episode_s=1.0)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
 def test_tracking_env_draws_the_unit_as_the_main_env_and_repeats_by_seed():
     a, b = SpeedTrackingEnv(), SpeedTrackingEnv()
     main = gym.make("LidarPitch-v0", scenario="empty")
