@@ -32,8 +32,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import multiprocessing as mp
-import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
@@ -92,6 +90,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--quick)")
     parser.add_argument("--skip-missing", action="store_true",
                         help="leave out a policy that cannot be built (missing weights...) instead of stopping")
+    from experiments.runner import add_arguments as add_runner_arguments
+
+    add_runner_arguments(parser)
 
 
 # --- the plan -------------------------------------------------------------------------------------
@@ -193,12 +194,6 @@ def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int]
 _POLICIES: dict[str, Any] = {}
 
 
-def _init_worker() -> None:
-    """One torch thread per worker (the workers already fill the cores)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
-
-
 def run_task(task: Task) -> dict[str, Any]:
     """Run one episode; return its results.csv row (and draw its cloud when asked)."""
     from experiments.episodes import run_episode
@@ -239,27 +234,24 @@ def run_task(task: Task) -> dict[str, Any]:
     return row
 
 
-def run_tasks(tasks: Sequence[Task], workers: int) -> list[dict[str, Any]]:
-    """All episodes, in ``workers`` spawned processes (in this one for 1), under a progress bar."""
-    from tqdm import tqdm
+def task_key(task: Task) -> str:
+    """An episode's key in the episode log: everything that changes its row."""
+    return f"{task.policy}|{task.scenario}|{task.seed}|{task.episode_s!r}"
 
-    rows: list[dict[str, Any]] = []
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr)
-    try:
-        if workers <= 1:
-            for task in tasks:
-                rows.append(run_task(task))
-                bar.set_postfix_str(f"{task.policy} {task.scenario}", refresh=False)
-                bar.update()
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker, maxtasksperchild=None) as pool:
-                for row in pool.imap_unordered(run_task, tasks, chunksize=1):
-                    rows.append(row)
-                    bar.set_postfix_str(f"{row['policy']} {row['scenario']}", refresh=False)
-                    bar.update()
-    finally:
-        bar.close()
+
+def run_tasks(tasks: Sequence[Task], workers: int, options: Any = None, log: Path | None = None,
+              resume: bool = False) -> list[dict[str, Any]]:
+    """All episodes on the runner's backend (``options``: :class:`experiments.runner.RunnerOptions`;
+    default ``workers`` spawned processes, this one for 1) under a progress bar, each appended to
+    ``log`` as it finishes; ``resume`` runs only those not in the log (the cloud pictures' episodes
+    always run). ``SystemExit`` naming the episodes that failed twice, the others kept in the log."""
+    from experiments import runner
+
+    options = options or runner.RunnerOptions(workers=workers)
+    outcome = runner.run_tasks(run_task, tasks, options, key=task_key, log=log, resume=resume,
+                               rerun=lambda t: t.cloud_path is not None)
+    outcome.check("episodes")
+    rows = outcome.ok()
     order = {(t.policy, t.scenario, t.seed): i for i, t in enumerate(
         sorted(tasks, key=lambda t: (t.scenario, t.policy, t.seed)))}
     return sorted(rows, key=lambda r: order[(r["policy"], r["scenario"], r["seed"])])
@@ -776,6 +768,9 @@ def run(args: argparse.Namespace) -> Path:
     print(f"{n} episodes: {', '.join(meta['policies'])} on {', '.join(meta['scenarios'])}, "
           f"{len(meta['seeds'])} seeds, {meta['episode_s']:g} s, {meta['workers']} workers"
           + (f"; skipped {', '.join(meta['skipped'])}" if meta["skipped"] else ""), file=sys.stderr)
+    from experiments import runner
+
+    log = runner.prepare_log(args.out, getattr(args, "resume", False))
     with atomic_dir(args.out) as out:
         cloud_dir = out / "clouds" if figures_on else None
         if cloud_dir is not None:
@@ -784,7 +779,8 @@ def run(args: argparse.Namespace) -> Path:
         tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
                      cloud_dir, meta["cloud_scenario"])
         tasks += plan(grid_only, meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
-        rows = run_tasks(tasks, meta["workers"])
+        rows = run_tasks(tasks, meta["workers"], runner.options_from_args(args), log=log,
+                         resume=getattr(args, "resume", False))
         write_csv(out / "results.csv", rows)
         if meta["fixed_grid"]:
             best_rows, meta["fixed_best"] = fixed_best_rows(rows, meta["fixed_grid"], meta["scenarios"], meta["seeds"])
@@ -806,6 +802,7 @@ def run(args: argparse.Namespace) -> Path:
         write_report(out, meta, summary, rows, figures)
         if figures_on:
             _write_html(out, summary, meta)
+        runner.finish_log(log, out)
     print(f"wrote {args.out}/report.md, results.csv, summary.json in {time.time() - start:.0f} s", file=sys.stderr)
     for line in summary["findings"]:
         print("  " + line.replace("**", ""))
