@@ -103,10 +103,11 @@ FILES = {
 # --- data ---------------------------------------------------------------------------------------
 
 
-def test_data(models_meta: dict[str, Any], data: Path, cache: Path) -> tuple[Path, DatasetConfig]:
+def test_data(models_meta: dict[str, Any], data: Path, cache: Path, **runner: Any) -> tuple[Path, DatasetConfig]:
     """A folder holding the test split the models' dataset defines: ``data`` if it matches, else ``cache``.
 
-    The cache is (re)generated when it is missing or was made with other settings.
+    The cache is (re)generated when it is missing or was made with other settings; ``runner``
+    (``workers``, ``backend``, ``address``) says where its episodes run (:func:`write_dataset`).
     """
     cfg = DatasetConfig.from_dict(models_meta["dataset"]["config"])
     for folder in (data, cache):
@@ -120,7 +121,7 @@ def test_data(models_meta: dict[str, Any], data: Path, cache: Path) -> tuple[Pat
     n = cfg.episodes("test")
     print(f"test split not on disk: regenerating it ({n} episodes, seed {cfg.seed}) into {cache}", flush=True)
     t0 = time.perf_counter()
-    write_dataset(cache, cfg, ("test",), command="evaluate.py perception (test split regenerated)")
+    write_dataset(cache, cfg, ("test",), command="evaluate.py perception (test split regenerated)", **runner)
     print(f"regenerated in {time.perf_counter() - t0:.0f} s", flush=True)
     return cache, cfg
 
@@ -459,6 +460,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where a missing test split is regenerated")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (latency is also timed at 1)")
     parser.add_argument("--latency-frames", type=int, default=200, help="frames timed (at least 100)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes simulating the test split's episodes when it must be regenerated")
+    from experiments.runner import add_arguments as add_runner_arguments
+
+    add_runner_arguments(parser, resume=False)
 
 
 def _cpu_name() -> str:
@@ -544,7 +550,8 @@ def run(args: argparse.Namespace) -> Path:
     if missing:
         raise SystemExit(f"missing checkpoints: {', '.join(missing)} (see models/README.md)")
     det_meta = load_detector_checkpoint(paths["detector"]).meta
-    folder, cfg = test_data(det_meta, args.data, args.cache)
+    folder, cfg = test_data(det_meta, args.data, args.cache, workers=args.workers, backend=args.backend,
+                            address=args.address)
     split = load_detector_split(folder, "test")
     rows = load_sdsn_split(folder, "test")
     meta = read_meta(folder)

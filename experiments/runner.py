@@ -273,11 +273,16 @@ def _init_worker() -> None:
 def _call(fn: Callable[[Any], Any], spec: Any) -> tuple[bool, Any]:
     """``(True, fn(spec))`` or ``(False, the error and its traceback)``: an error comes back as data."""
     try:
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(1)
         return True, fn(spec)
     except Exception as err:  # noqa: BLE001  (reported with its traceback, retried by the caller)
         return False, f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=8)}"
+
+
+def _worker_call(fn: Callable[[Any], Any], spec: Any) -> tuple[bool, Any]:
+    """:func:`_call` in a worker process: one torch thread (the workers fill the cores)."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    return _call(fn, spec)
 
 
 class _Inline:
@@ -314,11 +319,11 @@ class _Pool:
         from concurrent.futures.process import BrokenProcessPool
 
         try:
-            future = self._pool.submit(_call, self.fn, spec)
+            future = self._pool.submit(_worker_call, self.fn, spec)
         except BrokenProcessPool:  # a worker died earlier: a new pool for what is left
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._make()
-            future = self._pool.submit(_call, self.fn, spec)
+            future = self._pool.submit(_worker_call, self.fn, spec)
         self._futures[future] = index
 
     def wait(self) -> list[tuple[int, bool, Any]]:
@@ -346,7 +351,7 @@ class _Ray:
         ray = import_ray()
         self.ray, self.fn = ray, fn
         self._owned = connect(options.address, options.workers)
-        self._remote = ray.remote(_call)
+        self._remote = ray.remote(_worker_call)
         self._refs: dict[Any, int] = {}
 
     def submit(self, index: int, spec: Any, cpus: float) -> None:

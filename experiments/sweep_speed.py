@@ -22,13 +22,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing as mp
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from experiments.io import atomic_dir, write_json
 
@@ -60,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated pitch speeds (deg/s)")
     parser.add_argument("--from-csv", type=Path, default=None,
                         help="re-analyse the episodes.csv of an earlier run instead of running episodes")
+    from experiments.runner import add_arguments as add_runner_arguments
+
+    add_runner_arguments(parser)
 
 
 def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
@@ -266,10 +267,7 @@ def run(args: argparse.Namespace) -> Path:
     else:
         tasks = [(v, w, s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds
                  for s in (*tuning, *evaluation)]
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(args.workers) as pool:
-            for row in tqdm(pool.imap_unordered(_episode, tasks), total=len(tasks), desc="sweep-speed episodes"):
-                rows.append(row)
+        rows = _run_episodes(tasks, args)
     rows.sort(key=lambda r: (r["target_speed_m_s"], r["pitch_speed_deg_s"], r["seed"]))
     tune_tables, _ = _tables(rows, tuning, speeds)
     eval_tables, score_tables = _tables(rows, evaluation, speeds)
@@ -303,8 +301,25 @@ def run(args: argparse.Namespace) -> Path:
         _figures(out, score_tables, results, speeds)
         _pictures(out, results["per_target_speed"]["3"]["omega_star_deg_s"], args.episode_seconds, evaluation[0])
         _report(out, results, speeds, args)
+        if args.from_csv is None:
+            from experiments.runner import finish_log, log_path
+
+            finish_log(log_path(args.out), out)
     print(f"wrote {args.out}/report.md")
     return Path(args.out)
+
+
+def _run_episodes(tasks: list[tuple[float, float, int, float]], args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The episodes on the runner's backend (``--backend``, ``--workers``), each appended to the episode
+    log beside ``--out`` as it finishes; ``--resume`` runs only those not in it."""
+    from experiments import runner
+
+    resume = getattr(args, "resume", False)
+    log = runner.prepare_log(args.out, resume)
+    outcome = runner.run_tasks(_episode, tasks, runner.options_from_args(args, "sweep-speed episodes"),
+                               log=log, resume=resume)
+    outcome.check("episodes")
+    return outcome.ok()
 
 
 def _write_rows(path: Path, rows) -> None:

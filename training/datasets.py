@@ -27,8 +27,9 @@ them at many heights.
 Episode ``i`` of split ``s`` draws everything from ``SeedSequence([seed, s, i])`` (``s`` = 0, 1,
 2 for train, validation, test): the splits never share an episode, and the first ``n`` episodes
 of a split are the same whatever the split's size (a smaller test set is a prefix of a larger
-one). ``--workers N`` simulates ``N`` episodes at once in their own processes and puts them
-together in order: the files are the same for any ``N``.
+one). ``--workers N`` simulates ``N`` episodes at once in their own processes (``--backend ray``:
+as Ray tasks, on a cluster with ``--address``) and puts them together in order: the files are the
+same for any ``N`` and either backend.
 
 ## Files (``OUT/``)
 
@@ -99,13 +100,12 @@ import argparse
 import hashlib
 import json
 import math
-import multiprocessing as mp
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,9 +113,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from tqdm import tqdm
 
 import lidar_pitch_env
+from experiments.runner import RunnerOptions, run_tasks
 from lidar_pitch_device import validate as v
 from lidar_pitch_device.actions import encode_sweep
 from lidar_pitch_device.config import SweepLimits
@@ -592,7 +592,8 @@ def _append(buf: _SplitBuffers, part: _SplitBuffers) -> None:
 
 
 def generate_split(
-    cfg: DatasetConfig, split: str, episodes: int | None = None, *, progress: bool = True, workers: int = 1
+    cfg: DatasetConfig, split: str, episodes: int | None = None, *, progress: bool = True, workers: int = 1,
+    backend: str = "process", address: str | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The arrays of one split (``detector.npz``, ``sdsn.npz``) from its first ``episodes`` episodes.
 
@@ -602,7 +603,9 @@ def generate_split(
     :param progress: a tqdm bar over episodes.
     :param workers: processes simulating episodes at once. Every episode draws from its own
         seed and the episodes are put together in order, so the arrays are the same for any
-        number of workers.
+        number of workers, and on either backend.
+    :param backend: ``process`` (a pool of ``workers`` processes) or ``ray`` (:mod:`experiments.runner`).
+    :param address: Ray only: ``auto`` or ``HOST:PORT`` joins a cluster (default: a local instance).
     """
     v.one_of(split, SPLITS, "split")
     n = cfg.episodes(split) if episodes is None else episodes
@@ -611,20 +614,16 @@ def generate_split(
     buf = _SplitBuffers()
     i_split = SPLITS.index(split)
     jobs = [(cfg, i_split, episode) for episode in range(n)]
-    parallel = workers > 1 and n > 1
-    # spawn: each worker starts its own PyBullet clients, nothing is inherited from this process
-    pool = mp.get_context("spawn").Pool(min(workers, n), initializer=_worker_init) if parallel else nullcontext()
-    with pool, tqdm(total=n, desc=f"{split} episodes", disable=not progress, unit="ep", file=sys.stderr) as bar:
-        for part in pool.imap(_episode_job, jobs, chunksize=1) if parallel else map(_episode_job, jobs):
-            _append(buf, part)  # episode by episode, in order, whoever simulated it
-            bar.update(1)
+    # each worker (a spawned process or a Ray worker) starts its own PyBullet clients
+    options = RunnerOptions(backend=backend, address=address, workers=workers, progress=progress,
+                            desc=f"{split} episodes")
+    outcome = run_tasks(_episode_job, jobs, options, key=lambda job: f"{job[1]}|{job[2]}")
+    outcome.check(f"{split} episodes")
+    for part in outcome.results:
+        _append(buf, part)  # episode by episode, in order, whoever simulated it
     camera = lidar_pitch_env.DeviceConfig().camera
     n_beams = lidar_pitch_env.DeviceConfig().lidar.num_beams
     return _arrays(buf, cfg, n_beams, (camera.height_px, camera.width_px))
-
-
-def _worker_init() -> None:
-    torch.set_num_threads(1)
 
 
 def _episode_job(job: tuple[DatasetConfig, int, int]) -> _SplitBuffers:
@@ -684,6 +683,8 @@ def write_dataset(
     progress: bool = True,
     command: str | None = None,
     workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
 ) -> Path:
     """Generate the splits and write them under ``out`` (module docstring); returns ``out``.
 
@@ -695,6 +696,7 @@ def write_dataset(
     :param command: the command line, recorded in ``meta.json``.
     :param workers: processes simulating episodes at once (:func:`generate_split`; the data
         do not depend on it).
+    :param backend: ``process`` or ``ray``; ``address``: the Ray cluster to join (:func:`generate_split`).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -723,7 +725,8 @@ def write_dataset(
     for split in splits:
         n = (episodes or {}).get(split, cfg.episodes(split))
         t0 = time.perf_counter()
-        det, sd = generate_split(cfg, split, n, progress=progress, workers=workers)
+        det, sd = generate_split(cfg, split, n, progress=progress, workers=workers, backend=backend,
+                                 address=address)
         _save_npz(out / split / "detector.npz", det)
         _save_npz(out / split / "sdsn.npz", sd)
         meta["splits"][split] = {**_split_counts(det, sd, n), "seconds": round(time.perf_counter() - t0, 1)}
@@ -877,6 +880,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1,
                         help="processes simulating episodes at once (the data are the same for any number)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from experiments.runner import add_arguments as add_runner_arguments
+
+    add_runner_arguments(parser, resume=False)
 
 
 def run(args: argparse.Namespace) -> Path:
@@ -900,7 +906,7 @@ def run(args: argparse.Namespace) -> Path:
     )
     t0 = time.perf_counter()
     out = write_dataset(args.out, cfg, args.splits, progress=not args.no_progress, command=" ".join(sys.argv),
-                        workers=args.workers)
+                        workers=args.workers, backend=args.backend, address=args.address)
     meta = read_meta(out)
     for split in args.splits:
         print(f"{split}: {meta['splits'][split]}")
