@@ -242,7 +242,7 @@ class RunOutcome:
     def check(self, what: str = "tasks") -> None:
         """``SystemExit`` (non-zero) naming every failed task's key, seed and error, if any failed."""
         if self.failures:
-            lines = [f"{len(self.failures)} of {len(self.results)} {what} failed (each tried twice); "
+            lines = [f"{len(self.failures)} of {len(self.results)} {what} failed on every try; "
                      "the others are kept in the episode log, and --resume runs only the failed ones:"]
             lines += [f"  {f.key} (seed {f.seed}): {f.error.strip().splitlines()[-1] if f.error.strip() else '?'}"
                       for f in self.failures]

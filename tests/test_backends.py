@@ -1,0 +1,73 @@
+"""The same report whatever runs the episodes: a process pool, a local Ray instance, a two-node Ray cluster."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments import compare
+from experiments.runner import RunnerOptions, run_tasks
+
+ray = pytest.importorskip("ray")
+
+pytestmark = pytest.mark.timeout(900)
+
+
+def _compare(out: Path, **options) -> tuple[list[dict[str, str]], dict]:
+    """A small comparison (2 policies x 2 scenarios x 2 seeds, 2 s episodes): its CSV rows (less the
+    wall time) and its summary's numbers."""
+    args = argparse.Namespace(policies="fixed-12,fixed-24", scenarios="paper-3ms,multi-target", seeds="1000-1001",
+                              episode_seconds=2.0, workers=2, out=out, quick=False, curve=out.parent / "none.csv",
+                              cloud_scenario=None, no_figures=True, backend="process", address=None, resume=False)
+    for k, value in options.items():
+        setattr(args, k, value)
+    compare.run(args)
+    with (out / "results.csv").open(newline="") as fh:
+        rows = [{k: x for k, x in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+    summary = json.loads((out / "summary.json").read_text())
+    return rows, {"scores": summary["scores"], "paired": summary["paired"], "findings": summary["findings"]}
+
+
+@pytest.fixture(scope="module")
+def on_processes(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict[str, str]], dict]:
+    return _compare(tmp_path_factory.mktemp("process") / "cmp")
+
+
+def test_ray_local_instance_gives_the_same_results_row_by_row(on_processes, tmp_path: Path) -> None:
+    rows, numbers = _compare(tmp_path / "cmp", backend="ray")  # starts ray.init(num_cpus=2) and stops it
+    assert not ray.is_initialized()
+    assert len(rows) == 8 == len(on_processes[0])
+    for mine, theirs in zip(rows, on_processes[0], strict=True):
+        assert mine == theirs
+    assert numbers == on_processes[1]
+    assert (tmp_path / "cmp" / "episodes.jsonl").is_file()
+
+
+def test_two_node_cluster_gives_the_same_results(on_processes, tmp_path: Path) -> None:
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    try:
+        cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+
+        def where(spec: dict) -> str:  # pickled by value: a closure, not importable by name
+            import time
+
+            time.sleep(3.0)  # both tasks at once: one CPU a node, so one task on each node
+            return ray.get_runtime_context().get_node_id()
+
+        probe = run_tasks(where, [{"seed": 0}, {"seed": 1}],
+                          RunnerOptions(backend="ray", address=cluster.address, progress=False))
+        assert len(set(probe.results)) == 2, "the tasks ran on both nodes"
+        rows, numbers = _compare(tmp_path / "cmp", backend="ray", address=cluster.address)
+        assert rows == on_processes[0]
+        assert numbers == on_processes[1]
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        cluster.shutdown()
