@@ -43,6 +43,7 @@ import shlex
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, fields
 from functools import partial
 from pathlib import Path
@@ -205,11 +206,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
         else:
             parser.add_argument(flag, type=kind, default=default, help=help_text, **hints.get(f.name, {}))
+    parser.add_argument("--config", type=Path, default=None,
+                        help="replay a configuration file (the best_config.json of a --tune search); options given "
+                             "here that differ from their defaults win")
+    parser.add_argument("--tune", type=int, default=0, metavar="N",
+                        help="run N trials of the hyperparameter search on Ray Tune (Optuna, ASHA early stopping on "
+                             "the evaluation reward), each a run folder; pip install -e '.[ray]'")
+    parser.add_argument("--address", default=None,
+                        help="with --tune: 'auto' or HOST:PORT runs the trials on a Ray cluster (default: a local "
+                             "Ray instance)")
 
 
 def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
-    """The :class:`AgentArgs` of a parsed namespace (extra attributes, e.g. ``command``, ignored)."""
-    return AgentArgs(**{f.name: getattr(ns, f.name) for f in fields(AgentArgs) if hasattr(ns, f.name)})
+    """The :class:`AgentArgs` of a parsed namespace (extra attributes, e.g. ``command``, ignored);
+    with ``ns.config`` a configuration file's arguments, under the options that differ from their defaults."""
+    given = {f.name: getattr(ns, f.name) for f in fields(AgentArgs) if hasattr(ns, f.name)}
+    if getattr(ns, "config", None) is not None:
+        from experiments.tune_agent import read_config
+
+        defaults = asdict(AgentArgs())
+        given = {**read_config(ns.config, AgentArgs),
+                 **{k: x for k, x in given.items() if x != defaults[k]}}
+    return AgentArgs(**given)
 
 
 # --- envs -----------------------------------------------------------------------------------------
@@ -422,8 +440,10 @@ def _nanmean(values: list[float]) -> float:
 
 
 def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, curve: list[dict[str, float]],
-                   start_wall: float, wall_offset_s: float) -> list[Any]:
-    """Evaluation (learning curve, best checkpoint), periodic checkpoints, and the wall-time limit."""
+                   start_wall: float, wall_offset_s: float,
+                   on_evaluation: Callable[[dict[str, float]], None] | None = None) -> list[Any]:
+    """Evaluation (learning curve, best checkpoint), periodic checkpoints, and the wall-time limit;
+    ``on_evaluation(row)`` after each evaluation is written (a search reports it to Ray Tune)."""
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
     from policies.sb3_agent import save_checkpoint
@@ -468,6 +488,8 @@ def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, 
                     self.logger.record(f"eval/{key}", row[key])
                 curve.append(row)
                 write_curve(run / "learning_curve.csv", curve)
+                if on_evaluation is not None:
+                    on_evaluation(dict(row))
             return keep_going
 
     class WallClock(BaseCallback):
@@ -507,8 +529,10 @@ def _preload_evaluations(callback: Any, run: Path, up_to: int) -> None:
 # --- the run --------------------------------------------------------------------------------------
 
 
-def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
-    """Train (or resume) one run; return its folder."""
+def train(args: AgentArgs, argv: list[str] | None = None,
+          on_evaluation: Callable[[dict[str, float]], None] | None = None) -> Path:
+    """Train (or resume) one run; return its folder. ``on_evaluation(row)``: called with each
+    learning-curve row as it is written (:mod:`experiments.tune_agent` reports it to Ray Tune)."""
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -550,7 +574,7 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
     try:
         model = load_model(args, resume_from[0], train_env, tb_dir) if resume_from else make_model(args, train_env,
                                                                                                    tb_dir)
-        callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s)
+        callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s, on_evaluation)
         write_json(config_path, config)
         if resume_from:
             _preload_evaluations(callbacks[0], run, done_steps)
@@ -585,5 +609,12 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
 
 
 def run(ns: argparse.Namespace) -> Path:
-    """``train.py agent``'s entry point."""
-    return train(args_from_namespace(ns))
+    """``train.py agent``'s entry point (``--tune N``: the search, :mod:`experiments.tune_agent`)."""
+    args = args_from_namespace(ns)
+    if getattr(ns, "tune", 0):
+        from experiments.tune_agent import search
+
+        return search(args, ns.tune, address=ns.address)
+    if getattr(ns, "address", None) is not None:
+        raise SystemExit("--address: only with --tune")
+    return train(args)
