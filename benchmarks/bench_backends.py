@@ -61,8 +61,8 @@ def main() -> None:
             times[backend].append(time.perf_counter() - t0)
             if backend == "ray":
                 ray.shutdown()
-        print(f"round {r + 1}: process {times['process'][-1]:.1f} s, ray {times['ray'][-1]:.1f} s "
-              f"(+ start-up {times['ray_start'][-1]:.1f} s)", flush=True)
+            extra = f" (+ start-up {times['ray_start'][-1]:.1f} s)" if backend == "ray" else ""
+            print(f"round {r + 1}: {backend} {times[backend][-1]:.1f} s{extra}", flush=True)
     proc, ray_s, start = (sum(times[k]) / len(times[k]) for k in ("process", "ray", "ray_start"))
     print(f"mean wall time: process {proc:.1f} s, ray {ray_s:.1f} s, ray start-up {start:.1f} s")
     print(f"ratio ray / process: {ray_s / proc:.3f} (episodes), {(ray_s + start) / proc:.3f} (with Ray's start-up)")

@@ -234,6 +234,7 @@ class RunOutcome:
     results: list[Any]
     failures: list[Failure] = field(default_factory=list)
     resumed: int = 0
+    log: Path | None = None
 
     def ok(self) -> list[Any]:
         """The results of the tasks that succeeded, in the specs' order."""
@@ -242,8 +243,9 @@ class RunOutcome:
     def check(self, what: str = "tasks") -> None:
         """``SystemExit`` (non-zero) naming every failed task's key, seed and error, if any failed."""
         if self.failures:
-            lines = [f"{len(self.failures)} of {len(self.results)} {what} failed on every try; "
-                     "the others are kept in the episode log, and --resume runs only the failed ones:"]
+            kept = (f"the others are kept in the episode log {self.log}, and --resume runs only the failed ones"
+                    if self.log is not None else "the others finished")
+            lines = [f"{len(self.failures)} of {len(self.results)} {what} failed on every try; {kept}:"]
             lines += [f"  {f.key} (seed {f.seed}): {f.error.strip().splitlines()[-1] if f.error.strip() else '?'}"
                       for f in self.failures]
             raise SystemExit("\n".join(lines))
@@ -299,7 +301,7 @@ class _Inline:
         index, spec = self._ready.popleft()
         return [(index, *_call(self.fn, spec))]
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         pass
 
 
@@ -340,8 +342,12 @@ class _Pool:
                 out.append((index, False, f"{type(err).__name__}: {err}"))
         return out
 
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+    def close(self, abort: bool = False) -> None:
+        """Stop the pool; ``abort`` (an error or Ctrl-C here): without waiting for the running tasks."""
+        if abort:
+            for proc in list(getattr(self._pool, "_processes", {}).values()):
+                proc.terminate()
+        self._pool.shutdown(wait=not abort, cancel_futures=True)
 
 
 class _Ray:
@@ -369,7 +375,7 @@ class _Ray:
                 out.append((index, False, f"{type(err).__name__}: {err}"))
         return out
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         for ref in list(self._refs):
             self.ray.cancel(ref, force=True)
         if self._owned:
@@ -393,8 +399,8 @@ def connect(address: str | None, cpus: int) -> bool:
     if ray.is_initialized():
         return False
     kwargs: dict[str, Any] = {"include_dashboard": False, "configure_logging": False}
-    if address is None:
-        kwargs["num_cpus"] = cpus
+    if address is None:  # "local": a new instance, even where a cluster started by `ray start` runs here
+        kwargs.update(address="local", num_cpus=cpus)
     else:
         kwargs["address"] = address
     ray.init(**kwargs)
@@ -442,7 +448,7 @@ def run_tasks(fn: Callable[[Any], Any], specs: Sequence[Any], options: RunnerOpt
         _drive(fn, specs, keys, todo, options, cpus, journal, results, failures, resumed, on_result)
     if journal is not None:
         journal.close()
-    return RunOutcome(results, [failures[i] for i in sorted(failures)], resumed)
+    return RunOutcome(results, [failures[i] for i in sorted(failures)], resumed, Path(log) if log is not None else None)
 
 
 def _drive(fn, specs, keys, todo, options, cpus, journal, results, failures, resumed, on_result) -> None:
@@ -457,6 +463,7 @@ def _drive(fn, specs, keys, todo, options, cpus, journal, results, failures, res
     tries = dict.fromkeys(todo, 0)
     bar = tqdm(total=len(specs), initial=resumed, desc=options.desc, unit="task", dynamic_ncols=True,
                disable=not options.progress, file=sys.stderr)
+    finished = False
     try:
         for i in todo:
             backend.submit(i, specs[i], float(cpus(specs[i]) if callable(cpus) else cpus))
@@ -481,9 +488,10 @@ def _drive(fn, specs, keys, todo, options, cpus, journal, results, failures, res
                 pending -= 1
                 bar.update()
                 bar.set_postfix_str(f"{len(failures)} failed" if failures else "", refresh=False)
+        finished = True
     finally:
         bar.close()
-        backend.close()
+        backend.close(abort=not finished)
 
 
 def keys_of(specs: Iterable[Any], key: Callable[[Any], str] = default_key) -> list[str]:

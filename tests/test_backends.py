@@ -71,3 +71,19 @@ def test_two_node_cluster_gives_the_same_results(on_processes, tmp_path: Path) -
         if ray.is_initialized():
             ray.shutdown()
         cluster.shutdown()
+
+
+def test_dataset_on_ray_gives_the_same_arrays() -> None:
+    """``train.py dataset --backend ray``: the episodes as Ray tasks, put together in order, the same files."""
+    import numpy as np
+
+    from policies.perception.dataset import DatasetConfig, generate_split
+
+    tiny = DatasetConfig(seed=3, frames=4, split_fractions=(1.0, 1.0, 0.0), episode_steps=14, frame_every=7,
+                         sweep_every_steps=7)
+    here = generate_split(tiny, "val", 3, progress=False)
+    on_ray = generate_split(tiny, "val", 3, progress=False, workers=2, backend="ray")
+    for a, b in zip(here, on_ray, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
