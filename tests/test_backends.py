@@ -38,13 +38,35 @@ def on_processes(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict[st
 
 
 def test_ray_local_instance_gives_the_same_results_row_by_row(on_processes, tmp_path: Path) -> None:
-    rows, numbers = _compare(tmp_path / "cmp", backend="ray")  # starts ray.init(num_cpus=2) and stops it
-    assert not ray.is_initialized()
-    assert len(rows) == 8 == len(on_processes[0])
-    for mine, theirs in zip(rows, on_processes[0], strict=True):
-        assert mine == theirs
-    assert numbers == on_processes[1]
-    assert (tmp_path / "cmp" / "episodes.jsonl").is_file()
+    """A real local Ray instance (``ray.init(num_cpus=2)``): the comparison's rows and a dataset's arrays."""
+    ray.init(num_cpus=2, address="local", include_dashboard=False)
+    try:
+        rows, numbers = _compare(tmp_path / "cmp", backend="ray")  # the runner uses the connected instance
+        assert ray.is_initialized(), "an instance the runner did not start is left running"
+        assert len(rows) == 8 == len(on_processes[0])
+        for mine, theirs in zip(rows, on_processes[0], strict=True):
+            assert mine == theirs
+        assert numbers == on_processes[1]
+        assert (tmp_path / "cmp" / "episodes.jsonl").is_file()
+        _dataset_on_ray()
+    finally:
+        ray.shutdown()
+
+
+def _dataset_on_ray() -> None:
+    """``train.py dataset --backend ray``: the episodes as Ray tasks, put together in order, the same arrays."""
+    import numpy as np
+
+    from policies.perception.dataset import DatasetConfig, generate_split
+
+    tiny = DatasetConfig(seed=3, frames=4, split_fractions=(1.0, 1.0, 0.0), episode_steps=14, frame_every=7,
+                         sweep_every_steps=7)
+    here = generate_split(tiny, "val", 3, progress=False)
+    on_ray = generate_split(tiny, "val", 3, progress=False, workers=2, backend="ray")
+    for a, b in zip(here, on_ray, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
 def test_two_node_cluster_gives_the_same_results(on_processes, tmp_path: Path) -> None:
@@ -72,18 +94,3 @@ def test_two_node_cluster_gives_the_same_results(on_processes, tmp_path: Path) -
             ray.shutdown()
         cluster.shutdown()
 
-
-def test_dataset_on_ray_gives_the_same_arrays() -> None:
-    """``train.py dataset --backend ray``: the episodes as Ray tasks, put together in order, the same files."""
-    import numpy as np
-
-    from policies.perception.dataset import DatasetConfig, generate_split
-
-    tiny = DatasetConfig(seed=3, frames=4, split_fractions=(1.0, 1.0, 0.0), episode_steps=14, frame_every=7,
-                         sweep_every_steps=7)
-    here = generate_split(tiny, "val", 3, progress=False)
-    on_ray = generate_split(tiny, "val", 3, progress=False, workers=2, backend="ray")
-    for a, b in zip(here, on_ray, strict=True):
-        assert a.keys() == b.keys()
-        for key in a:
-            np.testing.assert_array_equal(a[key], b[key], err_msg=key)

@@ -125,3 +125,16 @@ def test_prepare_log_keeps_an_old_log_and_resumes_from_a_finished_report(tmp_pat
     (out / runner.LOG_NAME).write_text('{"key": "a", "result": 1}\n')
     runner.prepare_log(out, resume=True)
     assert EpisodeLog(path).read()[0] == {"a": 1}
+
+
+def test_the_process_backend_never_imports_ray() -> None:
+    import subprocess
+    import sys
+
+    code = ("import math, sys; from experiments.runner import RunnerOptions, run_tasks; "
+            "out = run_tasks(math.sqrt, [4.0, 9.0], RunnerOptions(workers=2, progress=False)); "
+            "assert out.results == [2.0, 3.0], out; print('ray' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parent.parent,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "False"
