@@ -57,7 +57,7 @@ def _dataset_on_ray() -> None:
     """``train.py dataset --backend ray``: the episodes as Ray tasks, put together in order, the same arrays."""
     import numpy as np
 
-    from policies.perception.dataset import DatasetConfig, generate_split
+    from training.datasets import DatasetConfig, generate_split
 
     tiny = DatasetConfig(seed=3, frames=4, split_fractions=(1.0, 1.0, 0.0), episode_steps=14, frame_every=7,
                          sweep_every_steps=7)

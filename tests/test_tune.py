@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments.train_agent import AgentArgs
-from experiments.tune_agent import SEARCH_SPACES, read_config, register_space
+from training.agent import AgentArgs
+from training.tune import SEARCH_SPACES, read_config, register_space
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -22,7 +22,7 @@ TINY = ["--algo", "sac", "--timesteps", "100", "--eval-freq", "50", "--episode-s
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_every_point_of_the_search_space_is_a_valid_run(algo: str) -> None:
     pytest.importorskip("ray")
-    from experiments.tune_agent import tune_space
+    from training.tune import tune_space
 
     names = {f.name for f in fields(AgentArgs)}
     space = SEARCH_SPACES[algo]

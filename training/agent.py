@@ -222,7 +222,7 @@ def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
     with ``ns.config`` a configuration file's arguments, under the options that differ from their defaults."""
     given = {f.name: getattr(ns, f.name) for f in fields(AgentArgs) if hasattr(ns, f.name)}
     if getattr(ns, "config", None) is not None:
-        from experiments.tune_agent import read_config
+        from training.tune import read_config
 
         defaults = asdict(AgentArgs())
         given = {**read_config(ns.config, AgentArgs),
@@ -532,7 +532,7 @@ def _preload_evaluations(callback: Any, run: Path, up_to: int) -> None:
 def train(args: AgentArgs, argv: list[str] | None = None,
           on_evaluation: Callable[[dict[str, float]], None] | None = None) -> Path:
     """Train (or resume) one run; return its folder. ``on_evaluation(row)``: called with each
-    learning-curve row as it is written (:mod:`experiments.tune_agent` reports it to Ray Tune)."""
+    learning-curve row as it is written (:mod:`training.tune` reports it to Ray Tune)."""
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -609,10 +609,10 @@ def train(args: AgentArgs, argv: list[str] | None = None,
 
 
 def run(ns: argparse.Namespace) -> Path:
-    """``train.py agent``'s entry point (``--tune N``: the search, :mod:`experiments.tune_agent`)."""
+    """``train.py agent``'s entry point (``--tune N``: the search, :mod:`training.tune`)."""
     args = args_from_namespace(ns)
     if getattr(ns, "tune", 0):
-        from experiments.tune_agent import search
+        from training.tune import search
 
         return search(args, ns.tune, address=ns.address)
     if getattr(ns, "address", None) is not None:

@@ -40,7 +40,7 @@ METRIC = "eval_reward"
 PER_RUN = ("runs_dir", "run_name", "resume", "ship", "progress_bar")
 
 #: The search space, the one place it is defined: per algorithm, each searched field of
-#: :class:`experiments.train_agent.AgentArgs` and its distribution, ``("loguniform", low, high)``,
+#: :class:`training.agent.AgentArgs` and its distribution, ``("loguniform", low, high)``,
 #: ``("uniform", low, high)``, ``("int", low, high)`` or ``("choice", [values])``.
 SEARCH_SPACES: dict[str, dict[str, tuple]] = {
     "ppo": {
@@ -135,7 +135,7 @@ def trial(config: dict[str, Any], *, base: dict[str, Any], args_cls: str, train_
 
 
 def search(args: Any, trials: int, *, address: str | None = None, space: dict[str, tuple] | None = None,
-           args_cls: str = "experiments.train_agent:AgentArgs", train_fn: str = "experiments.train_agent:train",
+           args_cls: str = "training.agent:AgentArgs", train_fn: str = "training.agent:train",
            progress: bool = True) -> Path:
     """Run ``trials`` trials of ``args``' search on Ray Tune; write ``best_config.json``; return the search folder.
 
