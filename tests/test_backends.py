@@ -22,7 +22,8 @@ def _compare(out: Path, **options) -> tuple[list[dict[str, str]], dict]:
     wall time) and its summary's numbers."""
     args = argparse.Namespace(policies="fixed-12,fixed-24", scenarios="paper-3ms,multi-target", seeds="1000-1001",
                               episode_seconds=2.0, workers=2, out=out, quick=False, curve=out.parent / "none.csv",
-                              cloud_scenario=None, no_figures=True, backend="process", address=None, resume=False)
+                              cloud_scenario=None, no_figures=True, backend="process", address=None, resume=False,
+                              fixed_grid="none")
     for k, value in options.items():
         setattr(args, k, value)
     compare.run(args)

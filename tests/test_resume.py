@@ -61,7 +61,7 @@ def _resumed_log(out: Path, before: list[str], total: int) -> None:
 
 def test_compare_killed_and_resumed_gives_the_same_report(tmp_path: Path) -> None:
     cmd = ["--policies", "fixed-12,fixed-24", "--scenarios", "paper-3ms", "--seeds", "1000-1004",
-           "--episode-seconds", "2", "--workers", "2", "--no-figures", "--out"]
+           "--episode-seconds", "2", "--workers", "2", "--no-figures", "--fixed-grid", "none", "--out"]
     _run([*cmd, str(tmp_path / "whole")])
     out = tmp_path / "resumed"
     before = _kill_partway([*cmd, str(out)], out, after=3, total=10)
@@ -76,8 +76,8 @@ def test_compare_killed_and_resumed_gives_the_same_report(tmp_path: Path) -> Non
 
 @pytest.mark.slow
 def test_sweep_speed_killed_at_half_way_and_resumed_ends_with_the_same_results(tmp_path: Path) -> None:
-    cmd = ["sweep-speed", "--seeds", "2", "--pitch-speeds", "12,24", "--episode-seconds", "1", "--workers", "2",
-           "--out"]
+    cmd = ["sweep-speed", "--tuning-seeds", "100", "--eval-seeds", "1000", "--pitch-speeds", "12,24",
+           "--episode-seconds", "1", "--workers", "2", "--out"]
     _run([*cmd, str(tmp_path / "whole")])
     out = tmp_path / "resumed"
     before = _kill_partway([*cmd, str(out)], out, after=6, total=12)
