@@ -516,10 +516,10 @@ def _sdsn_inputs_note(cfg: Any, fce: dict[str, Any]) -> str:
     return (f"The SDSN's inputs beyond the paper's ({', '.join(extra)}; t = {cfg.sequence_steps} steps) are "
             "documented in policies/perception/sdsn.py, and how each was chosen (the first ones while looking "
             "at the test split, the box track, distance context and t = 40 on validation data only) in "
-            "policies/perception/fit_sdsn.py. The speed-rule rows classify the Theil–Sen |v| that the speed "
+            "training/sdsn.py. The speed-rule rows classify the Theil–Sen |v| that the speed "
             f"net reads: here the net scores {gap:+.1f} points against the best of them. It fits its training "
             "tracks far better than held-out ones, and its held-out accuracy still grows with the number of "
-            "training episodes (the learning curve is in policies/perception/fit_sdsn.py). The latency of the "
+            "training episodes (the learning curve is in training/sdsn.py). The latency of the "
             "speed net includes computing those inputs.")
 
 

@@ -353,6 +353,12 @@ class LidarPitchEnv(gym.Env):
         return self._time_s
 
     @property
+    def pitch_history_rad(self) -> np.ndarray:
+        """The head's true pitch (rad) at each physics substep of the last step, its start included
+        (``EnvConfig.substeps + 1`` values; a copy). Simulator state: for tests and studies, not for policies."""
+        return self._pitch_hist.copy()
+
+    @property
     def lidar_to_pixel(self) -> np.ndarray:
         """The exact 3x4 matrix M mapping lidar-frame points (x_L, y_L, 0, 1) to pixels (Eq. 5)."""
         return self.world.camera.lidar_to_pixel.copy()

@@ -12,7 +12,7 @@ body's angular bounds, as seen from the lidar, cannot hit that body. So each bat
 * the others hit the ground at ``t = -o_z / d_z`` if that lies within range, else nothing.
 
 The split is exact, not approximate: bounds are conservative, so a culled ray provably misses
-every culled body. ``tests/test_raycast.py`` checks the result against casting every ray.
+every culled body. ``tests/test_raycast_culling.py`` checks the result against casting every ray.
 """
 
 from __future__ import annotations

@@ -202,6 +202,12 @@ class CascadePolicy(_CascadeBase):
         self._tracks: list[_Track] = []
         self._boxes = np.zeros((0, 5), dtype=np.float32)  # the last frame's detections
 
+    @property
+    def tracks(self) -> tuple[_Track, ...]:
+        """The live targets, oldest first (read-only): each has its last ``box``, its ACL window
+        (``acl``), its ``tracker``, ``last_seen_s`` and the classes of the last decision."""
+        return tuple(self._tracks)
+
     def _associate(self, boxes: np.ndarray) -> list[_Track]:
         """Match this step's boxes to the live tracks (greedy by IoU); new tracks for the rest."""
         now = self._t_s

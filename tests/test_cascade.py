@@ -10,7 +10,7 @@ import pytest
 
 import lidar_pitch_env  # noqa: F401
 from lidar_pitch_env.config import EnvConfig
-from policies import load_policy, policy_names
+from policies import load_policy
 from policies.cascade import CascadeConfig, CascadeOracle
 
 
@@ -25,7 +25,7 @@ def trajectory(policy, scenario: str, seed: int, steps: int):
         action, _ = policy.predict(obs)
         obs, _, _, _, info = env.step(action)
         policy.observe_info(info)
-        pitch.append(env.unwrapped._pitch_hist.copy())
+        pitch.append(env.unwrapped.pitch_history_rad)
     env.close()
     return np.concatenate(pitch)
 
@@ -62,13 +62,6 @@ def test_oracle_says_it_reads_ground_truth_and_the_cascade_does_not():
     from policies.cascade import CascadePolicy
 
     assert not CascadePolicy.uses_ground_truth and CascadePolicy.requires_camera
-
-
-def test_named_policies():
-    for name in ("fixed-5", "fixed-12", "fixed-24", "fixed-range-matched", "cascade", "cascade-oracle"):
-        assert name in policy_names()
-    with pytest.raises(ValueError, match="fixed-12"):
-        load_policy("fixed-13")
 
 
 def test_cascade_detects_on_new_frames_only():
@@ -109,8 +102,8 @@ def test_an_unseen_live_track_gets_the_training_windows_zero_rows():
 
     policy = load_policy("cascade", detector=OnceDetector())
     run_episode(policy, "paper-1ms", 0, episode_s=0.5)  # 10 decisions, within the 1 s memory
-    (track,) = policy._tracks
-    assert track.acl._count == 10  # 2 steps with the (held) box, 8 zero rows
+    (track,) = policy.tracks
+    assert track.acl.steps_pushed == 10  # 2 steps with the (held) box, 8 zero rows
     assert not track.acl.sequence()[-8:].any()
     run_episode(policy, "paper-1ms", 0, episode_s=2.0)  # 40 decisions: forgotten after memory_s
-    assert policy._tracks == []
+    assert policy.tracks == ()

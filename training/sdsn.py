@@ -327,7 +327,7 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
 
     :param opts: the options.
     :param resume: continue ``runs/<name>-<seed>`` from its ``state.pt``.
-    :param stop_after: stop after this many epochs of this call (see :mod:`fit_detector`).
+    :param stop_after: stop after this many epochs of this call (see :mod:`training.detector`).
     """
     set_threads(opts.threads)
     meta = read_meta(opts.data)

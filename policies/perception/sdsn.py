@@ -441,6 +441,11 @@ class AccumulationLayer:
         """Whether ``t`` steps have been pushed since the last reset."""
         return self._count >= self.steps
 
+    @property
+    def steps_pushed(self) -> int:
+        """How many steps have been pushed since the last reset (read-only; may exceed ``t``)."""
+        return self._count
+
     def sequence(self) -> np.ndarray:
         """``float32 (t, F)``, oldest step first."""
         return self._buffer.copy()

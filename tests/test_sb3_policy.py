@@ -1,11 +1,9 @@
-"""``train.py agent`` and the ``sb3`` policy: the run folder, resuming, and the checkpoint round trip."""
+"""The sb3 policy (policies.sb3_agent): agent.pt rebuilds the SB3 model's actions (PPO, SAC, RecurrentPPO)
+under its wrapper chain, reset restarts the history, missing or foreign weights are reported."""
 
 from __future__ import annotations
 
-import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,88 +13,22 @@ import torch
 from policies import load_policy, policy_names
 from policies.sb3_agent import Sb3Agent, save_checkpoint
 from training.agent import (
-    CURVE_COLUMNS,
     AgentArgs,
     agent_config,
     make_model,
-    train,
     wrap_chain,
 )
 
-REPO = Path(__file__).resolve().parent.parent
-TINY = ["--n-envs", "1", "--n-steps", "64", "--batch-size", "32", "--n-epochs", "2", "--eval-freq", "64",
-        "--checkpoint-freq", "64", "--episode-seconds", "1", "--eval-scenarios", "paper-3ms,static",
-        "--net-arch", "32,32", "--no-progress-bar"]
 
-
-def _train(runs: Path, timesteps: int, *extra: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "train.py", "agent", "--timesteps", str(timesteps), "--runs-dir", str(runs), *TINY, *extra]
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    runs = tmp_path_factory.mktemp("runs")
-    proc = _train(runs, 128)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return runs / "LidarPitch-v0__ppo__1"
-
-
-def _curve(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def test_run_folder(run_dir: Path) -> None:
-    config = json.loads((run_dir / "config.json").read_text())
-    assert config["args"]["algo"] == "ppo" and config["args"]["seed"] == 1
-    assert config["command"].startswith("python train.py agent")
-    assert config["timesteps_done"] == 128
-    for name in ("agent.pt", "best_agent.pt", "learning_curve.csv", "evaluations.npz"):
-        assert (run_dir / name).is_file(), name
-    assert list((run_dir / "monitor").glob("*.monitor.csv"))
-    assert list((run_dir / "tb").rglob("events.out.tfevents.*"))
-    rows = _curve(run_dir / "learning_curve.csv")
-    assert [int(float(r["timesteps"])) for r in rows] == [64, 128]
-    assert set(CURVE_COLUMNS) <= set(rows[0])
-    payload = torch.load(run_dir / "agent.pt", weights_only=True)  # nothing unpickled
-    assert {"policy_state_dict", "config", "obs_rms", "clip_obs", "epsilon"} <= set(payload)
-    cfg = payload["config"]
-    assert cfg["algo"] == "ppo" and cfg["frame_stack"] == 4 and cfg["seed"] == 1 and cfg["timesteps"] == 128
-    assert cfg["observation_space"]["spaces"]["scan"]["shape"] == [541 * 4]
-    assert set(payload["obs_rms"]) == {"scan", "pitch", "encoder"}
-    json.dumps(cfg)  # plain JSON
-
-
-def test_resume_goes_on(run_dir: Path) -> None:
-    proc = _train(run_dir.parent, 192, "--resume")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    config = json.loads((run_dir / "config.json").read_text())
-    assert config["timesteps_done"] == 192
-    assert config["resumes"][-1]["from_timesteps"] == 128
-    rows = _curve(run_dir / "learning_curve.csv")
-    assert [int(float(r["timesteps"])) for r in rows] == [64, 128, 192]
-    assert torch.load(run_dir / "agent.pt", weights_only=True)["config"]["timesteps"] == 192
-
-
-def test_existing_run_needs_resume(run_dir: Path) -> None:
-    with pytest.raises(FileExistsError):
-        train(AgentArgs(runs_dir=str(run_dir.parent), seed=1), argv=[])
-    with pytest.raises(FileNotFoundError):
-        train(AgentArgs(runs_dir=str(run_dir.parent), seed=99, resume=True), argv=[])
-    with pytest.raises(ValueError, match="algo"):
-        train(AgentArgs(runs_dir=str(run_dir.parent), algo="dqn"), argv=[])
-
-
-def test_checkpoint_round_trip(run_dir: Path) -> None:
+def test_checkpoint_round_trip(agent_run_dir: Path) -> None:
     """The rebuilt agent acts exactly as the SB3 zip behind VecNormalize + VecFrameStack, across resets."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecNormalize
 
     from experiments.episodes import make_env
 
-    steps = json.loads((run_dir / "config.json").read_text())["timesteps_done"]
-    ckpt = run_dir / "checkpoints"
+    steps = json.loads((agent_run_dir / "config.json").read_text())["timesteps_done"]
+    ckpt = agent_run_dir / "checkpoints"
     model = PPO.load(ckpt / f"rl_model_{steps}_steps.zip", device="cpu")  # our own run: the test asks
     norm = VecNormalize.load(str(ckpt / f"rl_model_vecnormalize_{steps}_steps.pkl"),
                              DummyVecEnv([lambda: make_env(["paper-3ms", "static"], 0.5)]))
@@ -104,7 +36,7 @@ def test_checkpoint_round_trip(run_dir: Path) -> None:
     venv = VecFrameStack(norm, 4)
     venv.seed(3)
     obs = venv.reset()
-    agent = load_policy("sb3", path=run_dir / "agent.pt")
+    agent = load_policy("sb3", path=agent_run_dir / "agent.pt")
     start, ours, ref = True, [], []
     for _ in range(25):  # 10-step episodes: the stack restarts twice
         action, _ = model.predict(obs, deterministic=True)
@@ -158,21 +90,6 @@ def test_round_trip_other_algorithms(tmp_path: Path, algo: str) -> None:
         obs, _, start, _ = venv.step(action)
 
 
-def test_sac_trains_and_ships_an_agent(tmp_path: Path) -> None:
-    """A tiny SAC run end to end (replay buffer behind VecNormalize and the frame stack), and the
-    shipped checkpoint acts in an episode."""
-    proc = _train(tmp_path, 96, "--algo", "sac", "--learning-starts", "32", "--buffer-size", "500",
-                  "--train-freq", "8", "--gradient-steps", "1")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    run = tmp_path / "LidarPitch-v0__sac__1"
-    cfg = torch.load(run / "agent.pt", weights_only=True)["config"]
-    assert cfg["algo"] == "sac" and cfg["wrapper_order"] == "stack_then_normalize"
-    from experiments.episodes import run_episode
-
-    result = run_episode(load_policy("sb3", path=run / "agent.pt"), "paper-3ms", 0, episode_s=0.5)
-    assert result.steps == 10
-
-
 def test_sb3_is_registered_and_missing_weights_are_reported(tmp_path: Path) -> None:
     assert "sb3" in policy_names()
     with pytest.raises(FileNotFoundError):
@@ -182,11 +99,11 @@ def test_sb3_is_registered_and_missing_weights_are_reported(tmp_path: Path) -> N
         load_policy("sb3", path=tmp_path / "other.pt")
 
 
-def test_reset_restarts_the_history(run_dir: Path) -> None:
+def test_reset_restarts_the_history(agent_run_dir: Path) -> None:
     """Same observations after reset() -> same actions (the frame stack starts from zeros again)."""
     from experiments.episodes import make_env
 
-    agent = load_policy("sb3", path=run_dir / "agent.pt")
+    agent = load_policy("sb3", path=agent_run_dir / "agent.pt")
     env = make_env("paper-5ms", 0.5)
     obs, _ = env.reset(seed=4)
     frames = [obs]

@@ -1,20 +1,5 @@
-"""Closed loop: the env's onboard controller tracks a sweep on the simulated device; the control report.
-
-Also the pieces the control experiments added: the friction feed-forward, the observer factory and
-the MCU's speed mode (cases worked by hand).
-
-Tolerances (stated here, checked for every controller kind): on a -10..20 deg sweep at 15 deg/s,
-through ``gym.make("LidarPitch-v0", action_type="sweep")`` with its 1 kHz device (backlash, dead
-zone, friction, quantised encoder),
-
-- every turn-around of the encoder angle lies within ``TURN_TOL_DEG`` of the commanded end;
-- in cruise (from ``SETTLE_STEPS`` PID ticks after the reference reaches the commanded speed), the
-  true pitch speed averaged over each 50 ms step is within ``CRUISE_TOL_DEG_S`` of the commanded
-  speed on average, and within ``CRUISE_MAX_DEG_S`` at every step.
-
-Measured at the tuned gains (seeds 0-3, all kinds): turn-arounds 0.2-0.7 deg past the ends (the
-speed loop lags the braking reference), cruise 0.21-0.32 deg/s on average, 0.86 at worst.
-"""
+"""Closed loop on the simulated device: the env's onboard controller tracks a sweep through
+gym.make("LidarPitch-v0", action_type="sweep") with its 1 kHz device; the speed mode; the control report."""
 
 from __future__ import annotations
 
@@ -32,23 +17,29 @@ import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
 from lidar_pitch_device.actions import encode_sweep
 from lidar_pitch_device.control import (
     CONTROLLER_KINDS,
-    OBSERVER_KINDS,
     ControlConfig,
-    ExtendedStateObserver,
-    FiniteDifferenceObserver,
-    KalmanSpeedObserver,
     OnboardController,
-    SpeedPID,
-    make_observer,
 )
 from lidar_pitch_env.config import EnvConfig
 
 LOW_DEG, HIGH_DEG, SPEED_DEG_S = -10.0, 20.0, 15.0
+
+
 EPISODE_S = 7.0
+
+
 TURN_TOL_DEG = 1.0
+
+
 SETTLE_STEPS = 6  # cruise is scored from 0.3 s after the reference reaches the commanded speed
+
+
 CRUISE_TOL_DEG_S = 0.5
+
+
 CRUISE_MAX_DEG_S = 1.5
+
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -126,28 +117,6 @@ def test_speed_mode_tracks_an_external_reference_and_returns_to_the_sweep():
     assert mcu.trajectory.time_s == pytest.approx(0.10)
     with pytest.raises(ValueError, match="speed_rad_s"):
         mcu.set_speed_reference(math.nan)
-
-
-def test_friction_feed_forward_by_hand():
-    pid = SpeedPID(kp=0.0, ki=0.0, kf=3.0, kc=0.5)
-    assert pid.update(0.2, 0.2, 0.05) == pytest.approx(1.1)  # kf w_ref + kc = 0.6 + 0.5
-    assert pid.update(-0.2, -0.2, 0.05) == pytest.approx(-1.1)  # flips with the direction
-    assert pid.update(0.0, 0.0, 0.05) == 0.0  # sign(0) = 0: a held reference gets none
-    pid = SpeedPID(kp=2.0, ki=10.0, kf=3.0, kc=0.5)
-    pid.reset(5.0, speed_ref=0.3, speed=0.25)  # P + F = 0.1 + 0.9 + 0.5: the integral takes 3.5 V
-    assert pid.integral == pytest.approx(3.5)
-    with pytest.raises(ValueError, match="kc"):
-        pid.kc = -0.1
-
-
-def test_make_observer_builds_each_kind_from_the_config():
-    c = ControlConfig()
-    kinds = {k: type(make_observer(c, k)) for k in OBSERVER_KINDS}
-    assert kinds == {"eso": ExtendedStateObserver, "kalman": KalmanSpeedObserver,
-                     "finite_difference": FiniteDifferenceObserver}
-    assert make_observer(c, "eso").betas == pytest.approx(c.eso_betas)
-    with pytest.raises(ValueError, match="kind"):
-        make_observer(c, "luenberger")
 
 
 def test_evaluate_control_smoke(tmp_path):

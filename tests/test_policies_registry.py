@@ -1,0 +1,15 @@
+"""The policy registry (policies.registry): every built-in name is listed, an unknown name lists them."""
+
+from __future__ import annotations
+
+import pytest
+
+import lidar_pitch_env  # noqa: F401
+from policies import load_policy, policy_names
+
+
+def test_named_policies():
+    for name in ("fixed-5", "fixed-12", "fixed-24", "fixed-range-matched", "cascade", "cascade-oracle"):
+        assert name in policy_names()
+    with pytest.raises(ValueError, match="fixed-12"):
+        load_policy("fixed-13")
