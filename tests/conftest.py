@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -38,17 +39,18 @@ def make_env():
     import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
     from lidar_pitch_env.config import EnvConfig
 
-    made = []
+    made = []  # weak references: a test that makes many envs (the leak tests) must not keep them alive
 
     def make(**kwargs):
         kwargs.setdefault("config", EnvConfig(episode_s=1.0))
         e = gym.make("LidarPitch-v0", disable_env_checker=True, **kwargs)
-        made.append(e)
+        made.append(weakref.ref(e))
         return e
 
     yield make
-    for e in made:
-        e.close()
+    for ref in made:
+        if (e := ref()) is not None:
+            e.close()
 
 
 @pytest.fixture

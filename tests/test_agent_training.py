@@ -16,6 +16,8 @@ from training.agent import (
     train,
 )
 
+pytestmark = pytest.mark.slow  # each test trains an agent in a subprocess
+
 
 def _curve(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as fh:

@@ -119,6 +119,7 @@ def test_speed_mode_tracks_an_external_reference_and_returns_to_the_sweep():
         mcu.set_speed_reference(math.nan)
 
 
+@pytest.mark.slow  # python evaluate.py control in a subprocess
 def test_evaluate_control_smoke(tmp_path):
     out = tmp_path / "control"
     proc = subprocess.run(

@@ -23,6 +23,7 @@ torch.set_num_threads(1)
 
 TINY = YoloConfig(input_size_px=64, width=0.25)
 
+@pytest.mark.slow  # a 40-epoch training
 def test_tiny_training_lowers_yolo_loss(rectangles) -> None:
     torch.manual_seed(0)
     model = YoloV3Tiny(TINY)

@@ -9,8 +9,12 @@ import resource
 import gymnasium as gym
 import numpy as np
 import pybullet as pb
+import pytest
 
+import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
 from lidar_pitch_env.config import EnvConfig
+
+pytestmark = pytest.mark.slow  # hundreds of env cycles; envs in spawned processes
 
 SHORT = EnvConfig(episode_s=1.0)
 

@@ -248,6 +248,7 @@ def test_spawn_after_a_client_reset_rebuilds_the_shapes(pybullet_client):
     assert np.all(person.segment_of(body, link) >= 0)
 
 
+@pytest.mark.slow  # many client resets
 def test_respawning_after_client_resets_does_not_grow_memory(pybullet_client):
     """PyBullet keeps the mesh lists it is handed; spawning reuses them instead of leaking."""
     person = Person(PersonConfig(height_m=1.72), np.random.default_rng(0))

@@ -18,6 +18,8 @@ from training.datasets import (
     write_dataset,
 )
 
+pytestmark = pytest.mark.slow  # each test generates a dataset from the simulator
+
 torch.set_num_threads(2)
 
 def test_dataset_writes_documented_files(tiny_data: Path, tiny_dataset_config) -> None:

@@ -20,6 +20,7 @@ from training.agent import (
 )
 
 
+@pytest.mark.slow  # needs the trained agent_run_dir
 def test_checkpoint_round_trip(agent_run_dir: Path) -> None:
     """The rebuilt agent acts exactly as the SB3 zip behind VecNormalize + VecFrameStack, across resets."""
     from stable_baselines3 import PPO
@@ -99,6 +100,7 @@ def test_sb3_is_registered_and_missing_weights_are_reported(tmp_path: Path) -> N
         load_policy("sb3", path=tmp_path / "other.pt")
 
 
+@pytest.mark.slow  # needs the trained agent_run_dir
 def test_reset_restarts_the_history(agent_run_dir: Path) -> None:
     """Same observations after reset() -> same actions (the frame stack starts from zeros again)."""
     from experiments.episodes import make_env

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from policies.perception import (
@@ -16,6 +17,7 @@ from training.common.loops import (
 
 torch.set_num_threads(1)
 
+@pytest.mark.slow  # a 30-epoch training
 def test_sdsn_training_lowers_loss_and_predicts(sdsn_data) -> None:
     cfg = SdsnConfig(num_points=4, sequence_steps=5, distance_hidden=(32,), lstm_hidden=16)
     torch.manual_seed(0)

@@ -25,6 +25,7 @@ def _weights(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, weights_only=True)["state_dict"]
 
 
+@pytest.mark.slow  # a dataset, then train.py runs
 def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     common = ["detector", "--data", str(tiny_data), "--runs", str(runs), *DETECTOR_ARGS]
@@ -48,6 +49,7 @@ def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path:
         train_cli.main([*common, "--name", "whole"])
 
 
+@pytest.mark.slow  # a dataset, then train.py runs
 def test_train_sdsn_tiny_run_is_deterministic(tiny_data: Path, tmp_path: Path, tiny_dataset_config) -> None:
     runs = tmp_path / "runs"
     args = ["sdsn", "--data", str(tiny_data), "--runs", str(runs), "--epochs", "2", "--batch-size", "16",
@@ -95,6 +97,7 @@ def test_training_clis_reject_bad_options_before_any_work(tmp_path: Path) -> Non
     assert not runs.exists()
 
 
+@pytest.mark.slow  # a dataset, then train.py runs
 def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny_data: Path, tmp_path: Path) -> None:
     """``train.py detector-size`` measures every candidate on a validation split, writes the best
     into the checkpoints' meta (weights untouched), and :func:`load_detector` then runs at it."""
