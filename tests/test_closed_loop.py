@@ -1,5 +1,20 @@
-"""Closed loop on the simulated device: the env's onboard controller tracks a sweep through
-gym.make("LidarPitch-v0", action_type="sweep") with its 1 kHz device; the speed mode; the control report."""
+"""Closed loop: the env's onboard controller tracks a sweep on the simulated device; the control report.
+
+Also the MCU's speed mode (a case worked by hand). The friction feed-forward is in
+test_control_pid.py, the observer factory in test_control_eso.py.
+
+Tolerances (stated here, checked for every controller kind): on a -10..20 deg sweep at 15 deg/s,
+through ``gym.make("LidarPitch-v0", action_type="sweep")`` with its 1 kHz device (backlash, dead
+zone, friction, quantised encoder),
+
+- every turn-around of the encoder angle lies within ``TURN_TOL_DEG`` of the commanded end;
+- in cruise (from ``SETTLE_STEPS`` PID ticks after the reference reaches the commanded speed), the
+  true pitch speed averaged over each 50 ms step is within ``CRUISE_TOL_DEG_S`` of the commanded
+  speed on average, and within ``CRUISE_MAX_DEG_S`` at every step.
+
+Measured at the tuned gains (seeds 0-3, all kinds): turn-arounds 0.2-0.7 deg past the ends (the
+speed loop lags the braking reference), cruise 0.21-0.32 deg/s on average, 0.86 at worst.
+"""
 
 from __future__ import annotations
 
