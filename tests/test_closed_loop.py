@@ -103,6 +103,7 @@ def turn_errors_deg(encoder: np.ndarray, events, command) -> list[float]:
     return errors
 
 
+@pytest.mark.slow  # a 7 s episode of the env per controller kind
 @pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
 def test_env_controller_tracks_a_sweep(kind):
     encoder, events, cruise, command = sweep_episode(kind)
