@@ -26,7 +26,7 @@ def _weights(path: Path) -> dict[str, torch.Tensor]:
 
 
 @pytest.mark.slow  # a dataset, then train.py runs
-def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path: Path) -> None:
+def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path: Path, capsys) -> None:
     runs = tmp_path / "runs"
     common = ["detector", "--data", str(tiny_data), "--runs", str(runs), *DETECTOR_ARGS]
     train_cli.main([*common, "--name", "whole"])
@@ -45,8 +45,11 @@ def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path:
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
     assert len((pieces / "log.jsonl").read_text().splitlines()) == 2
-    with pytest.raises(ValueError, match="already holds a run"):
-        train_cli.main([*common, "--name", "whole"])
+    # bad input ends the command with one line on stderr and exit status 1 (experiments.cli.dispatch)
+    capsys.readouterr()
+    assert train_cli.main([*common, "--name", "whole"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "already holds a run" in err and "\n" not in err
 
 
 @pytest.mark.slow  # a dataset, then train.py runs
