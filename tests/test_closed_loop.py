@@ -1,7 +1,7 @@
 """Closed loop: the env's onboard controller tracks a sweep on the simulated device; the control report.
 
-Also the pieces the control experiments added: the friction feed-forward, the observer factory and
-the MCU's speed mode (cases worked by hand).
+Also the MCU's speed mode (a case worked by hand). The friction feed-forward is in
+test_control_pid.py, the observer factory in test_control_eso.py.
 
 Tolerances (stated here, checked for every controller kind): on a -10..20 deg sweep at 15 deg/s,
 through ``gym.make("LidarPitch-v0", action_type="sweep")`` with its 1 kHz device (backlash, dead
@@ -32,23 +32,29 @@ import lidar_pitch_env  # noqa: F401  (registers LidarPitch-v0)
 from lidar_pitch_device.actions import encode_sweep
 from lidar_pitch_device.control import (
     CONTROLLER_KINDS,
-    OBSERVER_KINDS,
     ControlConfig,
-    ExtendedStateObserver,
-    FiniteDifferenceObserver,
-    KalmanSpeedObserver,
     OnboardController,
-    SpeedPID,
-    make_observer,
 )
 from lidar_pitch_env.config import EnvConfig
 
 LOW_DEG, HIGH_DEG, SPEED_DEG_S = -10.0, 20.0, 15.0
+
+
 EPISODE_S = 7.0
+
+
 TURN_TOL_DEG = 1.0
+
+
 SETTLE_STEPS = 6  # cruise is scored from 0.3 s after the reference reaches the commanded speed
+
+
 CRUISE_TOL_DEG_S = 0.5
+
+
 CRUISE_MAX_DEG_S = 1.5
+
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -102,6 +108,7 @@ LEARNED_CRUISE_TOL_DEG_S = 1.0  # measured, seeds 0-3: 0.73-0.82 on average
 LEARNED_CRUISE_MAX_DEG_S = 3.0  # measured: 2.2-2.8 at worst
 
 
+@pytest.mark.slow  # a 7 s episode of the env per controller kind
 @pytest.mark.parametrize("kind", PID_KINDS)
 def test_env_controller_tracks_a_sweep(kind):
     encoder, events, cruise, command = sweep_episode(kind)
@@ -148,28 +155,7 @@ def test_speed_mode_tracks_an_external_reference_and_returns_to_the_sweep():
         mcu.set_speed_reference(math.nan)
 
 
-def test_friction_feed_forward_by_hand():
-    pid = SpeedPID(kp=0.0, ki=0.0, kf=3.0, kc=0.5)
-    assert pid.update(0.2, 0.2, 0.05) == pytest.approx(1.1)  # kf w_ref + kc = 0.6 + 0.5
-    assert pid.update(-0.2, -0.2, 0.05) == pytest.approx(-1.1)  # flips with the direction
-    assert pid.update(0.0, 0.0, 0.05) == 0.0  # sign(0) = 0: a held reference gets none
-    pid = SpeedPID(kp=2.0, ki=10.0, kf=3.0, kc=0.5)
-    pid.reset(5.0, speed_ref=0.3, speed=0.25)  # P + F = 0.1 + 0.9 + 0.5: the integral takes 3.5 V
-    assert pid.integral == pytest.approx(3.5)
-    with pytest.raises(ValueError, match="kc"):
-        pid.kc = -0.1
-
-
-def test_make_observer_builds_each_kind_from_the_config():
-    c = ControlConfig()
-    kinds = {k: type(make_observer(c, k)) for k in OBSERVER_KINDS}
-    assert kinds == {"eso": ExtendedStateObserver, "kalman": KalmanSpeedObserver,
-                     "finite_difference": FiniteDifferenceObserver}
-    assert make_observer(c, "eso").betas == pytest.approx(c.eso_betas)
-    with pytest.raises(ValueError, match="kind"):
-        make_observer(c, "luenberger")
-
-
+@pytest.mark.slow  # python evaluate.py control in a subprocess
 def test_evaluate_control_smoke(tmp_path):
     out = tmp_path / "control"
     proc = subprocess.run(
