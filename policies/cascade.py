@@ -80,6 +80,8 @@ class _Track:
     last_seen_s: float
     distance_class: int | None = None
     speed_class: int | None = None
+    distance_prob: np.ndarray | None = None  # the SDSN's softmax of the last classification
+    speed_prob: np.ndarray | None = None
 
 
 class _CascadeBase(Policy):
@@ -264,12 +266,19 @@ class CascadePolicy(_CascadeBase):
         pred = self.sdsn.predict(np.stack([tr.acl.sequence() for tr in live]))
         d_cls = int(pred.distance_class.min())
         s_cls = int(pred.speed_class.max())
-        for tr, dc, sc in zip(live, pred.distance_class, pred.speed_class):
+        for tr, dc, sc, dp, sp in zip(live, pred.distance_class, pred.speed_class, pred.distance_prob,
+                                      pred.speed_prob):
             tr.distance_class, tr.speed_class = int(dc), int(sc)
+            tr.distance_prob, tr.speed_prob = dp, sp
         self._timed("classify", t)
         d_lo = self.sdsn.distance_bounds(d_cls)[0]
         v_hi = self.sdsn.speed_bounds(s_cls)[1]
         return max(d_lo, self.device.lidar.range_min_m), v_hi
+
+    @property
+    def tracks(self) -> list[_Track]:
+        """The live tracks (seen within ``memory_s``): box, ACL window, classes and probabilities."""
+        return list(self._tracks)
 
 
 class CascadeOracle(_CascadeBase):

@@ -24,6 +24,8 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "cascade": ("policies.cascade:CascadePolicy", {}),
     "cascade-oracle": ("policies.cascade:CascadeOracle", {}),
     "sb3": ("policies.sb3_agent:Sb3Agent", {}),
+    "sb3-mtrs": ("policies.feature_agent:FeatureAgent", {"features": "mtrs"}),
+    "sb3-oracle": ("policies.feature_agent:FeatureAgent", {"features": "oracle"}),
 }
 
 _USER: dict[str, Callable[..., Policy]] = {}

@@ -57,6 +57,7 @@ ENV_ID = "LidarPitch-v0"
 PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
 SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
 ALGOS = ("ppo", "sac", "recurrent-ppo")
+FEATURES = ("scan", "oracle", "mtrs")
 EVAL_SEED_OFFSET = 10_000
 CURVE_COLUMNS = ("timesteps", "wall_s", "episode_s", "mean_reward", "std_reward", "mean_length", *SCORE_KEYS)
 
@@ -83,6 +84,11 @@ class AgentArgs:
     """episode length of training and evaluation episodes (the env's default is 20 s)"""
     camera: bool = False
     """add the head camera's image to the observation (NatureCNN on it; much slower)"""
+    features: str = "scan"
+    """the observation: scan (the env's own), oracle (ground-truth perception features) or mtrs (the
+    cascade's MTRS in the loop: camera, slow); see policies.features"""
+    feature_noise: str = "none"
+    """oracle features' errors: none, measured (models/mtrs_noise.json) or a noise JSON's path"""
     net_arch: str = "256,256"
     """hidden layer sizes of the actor and of the critic, comma-separated"""
     activation: str = "Tanh"
@@ -139,6 +145,10 @@ class AgentArgs:
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
         v.one_of(self.algo, ALGOS, "algo")
+        v.one_of(self.features, FEATURES, "features")
+        v.require(self.features == "oracle" or self.feature_noise == "none", "feature_noise",
+                  "only the oracle features take noise")
+        v.require(not (self.camera and self.features != "scan"), "camera", "the image goes with --features scan only")
         v.one_of(self.start_method, ("forkserver", "spawn", "fork"), "start_method")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_freq", "checkpoint_freq",
                      "buffer_size", "train_freq", "gradient_steps", "torch_threads"):
@@ -195,7 +205,7 @@ def _field_docs(cls: type) -> dict[str, str]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """One ``--flag`` per :class:`AgentArgs` field, its docstring as help."""
     docs = _field_docs(AgentArgs)
-    hints = {"algo": {"choices": ALGOS}}
+    hints = {"algo": {"choices": ALGOS}, "features": {"choices": FEATURES}}
     for f in fields(AgentArgs):
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not MISSING else None
@@ -216,18 +226,35 @@ def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
 
 
 def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, monitor_file: str | None,
-                       append: bool) -> Any:
-    """One ``LidarPitch-v0`` (a mix when several scenarios) in a ``Monitor`` that logs its final scores."""
+                       append: bool, features: str = "scan", feature_noise: str = "none") -> Any:
+    """One ``LidarPitch-v0`` (a mix when several scenarios) in a ``Monitor`` that logs its final scores;
+    with ``features`` other than ``scan``, under :class:`policies.features.PerceptionFeatures`."""
     from stable_baselines3.common.monitor import Monitor
 
     from experiments.episodes import make_env
 
-    env = make_env(scenarios if len(scenarios) > 1 else scenarios[0], episode_s, camera=camera)
+    kwargs: dict[str, Any] = {}
+    if features == "mtrs":  # the camera at the cascade's rate
+        from dataclasses import replace
+
+        from lidar_pitch_device.config import CameraConfig, DeviceConfig
+        from policies.cascade import CascadeConfig
+
+        dev = DeviceConfig()
+        kwargs["device"] = replace(dev, camera=replace(CameraConfig(), frame_rate_hz=CascadeConfig().camera_frame_rate_hz))
+    env = make_env(scenarios if len(scenarios) > 1 else scenarios[0], episode_s, camera=camera or features == "mtrs",
+                   **kwargs)
+    if features != "scan":
+        from policies.features import PerceptionFeatures, make_extractor
+
+        env = PerceptionFeatures(env, make_extractor(features, noise=feature_noise if features == "oracle" else None))
     return Monitor(env, filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
 
 
-def _norm_keys(camera: bool) -> list[str]:
-    """The observation keys ``VecNormalize`` scales."""
+def _norm_keys(camera: bool, features: str = "scan") -> list[str]:
+    """The observation keys ``VecNormalize`` scales (the perception features are scaled already)."""
+    if features != "scan":
+        return []
     return ["scan", "pitch", "encoder"]  # the image (uint8) is scaled by the policy, not normalised
 
 
@@ -255,7 +282,7 @@ def wrap_chain(base: Any, args: AgentArgs, training: bool, load_from: Path | Non
         norm = VecNormalize.load(str(load_from), inner)
         norm.training, norm.norm_reward = training, training
     else:
-        kwargs = {"norm_obs": True, "norm_reward": training, "norm_obs_keys": _norm_keys(args.camera)}
+        kwargs = {"norm_obs": True, "norm_reward": training, "norm_obs_keys": _norm_keys(args.camera, args.features)}
         kwargs.update({"gamma": args.gamma} if training else {"training": False})
         norm = VecNormalize(inner, **kwargs)
     return (norm if stack_first else wrap_stack(norm, args.n_stack, args.camera)), norm
@@ -267,13 +294,14 @@ def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any, 
 
     (run / "monitor").mkdir(parents=True, exist_ok=True)
     train_fns = [partial(make_monitored_env, args.scenario_list, args.episode_seconds, args.camera,
-                         str(run / "monitor" / f"train_{i}"), append) for i in range(args.n_envs)]
+                         str(run / "monitor" / f"train_{i}"), append, args.features, args.feature_noise)
+                 for i in range(args.n_envs)]
     if args.n_envs > 1:
         base = SubprocVecEnv(train_fns, start_method=args.start_method)
     else:
         base = DummyVecEnv(train_fns)
-    eval_fns = [partial(make_monitored_env, [s], args.episode_seconds, args.camera, None, False)
-                for s in args.eval_scenario_list]
+    eval_fns = [partial(make_monitored_env, [s], args.episode_seconds, args.camera, None, False, args.features,
+                        args.feature_noise) for s in args.eval_scenario_list]
     eval_base = DummyVecEnv(eval_fns)
     return base, eval_base, base.observation_space
 
@@ -361,8 +389,10 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
     from stable_baselines3.common.preprocessing import is_image_space
 
     from lidar_pitch_env.config import EnvConfig
+    from policies.features import layout
     from policies.sb3_agent import describe_space
 
+    feature_layout = layout()
     transpose = [k for k, s in frame_space.spaces.items() if is_image_space(s)] if args.camera else []
     cfg = EnvConfig()
     return {
@@ -376,7 +406,10 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
         "action_space": describe_space(model.action_space),
         "action_type": "sweep",
         "camera": args.camera,
-        "norm_obs_keys": _norm_keys(args.camera),
+        "norm_obs_keys": _norm_keys(args.camera, args.features),
+        "features": args.features,
+        "feature_noise": args.feature_noise,
+        "feature_layout": feature_layout if args.features != "scan" else None,
         "transpose_keys": transpose,
         "scenarios": args.scenario_list,
         "eval_scenarios": args.eval_scenario_list,
@@ -533,8 +566,8 @@ def train(args: AgentArgs, argv: list[str] | None = None) -> Path:
     wall_offset_s = float(config.get("wall_s", 0.0)) if resume_from else 0.0
     if resume_from:
         old = config["args"]
-        for key in ("algo", "frame_stack", "camera", "net_arch", "activation", "episode_seconds"):
-            v.require(old.get(key) == getattr(args, key), key,
+        for key in ("algo", "frame_stack", "camera", "net_arch", "activation", "episode_seconds", "features"):
+            v.require(old.get(key, "scan" if key == "features" else None) == getattr(args, key), key,
                       f"the run was trained with {old.get(key)!r}, not {getattr(args, key)!r}")
         config["resumes"].append({"from_timesteps": resume_from[2], "to_timesteps": args.timesteps,
                                   "command": command, "at": time.strftime("%Y-%m-%d %H:%M:%S")})
