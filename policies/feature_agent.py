@@ -39,10 +39,12 @@ class FeatureAgent(Policy):
     :param path: the checkpoint (default ``models/agent_<features>.pt``).
     :param feature_noise: for ``"oracle"``: ``"none"`` (default) or ``"measured"`` (the noise
         of the MTRS, as in training ``sb3-mtrs``'s agent).
+    :param seed: of that noise, drawn again from it at every episode start (the same episode
+        from the same env seed).
     """
 
     def __init__(self, features: str = "oracle", path: str | Path | None = None, feature_noise: str = "none",
-                 seed: int | None = None, **kwargs: Any) -> None:
+                 seed: int = 0, **kwargs: Any) -> None:
         self.agent = Sb3Agent(path or DEFAULT_PATHS.get(features), **kwargs)
         super().__init__(action_type=self.agent.action_type, sweep=self.agent.sweep, dt_s=self.agent.dt_s)
         cfg = self.agent.config
@@ -52,6 +54,7 @@ class FeatureAgent(Policy):
                   f"{self.agent.path}: its feature layout differs from policies.features'")
         self.extractor = make_extractor(features, noise=feature_noise if features == "oracle" else None, seed=seed)
         self.features_kind = features
+        self._seed = int(seed)
         self.name = "sb3-mtrs" if features == "mtrs" else "sb3-oracle"
         self.uses_ground_truth = self.extractor.uses_ground_truth
         self.requires_camera = self.extractor.requires_camera
@@ -60,7 +63,7 @@ class FeatureAgent(Policy):
 
     def reset(self) -> None:
         self.agent.reset()
-        self.extractor.reset()
+        self.extractor.reset(self._seed)
         self._last = np.zeros(3, dtype=np.float32)
 
     def observe_info(self, info: dict[str, Any]) -> None:

@@ -107,6 +107,8 @@ class AgentArgs:
     """passes over each rollout (ppo, recurrent-ppo)"""
     ent_coef: float = 0.0
     """entropy bonus (ppo, recurrent-ppo)"""
+    log_std_init: float = 0.0
+    """initial log standard deviation of the Gaussian actions (ppo, recurrent-ppo; sac: -3 as SB3's)"""
     clip_range: float = 0.2
     """PPO's clipping of the policy ratio"""
     target_kl: float = 0.0
@@ -325,6 +327,8 @@ def policy_kwargs(args: AgentArgs) -> dict[str, Any]:
         kwargs["net_arch"] = {"pi": hidden, "qf": hidden}
     else:
         kwargs["net_arch"] = {"pi": hidden, "vf": hidden}
+    if args.algo != "sac" and args.log_std_init != 0.0:
+        kwargs["log_std_init"] = args.log_std_init
     if args.algo == "recurrent-ppo":
         kwargs.update(lstm_hidden_size=256, n_lstm_layers=1)
     return kwargs

@@ -1,0 +1,235 @@
+"""Figures of the learned planner: learning curves over seeds, and what it commands against the cascade.
+
+    python -m experiments.learned_planner curves --runs "runs/oracle__*" --label sb3-oracle --out docs/figures/x.png
+    python -m experiments.learned_planner traces --seed 1000 --out docs/figures/traces.png
+
+``curves``: each run's ``learning_curve.csv`` (``train.py agent``), the mean over runs and the
+min-max band of the evaluation reward (and TAP x density) against timesteps; prints per run
+the last and best evaluation and the slope of the last three (is the curve still rising?).
+
+``traces``: for one seed per paper scenario, ``sb3-oracle`` against ``cascade-oracle``: the
+commanded range (both ends) and pitch speed over time (decoded from each policy's sweep
+action), the measured pitch, and the target's distance and speed from the ground truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.plots import plt
+
+PAPER = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    keys = rows[0].keys() if rows else []
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else math.nan for r in rows]) for k in keys}
+
+
+def curves(groups: list[tuple[str, list[Path]]], out: Path) -> list[dict]:
+    """Mean and min-max band per group; returns one summary row per run."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    summary = []
+    for label, runs in groups:
+        data = [(_read(r / "learning_curve.csv"), r) for r in runs if (r / "learning_curve.csv").is_file()]
+        if not data:
+            continue
+        n = min(len(d["timesteps"]) for d, _ in data)
+        t = data[0][0]["timesteps"][:n]
+        for ax, key in zip(axes, ("mean_reward", "tapxd")):
+            ys = []
+            for d, _ in data:
+                y = d["mean_reward"] if key == "mean_reward" else np.nan_to_num(d["tap"]) * np.nan_to_num(d["density"])
+                ys.append(y[:n])
+            ys = np.array(ys)
+            line, = ax.plot(t, ys.mean(axis=0), label=f"{label} (n={len(ys)})")
+            ax.fill_between(t, ys.min(axis=0), ys.max(axis=0), color=line.get_color(), alpha=0.2)
+        for d, r in data:
+            y = d["mean_reward"]
+            tail = y[-3:]
+            slope = float(np.polyfit(d["timesteps"][-3:], tail, 1)[0] * 1e4) if len(tail) >= 2 else math.nan
+            summary.append({"group": label, "run": r.name, "timesteps": int(d["timesteps"][-1]),
+                            "wall_min": float(d["wall_s"][-1] / 60), "last_reward": float(y[-1]),
+                            "best_reward": float(np.nanmax(y)), "slope_per_10k": slope})
+    axes[0].set(xlabel="timesteps", ylabel="evaluation reward (mean of the eval scenarios)")
+    axes[1].set(xlabel="timesteps", ylabel="evaluation TAP x density (pts/m²)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("learning curves: mean over seeds, band min-max")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return summary
+
+
+def trace(policy_name: str, scenario: str, seed: int, episode_s: float) -> dict[str, np.ndarray]:
+    """One episode of a named policy: per step the commanded range and speed (deg, deg/s), the
+    measured pitch, and the first person's horizontal distance and speed."""
+    import gymnasium as gym  # noqa: F401
+
+    from experiments.episodes import make_env
+    from lidar_pitch_env.actions import decode_sweep
+    from policies import load_policy
+
+    policy = load_policy(policy_name)
+    env = make_env(scenario, episode_s, camera=policy.requires_camera)
+    rows = []
+    try:
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        policy.observe_info(info)
+        done, k = False, 0
+        while not done:
+            action, _ = policy.predict(obs, deterministic=True)
+            lo, hi, speed = decode_sweep(np.clip(action, -1, 1), policy.sweep)
+            obs, _, term, trunc, info = env.step(action)
+            policy.observe_info(info)
+            person = info["ground_truth"][0]
+            p, vel = np.asarray(person["position_m"]), np.asarray(person["velocity_m_s"])
+            rows.append((k * 0.05, math.degrees(lo), math.degrees(hi), math.degrees(speed), float(obs["pitch"][0]) * 90,
+                         math.hypot(p[0], p[1]), float(np.linalg.norm(vel[:2]))))
+            done, k = term or trunc, k + 1
+        final = {key: info[key] for key in ("tap", "integrity", "density")}
+    finally:
+        env.close()
+    arr = np.array(rows)
+    names = ("t", "low", "high", "speed", "pitch", "distance", "target_speed")
+    out = {n: arr[:, i] for i, n in enumerate(names)}
+    out["final"] = final  # type: ignore[assignment]
+    return out
+
+
+def traces(policies: list[str], scenarios: list[str], seed: int, episode_s: float, out: Path) -> None:
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.5), sharex=True, squeeze=False)
+    colours = {"sb3-oracle": "tab:red", "cascade-oracle": "tab:blue"}
+    rows = []
+    for j, sc in enumerate(scenarios):
+        ax_r, ax_s = axes[0, j], axes[1, j]
+        for name in policies:
+            tr = trace(name, sc, seed, episode_s)
+            c = colours.get(name)
+            ax_r.fill_between(tr["t"], tr["low"], tr["high"], color=c, alpha=0.15, step="post")
+            ax_r.plot(tr["t"], tr["pitch"], color=c, lw=0.8, label=f"{name} pitch")
+            ax_s.plot(tr["t"], tr["speed"], color=c, lw=1.2, label=f"{name} commanded speed")
+            f = tr["final"]
+            rows.append({"scenario": sc, "policy": name, "mean_low": float(np.mean(tr["low"])),
+                         "mean_high": float(np.mean(tr["high"])), "mean_speed": float(np.mean(tr["speed"])),
+                         "tap": f["tap"], "integrity": f["integrity"], "density": f["density"]})
+            dist, vt, t = tr["distance"], tr["target_speed"], tr["t"]
+        ax_d = ax_r.twinx()
+        ax_d.plot(t, dist, color="k", ls="--", lw=1.0, label="target distance (m)")
+        ax_d.set_ylabel("target distance (m)")
+        ax_v = ax_s.twinx()
+        ax_v.plot(t, vt, color="k", ls="--", lw=1.0, label="target speed (m/s)")
+        ax_v.set_ylabel("target speed (m/s)")
+        ax_r.set_title(f"{sc}, seed {seed}")
+        ax_r.set_ylabel("commanded range (band) and pitch (deg)")
+        ax_s.set_ylabel("commanded pitch speed (deg/s)")
+        ax_s.set_xlabel("time (s)")
+        for ax in (ax_r, ax_s):
+            ax.grid(alpha=0.3)
+        if j == 0:
+            ax_r.legend(fontsize=7, loc="upper left")
+            ax_s.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    for r in rows:
+        print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+
+
+def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: list[int], episode_s: float,
+               out: Path | None) -> list[dict]:
+    """Each ``(label, policy name, options)`` on every scenario x seed: TAP x density and reward per episode
+    (CSV at ``out``), and the per-scenario means printed."""
+    from tqdm import tqdm
+
+    from experiments.compare import tap_x_density
+    from experiments.episodes import run_episode
+    from policies import load_policy
+
+    rows = []
+    bar = tqdm(total=len(specs) * len(scenarios) * len(seeds), desc="episodes", unit="ep", file=sys.stderr)
+    for label, name, options in specs:
+        policy = load_policy(name, **options)
+        for sc in scenarios:
+            for seed in seeds:
+                r = run_episode(policy, sc, seed, episode_s)
+                rows.append({"label": label, "scenario": sc, "seed": seed, "reward": r.total_reward,
+                             "tap_x_density": tap_x_density(r.scores["tap"], r.scores["density"]),
+                             **{k: r.scores[k] for k in ("tap", "integrity", "density", "deformation")}})
+                bar.update()
+    bar.close()
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with out.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    for label, _, _ in specs:
+        cells = []
+        for sc in scenarios:
+            sel = [r for r in rows if r["label"] == label and r["scenario"] == sc]
+            cells.append(f"{sc} {np.nanmean([r['tap_x_density'] for r in sel]):.0f}/{np.mean([r['reward'] for r in sel]):.1f}")
+        print(f"{label}: " + ", ".join(cells) + "  (TAP x density / reward)")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("curves")
+    c.add_argument("--runs", action="append", required=True, help="a glob of run folders (repeat per group)")
+    c.add_argument("--label", action="append", required=True, help="the group's label (one per --runs)")
+    c.add_argument("--out", type=Path, required=True)
+    t = sub.add_parser("traces")
+    t.add_argument("--policies", default="sb3-oracle,cascade-oracle")
+    t.add_argument("--scenarios", default=",".join(PAPER))
+    t.add_argument("--seed", type=int, default=1000)
+    t.add_argument("--episode-seconds", type=float, default=20.0)
+    t.add_argument("--out", type=Path, required=True)
+    e = sub.add_parser("score", help="policies (name[:path][:noise]) on scenarios x seeds")
+    e.add_argument("--policy", action="append", required=True,
+                   help="label=name[,path=...][,feature_noise=...][,features=...] (repeat)")
+    e.add_argument("--scenarios", default=",".join((*PAPER, "multi-target")))
+    e.add_argument("--seeds", default="1000-1004")
+    e.add_argument("--episode-seconds", type=float, default=20.0)
+    e.add_argument("--out", type=Path, default=None)
+    a = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    if a.cmd == "curves":
+        if len(a.runs) != len(a.label):
+            raise SystemExit("curves: one --label per --runs")
+        groups = [(lab, sorted(Path(x) for x in glob.glob(g))) for g, lab in zip(a.runs, a.label)]
+        for row in curves(groups, a.out):
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+    elif a.cmd == "score":
+        from experiments.compare import parse_seeds
+
+        specs = []
+        for item in a.policy:
+            label, _, rest = item.partition("=")
+            name, *opts = rest.split(",")
+            specs.append((label, name, dict(o.split("=", 1) for o in opts)))
+        score_runs(specs, a.scenarios.split(","), parse_seeds(a.seeds), a.episode_seconds, a.out)
+    else:
+        traces(a.policies.split(","), a.scenarios.split(","), a.seed, a.episode_seconds, a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
