@@ -126,7 +126,7 @@ def report_order(names: Iterable[str]) -> list[str]:
     """The cascade, its oracle and the agent first, then the others (fixed sweeps by speed, numbers in order)."""
     import re
 
-    first = [CASCADE, ORACLE, LEARNED]
+    first = [CASCADE, ORACLE, LEARNED, "sb3-mtrs", "sb3-oracle"]
 
     def key(name: str) -> tuple:
         parts = tuple((0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name) if t)

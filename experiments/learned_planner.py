@@ -45,10 +45,10 @@ def curves(groups: list[tuple[str, list[Path]]], out: Path) -> list[dict]:
             continue
         n = min(len(d["timesteps"]) for d, _ in data)
         t = data[0][0]["timesteps"][:n]
-        for ax, key in zip(axes, ("mean_reward", "tapxd")):
+        for ax, key in zip(axes, ("mean_reward", "scan_quality")):
             ys = []
             for d, _ in data:
-                y = d["mean_reward"] if key == "mean_reward" else np.nan_to_num(d["tap"]) * np.nan_to_num(d["density"])
+                y = d.get(key, np.full(len(d["timesteps"]), np.nan))
                 ys.append(y[:n])
             ys = np.array(ys)
             line, = ax.plot(t, ys.mean(axis=0), label=f"{label} (n={len(ys)})")
@@ -61,7 +61,7 @@ def curves(groups: list[tuple[str, list[Path]]], out: Path) -> list[dict]:
                             "wall_min": float(d["wall_s"][-1] / 60), "last_reward": float(y[-1]),
                             "best_reward": float(np.nanmax(y)), "slope_per_10k": slope})
     axes[0].set(xlabel="timesteps", ylabel="evaluation reward (mean of the eval scenarios)")
-    axes[1].set(xlabel="timesteps", ylabel="evaluation TAP x density (pts/m²)")
+    axes[1].set(xlabel="timesteps", ylabel="evaluation scan quality Q (pts/m²)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -79,7 +79,7 @@ def trace(policy_name: str, scenario: str, seed: int, episode_s: float) -> dict[
     import gymnasium as gym  # noqa: F401
 
     from experiments.episodes import make_env
-    from lidar_pitch_env.actions import decode_sweep
+    from lidar_pitch_device.actions import decode_sweep
     from policies import load_policy
 
     policy = load_policy(policy_name)
@@ -100,7 +100,7 @@ def trace(policy_name: str, scenario: str, seed: int, episode_s: float) -> dict[
             rows.append((k * 0.05, math.degrees(lo), math.degrees(hi), math.degrees(speed), float(obs["pitch"][0]) * 90,
                          math.hypot(p[0], p[1]), float(np.linalg.norm(vel[:2]))))
             done, k = term or trunc, k + 1
-        final = {key: info[key] for key in ("tap", "integrity", "density")}
+        final = {key: info.get(key) for key in ("scan_quality", "tap", "integrity", "density")}
     finally:
         env.close()
     arr = np.array(rows)
@@ -125,7 +125,7 @@ def traces(policies: list[str], scenarios: list[str], seed: int, episode_s: floa
             f = tr["final"]
             rows.append({"scenario": sc, "policy": name, "mean_low": float(np.mean(tr["low"])),
                          "mean_high": float(np.mean(tr["high"])), "mean_speed": float(np.mean(tr["speed"])),
-                         "tap": f["tap"], "integrity": f["integrity"], "density": f["density"]})
+                         **{k: (math.nan if f[k] is None else float(f[k])) for k in f}})
             dist, vt, t = tr["distance"], tr["target_speed"], tr["t"]
         ax_d = ax_r.twinx()
         ax_d.plot(t, dist, color="k", ls="--", lw=1.0, label="target distance (m)")
@@ -156,7 +156,6 @@ def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: 
     (CSV at ``out``), and the per-scenario means printed."""
     from tqdm import tqdm
 
-    from experiments.compare import tap_x_density
     from experiments.episodes import run_episode
     from policies import load_policy
 
@@ -168,8 +167,8 @@ def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: 
             for seed in seeds:
                 r = run_episode(policy, sc, seed, episode_s)
                 rows.append({"label": label, "scenario": sc, "seed": seed, "reward": r.total_reward,
-                             "tap_x_density": tap_x_density(r.scores["tap"], r.scores["density"]),
-                             **{k: r.scores[k] for k in ("tap", "integrity", "density", "deformation")}})
+                             **{k: r.scores.get(k, math.nan) for k in ("scan_quality", "tap", "integrity", "density",
+                                                                      "deformation")}})
                 bar.update()
     bar.close()
     if out is not None:
@@ -182,8 +181,8 @@ def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: 
         cells = []
         for sc in scenarios:
             sel = [r for r in rows if r["label"] == label and r["scenario"] == sc]
-            cells.append(f"{sc} {np.nanmean([r['tap_x_density'] for r in sel]):.0f}/{np.mean([r['reward'] for r in sel]):.1f}")
-        print(f"{label}: " + ", ".join(cells) + "  (TAP x density / reward)")
+            cells.append(f"{sc} {np.nanmean([r['scan_quality'] for r in sel]):.1f}/{np.mean([r['reward'] for r in sel]):.2f}")
+        print(f"{label}: " + ", ".join(cells) + "  (Q / reward)")
     return rows
 
 

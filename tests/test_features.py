@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from experiments.episodes import make_env, run_episode
-from lidar_pitch_env.config import DeviceConfig, PersonConfig, ScenarioConfig
+from lidar_pitch_device.config import DeviceConfig
+from lidar_pitch_env.config import PersonConfig, ScenarioConfig
 from policies import load_policy
 from policies.features import (
     DISTANCE_EDGES,

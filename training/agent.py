@@ -55,7 +55,7 @@ from lidar_pitch_device import validate as v
 
 ENV_ID = "LidarPitch-v0"
 PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
-SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation")
+SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation", "scan_quality")
 ALGOS = ("ppo", "sac", "recurrent-ppo")
 FEATURES = ("scan", "oracle", "mtrs")
 EVAL_SEED_OFFSET = 10_000
