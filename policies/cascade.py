@@ -80,6 +80,8 @@ class _Track:
     last_seen_s: float
     distance_class: int | None = None
     speed_class: int | None = None
+    distance_prob: np.ndarray | None = None  # the SDSN's softmax of the last classification
+    speed_prob: np.ndarray | None = None
 
 
 class _CascadeBase(Policy):
@@ -204,8 +206,9 @@ class CascadePolicy(_CascadeBase):
 
     @property
     def tracks(self) -> tuple[_Track, ...]:
-        """The live targets, oldest first (read-only): each has its last ``box``, its ACL window
-        (``acl``), its ``tracker``, ``last_seen_s`` and the classes of the last decision."""
+        """The live targets (seen within ``memory_s``), oldest first (read-only): each has its last
+        ``box``, its ACL window (``acl``), its ``tracker``, ``last_seen_s`` and the classes (and
+        class probabilities) of the last decision."""
         return tuple(self._tracks)
 
     def _associate(self, boxes: np.ndarray) -> list[_Track]:
@@ -270,8 +273,10 @@ class CascadePolicy(_CascadeBase):
         pred = self.sdsn.predict(np.stack([tr.acl.sequence() for tr in live]))
         d_cls = int(pred.distance_class.min())
         s_cls = int(pred.speed_class.max())
-        for tr, dc, sc in zip(live, pred.distance_class, pred.speed_class):
+        for tr, dc, sc, dp, sp in zip(live, pred.distance_class, pred.speed_class, pred.distance_prob,
+                                      pred.speed_prob):
             tr.distance_class, tr.speed_class = int(dc), int(sc)
+            tr.distance_prob, tr.speed_prob = dp, sp
         self._timed("classify", t)
         d_lo = self.sdsn.distance_bounds(d_cls)[0]
         v_hi = self.sdsn.speed_bounds(s_cls)[1]
@@ -281,7 +286,6 @@ class CascadePolicy(_CascadeBase):
     def detections(self) -> np.ndarray:
         """The latest frame's detections kept (K, 5): ``x1, y1, x2, y2, score`` in pixels."""
         return self._boxes.copy()
-
 
 class CascadeOracle(_CascadeBase):
     """The cascade's models and controller fed the ground-truth distance and speed (an oracle).
