@@ -64,7 +64,7 @@ def test_analytic_head_follows_the_pybullet_multibody():
         fast.append(analytic.run(1, volts)[0][1])
     ref, fast = np.array(ref), np.array(fast)
     assert ref.max() > math.radians(DeviceConfig().head.pitch_limits_deg[1])  # the profile reached the stop
-    assert np.abs(ref - fast).max() < 1e-6  # the bound; measured: below 1e-14 rad
+    assert np.abs(ref - fast).max() < 1e-6  # the bound; measured: 1.1e-15 rad
     assert analytic.motor.phi_rad == pytest.approx(bullet.motor.phi_rad, abs=1e-6)
     bullet.close()
 
