@@ -94,13 +94,14 @@ def test_kernel_motor_equals_geared_motor_step():
     bullet.close()
 
 
-def test_mcu_at_its_ticks_equals_a_call_every_step():
+@pytest.mark.parametrize("kind", ["eso_is_pid", "kalman_is_pid", "learned"])
+def test_mcu_at_its_ticks_equals_a_call_every_step(kind):
     """The chunked run (hold_steps, observe) against calling update() at every 1 ms step."""
     results = []
     for batched in (True, False):
         d = PitchDevice(DeviceConfig(), H)
         d.reset(np.random.default_rng(2), 0.0)
-        mcu = OnboardController(ControlConfig(), "eso_is_pid")
+        mcu = OnboardController(ControlConfig(), kind)
         mcu.reset(d.encoder_rad)
         mcu.set_command(math.radians(-20), math.radians(25), math.radians(30))
         pitch, enc = [], []
