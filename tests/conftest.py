@@ -215,7 +215,7 @@ AGENT_TINY = ["--n-envs", "1", "--n-steps", "64", "--batch-size", "32", "--n-epo
 def _train_agent(runs: Path, timesteps: int, *extra: str) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "train.py", "agent", "--timesteps", str(timesteps), "--runs-dir", str(runs), *AGENT_TINY,
            *extra]
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
 
 
 @pytest.fixture

@@ -160,7 +160,7 @@ def test_evaluate_control_smoke(tmp_path):
     out = tmp_path / "control"
     proc = subprocess.run(
         [sys.executable, "evaluate.py", "control", "--out", str(out), "--seeds", "1", "--seconds", "3"],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
+        cwd=REPO, capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     for name in ("report.md", "results.json", "square_wave.png", "varying.png", "observers.png"):

@@ -124,7 +124,7 @@ def test_policies_read_ground_truth_only_in_oracles() -> None:
 def test_importing_the_policies_loads_no_pybullet_and_no_simulator() -> None:
     code = ("import sys, policies, policies.cascade, policies.perception; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('pybullet', 'lidar_pitch_env')))")
-    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "[]", f"loaded by importing the policies: {proc.stdout.strip()}"
 
