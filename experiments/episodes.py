@@ -82,11 +82,14 @@ def make_env(scenario, episode_s: float | None = None, camera: bool = False, act
 
 def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = None, camera: bool = False,
                 keep_env: bool = False, wrapper: Callable[[gym.Env], gym.Env] | None = None,
-                on_step: Callable[[gym.Env, Policy], None] | None = None, **env_kwargs) -> EpisodeResult:
+                on_step: Callable[[gym.Env, Policy], None] | None = None, on_act=None,
+                **env_kwargs) -> EpisodeResult:
     """Run ``policy`` on ``scenario`` from ``seed`` to truncation; return its final scores.
 
     ``wrapper`` wraps the env (e.g. an :class:`~lidar_pitch_env.recorder.EpisodeRecorder`);
-    ``on_step(env, policy)`` is called after the reset and after every step.
+    ``on_step(env, policy)`` is called after the reset and after every step; ``on_act(policy,
+    observation, info)`` after the policy acted on each observation, with the ``info`` that came
+    with it (an evaluator's hook: the policy never sees it).
     """
     camera = camera or policy.requires_camera
     rate = getattr(policy, "camera_frame_rate_hz", None)
@@ -109,6 +112,8 @@ def run_episode(policy: Policy, scenario, seed: int, episode_s: float | None = N
         while not done:
             action, _ = policy.predict(obs, deterministic=True)
             command = getattr(policy, "last_command_deg", None)
+            if on_act is not None:
+                on_act(policy, obs, info)
             obs, reward, terminated, truncated, info = env.step(action)
             policy.observe_info(info)
             if on_step is not None:

@@ -49,6 +49,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from experiments.io import atomic_dir, write_json  # noqa: E402
+from experiments.perception_loop import LOOP_SCENARIOS, LOOP_SEEDS, loop_table, run_loop, summarise  # noqa: E402
 from policies.perception.checkpoint import load_detector_checkpoint, load_sdsn_checkpoint  # noqa: E402
 from policies.perception.detect import Detector  # noqa: E402
 from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint  # noqa: E402
@@ -63,6 +64,7 @@ from training.datasets import (  # noqa: E402
     read_meta,
     sdsn_windows,
     simulator_fingerprint,
+    truncated_boxes,
     window_sequences,
     window_targets,
     write_dataset,
@@ -115,7 +117,7 @@ def test_data(models_meta: dict[str, Any], data: Path, cache: Path, **runner: An
             meta = read_meta(folder)
         except ValueError:
             continue
-        if meta["config"] == cfg.to_dict() and "test" in meta.get("splits", {}) \
+        if DatasetConfig.from_dict(meta["config"]) == cfg and "test" in meta.get("splits", {}) \
                 and (folder / "test" / "detector.npz").exists():
             return folder, cfg
     n = cfg.episodes("test")
@@ -126,19 +128,51 @@ def test_data(models_meta: dict[str, Any], data: Path, cache: Path, **runner: An
     return cache, cfg
 
 
+#: The second test set: fresh seeds (no other dataset uses seed 17), every episode one fixed
+#: full-range sweep (-20..30 deg at 5-60 deg/s), a frame every 0.2 s, and visibility against the
+#: whole body, so people cut by the frame's edge count unless under 30 % of them is in view.
+FRESH_CONFIG = DatasetConfig(seed=17, frames=1800, split_fractions=(0.0, 0.0, 1.0), frame_every=4,
+                             sweep_mix=(0.0, 1.0, 0.0), visibility="full_body")
+
+
+def fresh_data(folder: Path, workers: int = 1) -> Path:
+    """``folder`` holding :data:`FRESH_CONFIG`'s test split, generated there if missing or different."""
+    try:
+        meta = read_meta(folder)
+        if DatasetConfig.from_dict(meta["config"]) == FRESH_CONFIG and (folder / "test" / "detector.npz").exists():
+            return folder
+    except ValueError:
+        pass
+    print(f"fresh test set not on disk: generating it ({FRESH_CONFIG.episodes('test')} episodes) into {folder}",
+          flush=True)
+    write_dataset(folder, FRESH_CONFIG, ("test",), command="evaluate.py perception (fresh test set)", workers=workers)
+    return folder
+
+
 # --- detector -----------------------------------------------------------------------------------
+
+
+def ignore_boxes(split: DetectorSplit, ignored: np.ndarray) -> list[np.ndarray]:
+    """Per frame, the usual difficult flags plus ``ignored`` (one flag per box of ``split.arrays``):
+    the AP of the boxes left, detections on the ignored ones neither hits nor false positives."""
+    order = np.argsort(split.arrays["box_frame"], kind="stable")
+    cuts = np.searchsorted(split.arrays["box_frame"][order], np.arange(len(split) + 1))
+    return [split.difficult[i] | ignored[order[cuts[i] : cuts[i + 1]]] for i in range(len(split))]
 
 
 def band_difficult(split: DetectorSplit, lo_m: float, hi_m: float) -> list[np.ndarray]:
     """Difficult flags for a distance band: the usual ones plus every box outside ``[lo, hi)``."""
     dist = split.arrays["box_distance_m"]
-    order = np.argsort(split.arrays["box_frame"], kind="stable")
-    cuts = np.searchsorted(split.arrays["box_frame"][order], np.arange(len(split) + 1))
-    out = []
-    for i in range(len(split)):
-        rows = order[cuts[i] : cuts[i + 1]]
-        out.append(split.difficult[i] | (dist[rows] < lo_m) | (dist[rows] >= hi_m))
-    return out
+    return ignore_boxes(split, (dist < lo_m) | (dist >= hi_m))
+
+
+def split_truncated(split: DetectorSplit) -> np.ndarray:
+    """Per box of ``split.arrays``: does it touch the image's edge (the dataset's ``box_truncated``,
+    or computed from the boxes for a dataset written before it had one)?"""
+    if "box_truncated" in split.arrays:
+        return split.arrays["box_truncated"].astype(bool)
+    h, w = split.images.shape[1:3]
+    return truncated_boxes(split.arrays["boxes"], w, h)
 
 
 def episode_bootstrap(episodes: np.ndarray, statistic: Any, resamples: int = BOOTSTRAP_RESAMPLES,
@@ -162,25 +196,85 @@ def episode_bootstrap(episodes: np.ndarray, statistic: Any, resamples: int = BOO
     return [float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))]
 
 
-def detector_metrics(path: Path, split: DetectorSplit) -> dict[str, Any]:
-    """AP@0.5 (VOC, difficult ignored; every box; by band) of one checkpoint on a split, run at the
-    checkpoint's chosen inference setting, and AP@0.5 at its training input for comparison."""
-    ckpt = load_detector_checkpoint(path)
-    det = detector_from_checkpoint(ckpt, score_threshold=AP_SCORE_THRESHOLD)
-    dets = detections(det, split.images, progress=True, desc=path.name)
-    plain_input = Detector(ckpt.model, score_threshold=AP_SCORE_THRESHOLD)
-    dets_training_input = detections(plain_input, split.images, progress=True, desc=f"{path.name} (training input)")
+def _cached_detections(det: Detector, split: DetectorSplit, path: Path, cache: Path | None) -> list[np.ndarray]:
+    import hashlib
+
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    if cache is not None and cache.exists():
+        with np.load(cache, allow_pickle=False) as z:
+            if str(z["sha256"]) == digest and len(z["counts"]) == len(split):
+                return np.split(z["dets"], np.cumsum(z["counts"])[:-1])
+    dets = detections(det, split.images, progress=True, desc=Path(path).name)
+    if cache is not None:
+        flat = np.concatenate([d.reshape(-1, 5) for d in dets]) if dets else np.zeros((0, 5))
+        np.savez(cache, dets=flat.astype(np.float32), counts=np.asarray([len(d) for d in dets]), sha256=digest)
+    return dets
+
+
+def truncation_metrics(dets: list[np.ndarray], split: DetectorSplit) -> dict[str, Any]:
+    """AP@0.5 over every positive box, over the truncated ones alone (touching the image's edge)
+    and over those not touching it, with episode-bootstrap 95 % intervals and the box counts."""
+    trunc = split_truncated(split)
+    positive = ~split.arrays["box_difficult"].astype(bool)
+    subsets = {"all": np.zeros(len(trunc), dtype=bool), "truncated": ~trunc, "not_truncated": trunc}
+    out: dict[str, Any] = {}
+    for name, ignored in subsets.items():
+        hard = ignore_boxes(split, ignored)
+        ap_of = bootstrap_ap(dets, split.boxes, hard)
+        out[name] = {"ap50": average_precision(dets, split.boxes, 0.5, hard),
+                     "ap50_ci95": episode_bootstrap(split.arrays["frame_episode"], ap_of),
+                     "boxes": int((positive & ~ignored).sum())}
+    return out
+
+
+def bootstrap_ap(dets: list[np.ndarray], boxes: list[np.ndarray], hard: list[np.ndarray],
+                 iou: float = 0.5) -> Any:
+    """``frames -> AP@iou`` of those frames (repeated as drawn), for :func:`episode_bootstrap`.
+
+    VOC matching is within a frame, so each frame is matched once and a resample only reweighs
+    its detections and boxes (:func:`~training.common.metrics.ranked_average_precision`):
+    the same AP as :func:`~training.common.metrics.average_precision` of the repeated frames,
+    without matching them again for each of the resamples.
+    """
+    from training.common.metrics import _match, ranked_average_precision
+
+    scores, tp, frame = [], [], []
+    for i, (d, g, h) in enumerate(zip(dets, boxes, hard, strict=True)):
+        s, t, ign = _match([d], [np.asarray(g, dtype=np.float64).reshape(-1, 4)], [np.asarray(h, bool)], iou)
+        scores.append(s[~ign])
+        tp.append(t[~ign])
+        frame.append(np.full(int((~ign).sum()), i))
+    scores_a, tp_a, frame_a = np.concatenate(scores), np.concatenate(tp), np.concatenate(frame).astype(np.int64)
+    n_gt = np.asarray([int((~np.asarray(h, bool)).sum()) for h in hard], dtype=np.float64)
 
     def ap_of(frames: np.ndarray) -> float:
-        return average_precision([dets[i] for i in frames], [split.boxes[i] for i in frames], 0.5,
-                                 [split.difficult[i] for i in frames])
+        counts = np.bincount(frames, minlength=len(dets)).astype(np.float64)
+        return ranked_average_precision(scores_a, tp_a, float(counts @ n_gt), counts[frame_a])
 
+    return ap_of
+
+
+def detector_metrics(path: Path, split: DetectorSplit, training_input: bool = True,
+                     cache: Path | None = None) -> dict[str, Any]:
+    """AP@0.5 (VOC, difficult ignored; every box; by band; truncated or not) of one checkpoint on a
+    split, run at the checkpoint's chosen inference setting, and (``training_input``) AP@0.5 at its
+    training input for comparison. ``cache``: an ``.npz`` of the detections to reuse (written if
+    missing; it holds the checkpoint's SHA-256 and is ignored when that differs)."""
+    ckpt = load_detector_checkpoint(path)
+    det = detector_from_checkpoint(ckpt, score_threshold=AP_SCORE_THRESHOLD)
+    dets = _cached_detections(det, split, path, cache)
+    plain_input = Detector(ckpt.model, score_threshold=AP_SCORE_THRESHOLD)
+    dets_training_input = detections(plain_input, split.images, progress=True,
+                                     desc=f"{path.name} (training input)") if training_input else None
+    by_truncation = truncation_metrics(dets, split)
     out: dict[str, Any] = {
-        "ap50": average_precision(dets, split.boxes, 0.5, split.difficult),
-        "ap50_ci95": episode_bootstrap(split.arrays["frame_episode"], ap_of),
+        "ap50": by_truncation["all"]["ap50"],
+        "ap50_ci95": by_truncation["all"]["ap50_ci95"],
+        "by_truncation": by_truncation,
         "inference": {"size_px": list(det.input_size_px), "flip": det.flip,
                       "training_size_px": list(plain_input.input_size_px)},
-        "ap50_training_input": average_precision(dets_training_input, split.boxes, 0.5, split.difficult),
+        "ap50_training_input": average_precision(dets_training_input, split.boxes, 0.5, split.difficult)
+        if training_input else None,
         "ap50_all_boxes": average_precision(dets, split.boxes, 0.5),
         "ap75": average_precision(dets, split.boxes, 0.75, split.difficult),
         "ap50_by_distance_m": {
@@ -355,6 +449,60 @@ def _delta_sentence(what: str, paper_loss: str, ours: float, plain: float, paper
     return s + "."
 
 
+def _truncation_rows(label: str, focal: dict[str, Any], plain: dict[str, Any]) -> list[str]:
+    rows = []
+    for key, text in (("all", "every positive box"), ("truncated", "boxes touching the image's edge"),
+                      ("not_truncated", "boxes not touching the edge")):
+        f, p = focal["by_truncation"][key], plain["by_truncation"][key]
+        rows.append(f"| {label}: {text} | {f['boxes']} | {_pct(f['ap50'])} ({_ci(f['ap50_ci95'])}) | "
+                    f"{_pct(p['ap50'])} ({_ci(p['ap50_ci95'])}) |")
+    return rows
+
+
+def _outside_the_split_md(r: dict[str, Any]) -> list[str]:
+    """The report's sections on the fresh-seed sweeps and on the cascade's own episodes."""
+    det, fresh = r["detector"], r.get("fresh")
+    lines = ["## Outside the test split: people cut by the frame, full-range sweeps, fresh seeds", "",
+             "AP@0.5 (VOC, difficult ignored) at the inference setting, split by whether the true box touches the "
+             "image's edge (VOC \"truncated\": the camera pitches with the lidar, so the frame cuts people's heads "
+             "or feet); each subset ignores the other's boxes.", "",
+             "| set: boxes | positives | focal BCE [95 % CI] | plain BCE [95 % CI] |", "|---|---|---|---|"]
+    lines += _truncation_rows("test split", det["focal"], det["plain_bce"])
+    if fresh is not None:
+        lines += _truncation_rows("fresh seeds, full-range fixed sweeps", fresh["detector"]["focal"],
+                                  fresh["detector"]["plain_bce"])
+        sf, sc = fresh["sdsn"]["fce"], fresh["sdsn"]["plain_ce"]
+        lines += [
+            "",
+            f"Fresh set: {fresh['episodes']} episodes of dataset seed {fresh['config']['seed']} (no other dataset "
+            f"uses it), each one fixed sweep over the whole range at a speed drawn in 5–60 deg/s, a frame every "
+            f"{fresh['config']['frame_every']} steps ({fresh['frames']} frames, {fresh['boxes']} boxes of which "
+            f"{fresh['difficult_boxes']} difficult and {fresh['truncated_boxes']} touching the edge); visibility "
+            "against the person's whole projected body, so a person mostly outside the frame (under 30 % in view) "
+            "is difficult and one cut less than that is a positive.",
+            "",
+            f"SDSN on the fresh set's {sf['windows']} windows (ground-truth boxes jittered, as on the test split): "
+            f"distance {_pct(sf['distance_accuracy'])} ({_ci(sf['distance_accuracy_ci95'])}) FCE, "
+            f"{_pct(sc['distance_accuracy'])} CE; speed {_pct(sf['speed_accuracy'])} "
+            f"({_ci(sf['speed_accuracy_ci95'])}) FCE, {_pct(sc['speed_accuracy'])} CE.",
+        ]
+    if "loop" in r:
+        lp = r["loop"]
+        lines += [
+            "", "## In the loop: the cascade's own episodes", "",
+            f"The cascade (detector and SDSN of `{lp['models']['models'][0]}`, `{lp['models']['models'][1]}`"
+            + (f"; `compare`: `{lp['models']['compare'][0]}`, `{lp['models']['compare'][1]}`" if "compare" in lp['models']
+               else "")
+            + f") on {', '.join(lp['scenarios'])}, {lp.get('episode_s') or 20:g}-s episodes on fresh seeds; every step, each classified target "
+            f"matched to a person's true box (IoU ≥ {lp['match_iou']}) is scored against that person's true distance "
+            "class and the class of its true speed averaged over the ACL window (and the instantaneous speed). "
+            "Coverage: the share of person-steps with a findable box (≤ 20 m, ≥ 12 px tall) that a classified "
+            "target matched. Q = the headline scan quality (scores v2); Q_tid = TAP × integrity × density per episode.",
+            "", *loop_table(lp),
+        ]
+    return lines + [""]
+
+
 def report_md(r: dict[str, Any]) -> str:
     """The Markdown report."""
     det, sd = r["detector"], r["sdsn"]
@@ -426,6 +574,7 @@ def report_md(r: dict[str, Any]) -> str:
         f"| SDSN latency per prediction: `SDSN.predict` (both nets, numpy in and out) | – | "
         f"{sd['latency']['predict']:.3f} ms | – |",
         "",
+        *_outside_the_split_md(r),
         "## Did the paper's losses help?",
         "",
         _delta_sentence("Detector", "focal BCE (stage 2)", focal["ap50"], plain["ap50"],
@@ -441,9 +590,15 @@ def report_md(r: dict[str, Any]) -> str:
         "",
     ]
     goals = r["goals"]
-    for key, text in (("ap50", "AP@0.5 ≥ 0.95"), ("distance_accuracy", "distance accuracy ≥ 0.97"),
-                      ("speed_accuracy", "speed accuracy ≥ 0.97"), ("latency", "detector < 25 ms a frame")):
-        lines.append(f"- {text}: {'met' if goals[key] else '**not met**'}")
+    for key, text in (("ap50", "AP@0.5 ≥ 0.95 (test split)"), ("distance_accuracy", "distance accuracy ≥ 0.97 (test split)"),
+                      ("speed_accuracy", "speed accuracy ≥ 0.97 (test split)"), ("latency", "detector < 25 ms a frame"),
+                      ("latency_15ms", "detector ≤ 15 ms a frame"),
+                      ("fresh_ap50", "AP@0.5 ≥ 0.95 on fresh seeds, full-range sweeps, truncated people counted"),
+                      ("fresh_ap50_not_truncated", "AP@0.5 ≥ 0.97 there on people not touching the edge"),
+                      ("loop_distance_accuracy", "distance accuracy ≥ 0.97 in the loop"),
+                      ("loop_speed_accuracy", "speed accuracy ≥ 0.97 in the loop")):
+        if key in goals:
+            lines.append(f"- {text}: {'met' if goals[key] else '**not met**'}")
     lines += ["", "## Notes", ""] + [f"- {n}" for n in r["notes"]]
     lines += ["", "Confusion matrices: " + ", ".join(f"`{p}`" for p in r["figures"]), ""]
     return "\n".join(lines)
@@ -458,6 +613,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, default=Path("data/perception"), help="dataset folder (if it matches)")
     parser.add_argument("--cache", type=Path, default=Path("data/perception-test"),
                         help="where a missing test split is regenerated")
+    parser.add_argument("--fresh", type=Path, default=Path("data/fresh-fixed"),
+                        help="the fresh-seed, full-range fixed-sweep test set (generated there if missing)")
+    parser.add_argument("--compare-models", type=Path, default=None,
+                        help="a folder with other detector.pt and sdsn.pt (the weights before, say): the in-loop "
+                             "study runs them on the same episodes and pairs the scores")
+    parser.add_argument("--loop-seeds", default=f"{LOOP_SEEDS[0]}-{LOOP_SEEDS[-1]}",
+                        help="seeds of the in-loop study (A-B or comma-separated); 'none' skips it")
+    parser.add_argument("--loop-scenarios", default=",".join(LOOP_SCENARIOS), help="scenarios of the in-loop study")
+    parser.add_argument("--loop-episode-s", type=float, default=None,
+                        help="length (s) of the in-loop episodes (default: the env's 20 s)")
+    parser.add_argument("--workers", type=int, default=1, help="processes for the in-loop episodes and generation")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (latency is also timed at 1)")
     parser.add_argument("--latency-frames", type=int, default=200, help="frames timed (at least 100)")
     parser.add_argument("--workers", type=int, default=1,
@@ -465,6 +631,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from experiments.runner import add_arguments as add_runner_arguments
 
     add_runner_arguments(parser, resume=False)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``A-B`` (inclusive) or ``a,b,c`` -> seeds; a one-line error otherwise."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            return list(range(lo, hi + 1))
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"--loop-seeds: expected A-B or a,b,c, got {text!r}") from None
 
 
 def _cpu_name() -> str:
@@ -588,6 +765,37 @@ def run(args: argparse.Namespace) -> Path:
         "speed_accuracy": fce["speed_accuracy"], "speed_accuracy_plain_ce": ce["speed_accuracy"],
         "latency_ms": sd_lat["predict"], "latency": sd_lat, "fce": fce, "plain_ce": ce,
     }
+    # the fresh-seed, full-range fixed-sweep test set
+    fresh_folder = fresh_data(args.fresh, args.workers)
+    fsplit = load_detector_split(fresh_folder, "test")
+    frows = load_sdsn_split(fresh_folder, "test")
+    fresh_focal = detector_metrics(paths["detector"], fsplit, training_input=False)
+    fresh_plain = detector_metrics(paths["detector_plain"], fsplit, training_input=False)
+    fresh_fce = sdsn_metrics(paths["sdsn"], frows)
+    fresh_ce = sdsn_metrics(paths["sdsn_plain"], frows)
+    print("fresh set AP@0.5 (all / truncated / not touching the edge): focal "
+          + " / ".join(f"{fresh_focal['by_truncation'][k]['ap50']:.4f}" for k in ("all", "truncated", "not_truncated"))
+          + f"; SDSN distance {fresh_fce['distance_accuracy']:.4f}, speed {fresh_fce['speed_accuracy']:.4f}", flush=True)
+    results["fresh"] = {
+        "folder": str(fresh_folder), "config": FRESH_CONFIG.to_dict(), **read_meta(fresh_folder)["splits"]["test"],
+        "detector": {"focal": fresh_focal, "plain_bce": fresh_plain},
+        "sdsn": {k: {m: r[m] for m in ("windows", "distance_accuracy", "distance_accuracy_ci95", "speed_accuracy",
+                                       "speed_accuracy_ci95", "speed_rule_accuracy")}
+                 for k, r in (("fce", fresh_fce), ("plain_ce", fresh_ce))},
+    }
+    # the cascade's own episodes: SDSN accuracy per step, and the system's scores
+    if args.loop_seeds.strip().lower() != "none":
+        weights = {"models": (str(paths["detector"]), str(paths["sdsn"]))}
+        if args.compare_models is not None:
+            weights["compare"] = (str(args.compare_models / FILES["detector"]), str(args.compare_models / FILES["sdsn"]))
+        episodes = run_loop(weights, [x for x in args.loop_scenarios.split(",") if x], parse_seeds(args.loop_seeds),
+                            episode_s=args.loop_episode_s, workers=args.workers)
+        results["loop"] = summarise(episodes, reference="compare" if "compare" in weights else None)
+        results["loop"]["models"] = {k: list(v) for k, v in weights.items()}
+        results["loop"]["episode_s"] = args.loop_episode_s
+        w = results["loop"]["weights"]["models"]
+        print(f"in the loop: distance {w['distance_accuracy']:.4f}, speed {w['speed_accuracy']:.4f} "
+              f"({w['scored_steps']} target-steps)", flush=True)
     results["paper"] = PAPER
     results["environment"] = {"cpu": _cpu_name(), "torch": torch.__version__, "threads": torch.get_num_threads()}
     results["goals"] = {
@@ -595,7 +803,14 @@ def run(args: argparse.Namespace) -> Path:
         "distance_accuracy": fce["distance_accuracy"] >= 0.97,
         "speed_accuracy": fce["speed_accuracy"] >= 0.97,
         "latency": lat["median"] < 25.0,
+        "latency_15ms": lat["median"] <= 15.0,
+        "fresh_ap50": fresh_focal["by_truncation"]["all"]["ap50"] >= 0.95,
+        "fresh_ap50_not_truncated": fresh_focal["by_truncation"]["not_truncated"]["ap50"] >= 0.97,
     }
+    if "loop" in results:
+        w = results["loop"]["weights"]["models"]
+        results["goals"]["loop_distance_accuracy"] = w["distance_accuracy"] >= 0.97
+        results["goals"]["loop_speed_accuracy"] = w["speed_accuracy"] >= 0.97
     t = meta["splits"]["test"]
     results["test"] = {**t, "seed": cfg.seed, "folder": str(folder)}
     notes = [

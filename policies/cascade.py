@@ -203,6 +203,8 @@ class CascadePolicy(_CascadeBase):
         super().reset()
         self._tracks: list[_Track] = []
         self._boxes = np.zeros((0, 5), dtype=np.float32)  # the last frame's detections
+        #: this step's classified targets: (box, distance class, speed class) per live track
+        self.last_classified: list[tuple[np.ndarray, int, int]] = []
 
     @property
     def tracks(self) -> tuple[_Track, ...]:
@@ -267,6 +269,7 @@ class CascadePolicy(_CascadeBase):
             if has_points:
                 live.append(track)
         t = self._timed("select", t)
+        self.last_classified = []
         if not live:
             self._timed("classify", t)
             return None
@@ -277,6 +280,7 @@ class CascadePolicy(_CascadeBase):
                                       pred.speed_prob):
             tr.distance_class, tr.speed_class = int(dc), int(sc)
             tr.distance_prob, tr.speed_prob = dp, sp
+            self.last_classified.append((tr.box.copy(), int(dc), int(sc)))
         self._timed("classify", t)
         d_lo = self.sdsn.distance_bounds(d_cls)[0]
         v_hi = self.sdsn.speed_bounds(s_cls)[1]

@@ -139,6 +139,15 @@ DIFFICULT_DISTANCE_M = 20.0
 DIFFICULT_MIN_HEIGHT_PX = 12.0
 #: ... or when it covers less than this fraction of the box around its projected keypoints.
 DIFFICULT_MIN_VISIBLE = 0.3
+#: A box whose edge lies within this (px) of the image's edge is "truncated" (cut by the frame).
+TRUNCATED_MARGIN_PX = 1.0
+
+#: How an episode's head is driven (:class:`DatasetConfig` ``sweep_mix``).
+SWEEP_MODES: tuple[str, ...] = ("random", "fixed", "cascade")
+#: Speeds (deg/s) of the ``fixed`` full-range sweeps: uniform in this band.
+FIXED_SWEEP_SPEEDS_DEG_S: tuple[float, float] = (5.0, 60.0)
+#: How ``box_visible`` is measured (:class:`DatasetConfig` ``visibility``).
+VISIBILITY: tuple[str, ...] = ("clipped", "full_body")
 
 
 # --- configuration ----------------------------------------------------------------------------
@@ -159,6 +168,17 @@ class DatasetConfig:
     :param num_points: ``K`` of the step features (``F = 2K + 12``).
     :param box_jitter: standard deviation of each box edge's jitter, as a fraction of the box's
         width or height (SDSN rows only; the detector frames keep the true boxes).
+    :param sweep_mix: shares of the episodes whose head is driven by random sweeps
+        (:func:`random_sweep`), by one fixed full-range sweep (:data:`SWEEP_MODES` ``fixed``:
+        the whole range at a speed drawn from :data:`FIXED_SWEEP_SPEEDS_DEG_S`, as the ``fixed-N``
+        policies sweep) or by the cascade itself (``cascade``: the shipped detector and SDSN
+        choose the sweeps, as in deployment). Each episode draws its mode from its own seed
+        (``SeedSequence([seed, s, i, 1])``), so the default (random only) leaves the episodes
+        of earlier datasets bit for bit as they were.
+    :param visibility: how ``box_visible`` is measured: ``clipped`` (box area over the area of
+        the projected body's box clipped to the image: a person cut by the frame's edge counts
+        as fully visible) or ``full_body`` (over the projected body's whole box: a person half
+        out of the frame is 0.5 visible, and under 30 % "difficult").
     """
 
     seed: int = 0
@@ -170,6 +190,8 @@ class DatasetConfig:
     deflation_px: float = 2.0
     num_points: int = 16
     box_jitter: float = 0.05
+    sweep_mix: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    visibility: str = "clipped"
 
     def __post_init__(self) -> None:
         v.require(isinstance(self.seed, int) and self.seed >= 0, "seed", f"must be an integer >= 0, got {self.seed!r}")
@@ -184,6 +206,13 @@ class DatasetConfig:
             v.require(isinstance(val, int) and val >= 1, name, f"must be a positive integer, got {val!r}")
         v.non_negative(self.deflation_px, "deflation_px")
         v.non_negative(self.box_jitter, "box_jitter")
+        object.__setattr__(self, "sweep_mix", tuple(float(f) for f in self.sweep_mix))
+        v.require(len(self.sweep_mix) == len(SWEEP_MODES), "sweep_mix",
+                  f"needs {len(SWEEP_MODES)} shares ({', '.join(SWEEP_MODES)})")
+        for f in self.sweep_mix:
+            v.non_negative(f, "sweep_mix")
+        v.require(sum(self.sweep_mix) > 0, "sweep_mix", "must not all be 0")
+        v.one_of(self.visibility, VISIBILITY, "visibility")
 
     @property
     def frames_per_episode(self) -> int:
@@ -200,6 +229,7 @@ class DatasetConfig:
         """Plain JSON-able dict."""
         d = asdict(self)
         d["split_fractions"] = list(self.split_fractions)
+        d["sweep_mix"] = list(self.sweep_mix)
         return d
 
     @classmethod
@@ -207,7 +237,9 @@ class DatasetConfig:
         """Inverse of :meth:`to_dict`."""
         d = dict(d)
         d["split_fractions"] = tuple(d["split_fractions"])
-        return cls(**d)
+        if "sweep_mix" in d:
+            d["sweep_mix"] = tuple(d["sweep_mix"])
+        return cls(**d)  # a dataset written before sweep_mix / visibility has their defaults
 
 
 #: The simulator's sources that decide what the camera and the lidar see (bodies, scenery, camera).
@@ -306,7 +338,9 @@ def difficult_boxes(distance_m: np.ndarray, boxes: np.ndarray, visible: np.ndarr
     A box is difficult when its person is farther than :data:`DIFFICULT_DISTANCE_M` (the MTRS
     has no use for it: the lidar cannot see it), when it is shorter than
     :data:`DIFFICULT_MIN_HEIGHT_PX`, or when it covers less than :data:`DIFFICULT_MIN_VISIBLE`
-    of the box around the person's projected keypoints (occluded, or cut by the image's edge).
+    of the box around the person's projected keypoints (occluded; with ``visibility="full_body"``
+    also when the image's edge cuts off more than 70 % of it). A person cut by the frame but
+    more visible than that is a positive (VOC "truncated", :func:`truncated_boxes`).
     """
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     height = b[:, 3] - b[:, 1]
@@ -317,8 +351,16 @@ def difficult_boxes(distance_m: np.ndarray, boxes: np.ndarray, visible: np.ndarr
     )
 
 
-def _expected_area(env: Any, person: int, width: int, height: int) -> float:
-    """Area (px²) of the box around the person's projected body keypoints, clipped to the image.
+def truncated_boxes(boxes: np.ndarray, width: int, height: int, margin_px: float = TRUNCATED_MARGIN_PX) -> np.ndarray:
+    """VOC "truncated": the box touches the image's edge (within ``margin_px``), i.e. the frame cuts the person."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return (b[:, 0] <= margin_px) | (b[:, 1] <= margin_px) | (b[:, 2] >= width - margin_px) \
+        | (b[:, 3] >= height - margin_px)
+
+
+def _expected_area(env: Any, person: int, width: int, height: int, clip: bool = True) -> float:
+    """Area (px²) of the box around the person's projected body keypoints, clipped to the image
+    (``clip``) or whole (the body as the camera would see it with no frame edge).
 
     Ground truth from the simulator's state (the keypoints: head top, joints, heels and toes),
     unoccluded by anything; the silhouette's box is a little larger.
@@ -328,15 +370,19 @@ def _expected_area(env: Any, person: int, width: int, height: int) -> float:
     uv, depth = u.world.camera.project_world(points, u.device.pitch_rad)
     if np.any(depth <= 0.05):
         return float(width * height)
-    x1, x2 = np.clip([uv[:, 0].min(), uv[:, 0].max()], 0, width)
-    y1, y2 = np.clip([uv[:, 1].min(), uv[:, 1].max()], 0, height)
+    x1, x2 = uv[:, 0].min(), uv[:, 0].max()
+    y1, y2 = uv[:, 1].min(), uv[:, 1].max()
+    if clip:
+        x1, x2 = np.clip([x1, x2], 0, width)
+        y1, y2 = np.clip([y1, y2], 0, height)
     return float(max(x2 - x1, 1.0) * max(y2 - y1, 1.0))
 
 
-def _visible(env: Any, person: int, box: np.ndarray, width: int, height: int) -> float:
-    """Box area over the keypoint box's area, capped at 1 (``box_visible``)."""
+def _visible(env: Any, person: int, box: np.ndarray, width: int, height: int, visibility: str = "clipped") -> float:
+    """Box area over the keypoint box's area, capped at 1 (``box_visible``; ``visibility`` as in
+    :class:`DatasetConfig`)."""
     area = float((box[2] - box[0]) * (box[3] - box[1]))
-    return min(1.0, area / _expected_area(env, person, width, height))
+    return min(1.0, area / _expected_area(env, person, width, height, clip=visibility == "clipped"))
 
 
 def scan_owners(env: Any) -> np.ndarray:
@@ -383,6 +429,7 @@ _DET_KEYS = (
     "frame_step",
     "frame_pitch_rad",
     "frame_scene",
+    "frame_sweep_mode",
     "boxes",
     "box_frame",
     "box_person",
@@ -404,8 +451,58 @@ _SDSN_KEYS = (
     "speed_m_s",
     "pitch_rad",
     "scan_row",
+    "sweep_mode",
     "scans",
 )
+
+
+_CASCADE: dict[str, Any] = {}
+
+
+def _cascade_policy() -> Any:
+    """The shipped cascade (one per process: loading the weights is the slow part), reset per episode."""
+    if "policy" not in _CASCADE:
+        from policies.cascade import CascadePolicy
+
+        _CASCADE["policy"] = CascadePolicy()
+    return _CASCADE["policy"]
+
+
+class _SweepDriver:
+    """The head's commands in one episode: random sweeps, one fixed full-range sweep, or the cascade.
+
+    The mode and the fixed sweep's speed come from the episode's second seed
+    (``SeedSequence([seed, s, i, 1])``), never from ``rng``, so random-sweep episodes draw
+    exactly what they drew before the other modes existed.
+    """
+
+    def __init__(self, cfg: DatasetConfig, split_index: int, episode: int, rng: np.random.Generator,
+                 limits: SweepLimits) -> None:
+        self.cfg, self.rng, self.limits = cfg, rng, limits
+        mix = np.asarray(cfg.sweep_mix, dtype=np.float64)
+        if mix[1:].sum() == 0:  # random only: no draw at all
+            self.mode = 0
+        else:
+            own = np.random.default_rng(np.random.SeedSequence([cfg.seed, split_index, episode, 1]))
+            self.mode = int(own.choice(len(SWEEP_MODES), p=mix / mix.sum()))
+            speed = float(own.uniform(*FIXED_SWEEP_SPEEDS_DEG_S))
+        if self.mode == 0:
+            self._action = random_sweep(rng, limits)
+        elif self.mode == 1:
+            self._action = encode_sweep(*limits.pitch_range_deg, speed, limits)
+        else:
+            self.policy = _cascade_policy()
+            self.policy.reset()
+
+    def action(self, step: int, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The action of ``step`` (0-based) given the observation before it."""
+        if self.mode == 0:
+            if step % self.cfg.sweep_every_steps == 0 and step > 0:
+                self._action = random_sweep(self.rng, self.limits)
+            return self._action
+        if self.mode == 1:
+            return self._action
+        return self.policy.predict(obs, deterministic=True)[0]
 
 
 def record_episode(cfg: DatasetConfig, split_index: int, episode: int, buf: _SplitBuffers) -> None:
@@ -417,7 +514,7 @@ def record_episode(cfg: DatasetConfig, split_index: int, episode: int, buf: _Spl
     with quiet_stdout():
         env = gym.make("LidarPitch-v0", scenario=scenario, camera=True, config=env_cfg, disable_env_checker=True)
     try:
-        _simulate(env, cfg, scenario, env_seed, rng, episode, buf)
+        _simulate(env, cfg, scenario, env_seed, rng, episode, buf, split_index)
     finally:
         env.close()
 
@@ -430,6 +527,7 @@ def _simulate(
     rng: np.random.Generator,
     episode: int,
     buf: _SplitBuffers,
+    split_index: int = 0,
 ) -> None:
     obs, info = env.reset(seed=env_seed)
     u = env.unwrapped
@@ -441,14 +539,14 @@ def _simulate(
     offset = int(rng.integers(cfg.frame_every))
     scan_base = len(buf.sdsn["scans"])
     rows: list[list[tuple]] = [[] for _ in range(n_people)]
-    action = random_sweep(rng, limits)
+    driver = _SweepDriver(cfg, split_index, episode, rng, limits)
     for step in range(cfg.episode_steps):
-        if step % cfg.sweep_every_steps == 0 and step > 0:
-            action = random_sweep(rng, limits)
+        action = driver.action(step, obs)
         obs, _, _, _, info = env.step(action)
         truth = info["ground_truth"]
         if step % cfg.frame_every == offset:
-            _add_frame(buf, env, obs, truth, episode, step + 1, scenario.scene, width, height)
+            _add_frame(buf, env, obs, truth, episode, step + 1, scenario.scene, width, height, cfg.visibility,
+                       driver.mode)
         buf.sdsn["scans"].append(obs["scan"].astype(np.float32))
         ranges = codec.scan_ranges_m(obs)
         pitch = codec.scan_pitch_rad(obs)
@@ -470,6 +568,7 @@ def _simulate(
                 "speed_m_s": math.hypot(vel[0], vel[1]),
                 "pitch_rad": pitch,
                 "scan_row": scan_base + step,
+                "sweep_mode": driver.mode,
             }
             if g["bbox_px"] is not None:
                 true_box = np.asarray(g["bbox_px"], dtype=np.float64)
@@ -480,7 +579,7 @@ def _simulate(
                                                cfg.num_points)[0],
                     box_px=box,
                     true_box_px=true_box,
-                    visible=_visible(env, k, true_box, width, height),
+                    visible=_visible(env, k, true_box, width, height, cfg.visibility),
                     points_kept=len(kept),
                     points_on_person=int((owners[kept] == k).sum()),
                 )
@@ -501,6 +600,8 @@ def _add_frame(
     scene: str,
     width: int,
     height: int,
+    visibility: str = "clipped",
+    sweep_mode: int = 0,
 ) -> None:
     d = buf.det
     frame = len(d["frame_step"])
@@ -509,6 +610,7 @@ def _add_frame(
     d["frame_step"].append(step)
     d["frame_pitch_rad"].append(ObservationCodec(env.unwrapped.device_config).pitch_now_rad(obs))
     d["frame_scene"].append(SCENES.index(scene))
+    d["frame_sweep_mode"].append(sweep_mode)
     for k, g in enumerate(truth):
         if g["bbox_px"] is None:
             continue
@@ -517,7 +619,7 @@ def _add_frame(
         d["box_frame"].append(frame)
         d["box_person"].append(k)
         d["box_distance_m"].append(math.hypot(g["position_m"][0], g["position_m"][1]))
-        d["box_visible"].append(_visible(env, k, box, width, height))
+        d["box_visible"].append(_visible(env, k, box, width, height, visibility))
 
 
 # --- writing ------------------------------------------------------------------------------------
@@ -534,6 +636,7 @@ def _arrays(buf: _SplitBuffers, cfg: DatasetConfig, n_beams: int, image_hw: tupl
         "frame_step": np.asarray(d["frame_step"], dtype=np.int32),
         "frame_pitch_rad": np.asarray(d["frame_pitch_rad"], dtype=np.float32),
         "frame_scene": np.asarray(d["frame_scene"], dtype=np.int8),
+        "frame_sweep_mode": np.asarray(d["frame_sweep_mode"], dtype=np.int8),
         "boxes": boxes,
         "box_frame": np.asarray(d["box_frame"], dtype=np.int32),
         "box_person": np.asarray(d["box_person"], dtype=np.int32),
@@ -541,6 +644,7 @@ def _arrays(buf: _SplitBuffers, cfg: DatasetConfig, n_beams: int, image_hw: tupl
         "box_visible": np.asarray(d["box_visible"], dtype=np.float32),
     }
     det["box_difficult"] = difficult_boxes(det["box_distance_m"], boxes, det["box_visible"])
+    det["box_truncated"] = truncated_boxes(boxes, w, h)
     sd = {
         "features": np.asarray(s["features"], dtype=np.float32).reshape(-1, f_dim),
         "episode": np.asarray(s["episode"], dtype=np.int32),
@@ -556,6 +660,7 @@ def _arrays(buf: _SplitBuffers, cfg: DatasetConfig, n_beams: int, image_hw: tupl
         "speed_m_s": np.asarray(s["speed_m_s"], dtype=np.float32),
         "pitch_rad": np.asarray(s["pitch_rad"], dtype=np.float32),
         "scan_row": np.asarray(s["scan_row"], dtype=np.int32),
+        "sweep_mode": np.asarray(s["sweep_mode"], dtype=np.int8),
         "scans": np.asarray(s["scans"], dtype=np.float32).reshape(-1, n_beams),
     }
     true_box = np.nan_to_num(sd["true_box_px"])
@@ -643,6 +748,9 @@ def _split_counts(det: dict[str, np.ndarray], sd: dict[str, np.ndarray], episode
         "empty_frames": int((~has_person).sum()),
         "boxes": len(det["boxes"]),
         "difficult_boxes": int(det["box_difficult"].sum()),
+        "truncated_boxes": int(det["box_truncated"].sum()),
+        "truncated_positive_boxes": int((det["box_truncated"] & ~det["box_difficult"]).sum()),
+        "frames_by_sweep_mode": {m: int((det["frame_sweep_mode"] == i).sum()) for i, m in enumerate(SWEEP_MODES)},
         "track_steps": len(sd["features"]),
         "steps_with_box": int(sd["has_box"].sum()),
         "steps_with_points": int(valid.sum()),
@@ -714,6 +822,9 @@ def write_dataset(
         + [f"range_{i}_m" for i in range(cfg.num_points)]
         + list(SUMMARY_FEATURES),
         speed_bands_m_s=[list(b) for b in SPEED_BANDS_M_S],
+        sweep_modes=list(SWEEP_MODES),
+        fixed_sweep_speeds_deg_s=list(FIXED_SWEEP_SPEEDS_DEG_S),
+        truncated_margin_px=TRUNCATED_MARGIN_PX,
         difficult={
             "distance_m": DIFFICULT_DISTANCE_M,
             "min_height_px": DIFFICULT_MIN_HEIGHT_PX,
@@ -876,6 +987,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--deflation-px", type=float, default=d.deflation_px, help="u_d of the box-selected layer")
     parser.add_argument("--num-points", type=int, default=d.num_points, help="K points per step feature")
     parser.add_argument("--box-jitter", type=float, default=d.box_jitter, help="SDSN box jitter (fraction of size)")
+    parser.add_argument("--sweep-mix", type=float, nargs=3, default=list(d.sweep_mix), metavar=("RANDOM", "FIXED", "CASCADE"),
+                        help="shares of episodes swept at random, by one fixed full-range sweep (5-60 deg/s), "
+                             "or by the shipped cascade")
+    parser.add_argument("--visibility", choices=VISIBILITY, default=d.visibility,
+                        help="box_visible against the body's box clipped to the image, or whole (full_body: "
+                             "a person mostly outside the frame is 'difficult')")
     parser.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS, help="which splits to write")
     parser.add_argument("--workers", type=int, default=1,
                         help="processes simulating episodes at once (the data are the same for any number)")
@@ -898,6 +1015,8 @@ def run(args: argparse.Namespace) -> Path:
         deflation_px=args.deflation_px,
         num_points=args.num_points,
         box_jitter=args.box_jitter,
+        sweep_mix=tuple(args.sweep_mix),
+        visibility=args.visibility,
     )
     print(
         "episodes: " + ", ".join(f"{s} {cfg.episodes(s)}" for s in args.splits)

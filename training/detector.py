@@ -56,8 +56,8 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from lidar_pitch_device import validate as v
-from policies.perception.checkpoint import export_checkpoint, save_detector
-from policies.perception.detect import PAD_VALUE, Detector, Letterbox, letterbox
+from policies.perception.checkpoint import export_checkpoint, load_detector_checkpoint, save_detector
+from policies.perception.detect import PAD_VALUE, Detector, Letterbox, input_shape, letterbox
 from policies.perception.yolo import FREEZE_PARTS, YoloConfig, YoloV3Tiny, kmeans_anchors, mean_best_iou
 from training.common.loops import (
     DetectionDataset,
@@ -105,13 +105,23 @@ class DetectorOptions:
     :param seed: seed of the weights' initialisation, the batches, flips and colour jitter.
     :param loss: ``focal`` (stage 2 with FBCE, ``τ = tau``) or ``plain`` (BCE in both stages).
     :param tau: focal coefficient ``τ`` of stage 2 with ``focal``.
-    :param input_size: side of the square network input (a multiple of 32).
+    :param input_size: side of the square network input (a multiple of 32), or its width with
+        ``input_height``.
+    :param input_height: train on a ``input_size × input_height`` rectangle (e.g. 384 × 288, the
+        deployed input: a 4:3 frame fills it without padding); ``None``: the square. The final
+        checkpoint then runs at that rectangle (``meta["inference_size_px"]``).
+    :param init: start from this detector checkpoint's weights and architecture (fine-tuning;
+        ``width`` and ``anchors`` are then the checkpoint's, its anchors scaled by
+        ``input_size`` over its training side, so that the outputs keep their meaning for a frame
+        magnified by that factor).
     :param width: filter-count multiplier of the network.
     :param anchors: ``kmeans`` (from the training boxes) or ``default`` (person anchors).
     :param stage1_epochs: epochs of stage 1 (plain BCE).
     :param stage2_epochs: epochs of stage 2 (FBCE, or BCE for ``plain``).
     :param stage1_freeze: what stage 1 freezes: ``none`` (default, from scratch), ``output``
         (the two output convs) or ``backbone`` (all but them); see the module docstring.
+    :param stage2_freeze: what stage 2 freezes (default ``none``; ``backbone`` fine-tunes only
+        the two output convs of an ``init`` checkpoint, about a third of the cost a step).
     :param learning_rate: AdamW's learning rate of both stages.
     :param final_lr_fraction: stage 2 decays on a cosine to this fraction of it.
     :param batch_size: images per step.
@@ -137,11 +147,14 @@ class DetectorOptions:
     loss: str = "focal"
     tau: float = 2.0
     input_size: int = 320
+    input_height: int | None = None
+    init: str | None = None
     width: float = 0.5
     anchors: str = "kmeans"
     stage1_epochs: int = 3
     stage2_epochs: int = 8
     stage1_freeze: str = "none"
+    stage2_freeze: str = "none"
     learning_rate: float = 1e-3
     final_lr_fraction: float = 0.05
     batch_size: int = 16
@@ -163,6 +176,7 @@ class DetectorOptions:
         v.require(isinstance(self.val_every, int) and self.val_every >= 1, "val_every", "must be a positive integer")
         v.one_of(self.anchors, ANCHOR_CHOICES, "anchors")
         v.one_of(self.stage1_freeze, FREEZE_PARTS, "stage1_freeze")
+        v.one_of(self.stage2_freeze, FREEZE_PARTS, "stage2_freeze")
         v.non_negative(self.tau, "tau")
         for name in ("stage1_epochs", "stage2_epochs"):
             val = getattr(self, name)
@@ -170,6 +184,14 @@ class DetectorOptions:
         v.require(self.stage1_epochs + self.stage2_epochs >= 1, "stage2_epochs", "needs at least one epoch in all")
         v.require(self.max_frames is None or self.max_frames >= 1, "max_frames", "must be >= 1")
         v.require(0.0 <= self.zoom < 1.0, "zoom", f"must lie in [0, 1), got {self.zoom!r}")
+        v.require(self.input_height is None or (isinstance(self.input_height, int) and self.input_height >= 32
+                                                and self.input_height % 32 == 0),
+                  "input_height", f"must be a multiple of 32, got {self.input_height!r}")
+
+    @property
+    def input_shape(self) -> int | tuple[int, int]:
+        """The training input: ``S`` or ``(W, H)``."""
+        return self.input_size if self.input_height is None else (self.input_size, self.input_height)
 
     @property
     def run_name(self) -> str:
@@ -180,7 +202,7 @@ class DetectorOptions:
         """The two stages (module docstring); a stage of 0 epochs is dropped."""
         tau2 = self.tau if self.loss == "focal" else 0.0
         s1 = StageConfig(self.stage1_epochs, self.learning_rate, 0.0, self.stage1_freeze)
-        s2 = StageConfig(self.stage2_epochs, self.learning_rate, tau2, "none", self.final_lr_fraction)
+        s2 = StageConfig(self.stage2_epochs, self.learning_rate, tau2, self.stage2_freeze, self.final_lr_fraction)
         return tuple(s for s in (s1, s2) if s.epochs > 0)
 
     def training_options(self) -> dict[str, Any]:
@@ -192,12 +214,13 @@ class DetectorOptions:
 # --- data ---------------------------------------------------------------------------------------
 
 
-def letterbox_batch(images: np.ndarray, size_px: int, chunk: int = 64) -> tuple[torch.Tensor, Letterbox]:
+def letterbox_batch(images: np.ndarray, size_px: int | tuple[int, int], chunk: int = 64
+                    ) -> tuple[torch.Tensor, Letterbox]:
     """:func:`~policies.perception.detect.letterbox` of same-sized frames, in batches, as ``uint8``.
 
     Bit-identical to letterboxing each frame alone (one bilinear, antialiased resize per batch
-    instead of per frame: about eight times faster); returns ``(N, 3, S, S)`` and the shared
-    :class:`~policies.perception.detect.Letterbox`.
+    instead of per frame: about eight times faster); returns ``(N, 3, S, S)`` (``(N, 3, H, W)``
+    for ``size_px = (W, H)``) and the shared :class:`~policies.perception.detect.Letterbox`.
     """
     v.require(images.ndim == 4 and images.shape[3] == 3 and images.dtype == np.uint8, "images",
               "must be uint8 (N, H, W, 3)")
@@ -205,22 +228,25 @@ def letterbox_batch(images: np.ndarray, size_px: int, chunk: int = 64) -> tuple[
     h, w = images.shape[1:3]
     nw, nh = max(1, round(w * lb.scale)), max(1, round(h * lb.scale))
     px, py = int(lb.pad_x_px), int(lb.pad_y_px)
-    out = torch.empty((len(images), 3, size_px, size_px), dtype=torch.uint8)
+    out_w, out_h = input_shape(size_px)
+    out = torch.empty((len(images), 3, out_h, out_w), dtype=torch.uint8)
     for i in range(0, len(images), chunk):
         x = torch.from_numpy(np.ascontiguousarray(images[i : i + chunk])).permute(0, 3, 1, 2).float().div_(255.0)
         if (nh, nw) != (h, w):
             x = F.interpolate(x, size=(nh, nw), mode="bilinear", align_corners=False, antialias=True).clamp_(0.0, 1.0)
-        canvas = torch.full((len(x), 3, size_px, size_px), PAD_VALUE)
+        canvas = torch.full((len(x), 3, out_h, out_w), PAD_VALUE)
         canvas[:, :, py : py + nh, px : px + nw] = x
         out[i : i + chunk] = (canvas * 255.0).round().to(torch.uint8)
     return out, lb
 
 
-def training_data(split: DetectorSplit, input_size: int, max_frames: int | None = None) -> DetectionDataset:
+def training_data(split: DetectorSplit, input_size: int | tuple[int, int], max_frames: int | None = None
+                  ) -> DetectionDataset:
     """Letterboxed frames and their boxes (every box, difficult ones included) as a dataset."""
     n = len(split) if max_frames is None else min(len(split), max_frames)
     if n == 0:
-        return DetectionDataset(torch.zeros((0, 3, input_size, input_size), dtype=torch.uint8), [])
+        w, h = input_shape(input_size)
+        return DetectionDataset(torch.zeros((0, 3, h, w), dtype=torch.uint8), [])
     images, lb = letterbox_batch(split.images[:n], input_size)
     boxes = [torch.from_numpy(np.concatenate([lb.to_net(b), np.zeros((len(b), 1), np.float32)], axis=1))
              for b in split.boxes[:n]]
@@ -253,9 +279,11 @@ def detections(detector: Detector, images: np.ndarray, progress: bool = False, d
     return [detector.detect(img) for img in tqdm(images, desc=desc, disable=not progress, leave=False)]
 
 
-def split_ap(model: YoloV3Tiny, split: DetectorSplit, iou: float = 0.5) -> dict[str, float]:
-    """AP@``iou`` on a split: VOC (difficult ignored) and over every box."""
-    det = Detector(model, score_threshold=AP_SCORE_THRESHOLD)
+def split_ap(model: YoloV3Tiny, split: DetectorSplit, iou: float = 0.5,
+             input_size_px: int | tuple[int, int] | None = None) -> dict[str, float]:
+    """AP@``iou`` on a split (at ``input_size_px``, default the model's square): VOC (difficult
+    ignored) and over every box."""
+    det = Detector(model, score_threshold=AP_SCORE_THRESHOLD, input_size_px=input_size_px)
     dets = detections(det, split.images)
     return {
         "ap50": average_precision(dets, split.boxes, iou, split.difficult),
@@ -329,7 +357,7 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
     t_load = time.perf_counter()
     train_split = load_detector_split(opts.data, "train")
     val_split = load_detector_split(opts.data, "val")
-    data = training_data(train_split, opts.input_size, opts.max_frames)
+    data = training_data(train_split, opts.input_shape, opts.max_frames)
     print(f"loaded {len(data)} training frames, {len(val_split)} validation frames "
           f"in {time.perf_counter() - t_load:.0f} s", flush=True)
     config = {
@@ -348,6 +376,13 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
         model_cfg = YoloConfig.from_dict(state["model_config"])
         start, wall = int(state["next_epoch"]), float(state["seconds"])
         truncate_log(run, start)
+    elif opts.init is not None:
+        init = load_detector_checkpoint(opts.init)
+        base = init.model.config
+        factor = opts.input_size / base.input_size_px
+        anchors = tuple((round(w * factor, 2), round(h * factor, 2)) for w, h in base.anchors)
+        model_cfg = YoloConfig.from_dict({**base.to_dict(), "input_size_px": opts.input_size, "anchors_px": anchors})
+        state, start, wall = {"model": {k: t.float() for k, t in init.model.state_dict().items()}}, 0, 0.0
     else:
         anchors = data_anchors(data, opts.seed) if opts.anchors == "kmeans" else None
         model_cfg = YoloConfig(input_size_px=opts.input_size, width=opts.width, anchors_px=anchors)
@@ -357,6 +392,8 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
         model = YoloV3Tiny(model_cfg)
     if state is not None:
         model.load_state_dict(state["model"])
+        if not resume:
+            state = None  # fine-tuning: the weights only, a fresh optimiser
     wh = torch.cat([b[:, 2:4] - b[:, 0:2] for b in data.boxes]).numpy()
     print(f"run {run.path}: {len(schedule)} epochs ({', '.join(str(s.epochs) for s in stages)}), "
           f"anchors {model_cfg.anchors} (mean best IoU {mean_best_iou(np.maximum(wh, 1), model_cfg.anchors):.2f})"
@@ -382,7 +419,7 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
                                        f"stage {k + 1} epoch {e + 1}/{stage.epochs}")
         train_s = time.perf_counter() - t0
         due = (i + 1) % opts.val_every == 0 or i + 1 == len(schedule)
-        val = split_ap(model, val_split) if len(val_split) and due else {}
+        val = split_ap(model, val_split, input_size_px=opts.input_shape) if len(val_split) and due else {}
         model.train()
         wall += time.perf_counter() - t0
         record = {"epoch": i, "stage": k + 1, "stage_epoch": e, "tau": stage.tau, "frozen": stage.frozen,
@@ -401,12 +438,16 @@ def train(opts: DetectorOptions, resume: bool = False, stop_after: int | None = 
         return run
     model.freeze("none")
     model.eval()
-    final = val if end > start and val else (split_ap(model, val_split) if len(val_split) else {})
-    save_detector(run.model_path, model, meta={
+    final = val if end > start and val else (split_ap(model, val_split, input_size_px=opts.input_shape)
+                                             if len(val_split) else {})
+    meta = {
         "kind": "detector", "loss": opts.loss, "seed": opts.seed, "options": opts.training_options(),
         "dataset": config["dataset"], "val": final, "train_seconds": round(wall, 1),
         "train_frames": len(data), "command": environment_info()["command"], "threads": opts.threads,
-    })
+    }
+    if opts.input_height is not None:  # trained at the rectangle: run there
+        meta.update(inference_size_px=list(input_shape(opts.input_shape)), inference_flip=False)
+    save_detector(run.model_path, model, meta=meta)
     print(f"finished in {wall / 60:.1f} min; validation {final}; wrote {run.model_path}", flush=True)
     if opts.export:
         export_checkpoint(run.model_path, opts.export, opts.export_dtype)
@@ -423,12 +464,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser, d, "detector", "focal: FBCE in stage 2; plain: BCE throughout", LOSSES)
     parser.add_argument("--tau", type=float, default=d.tau, help="focal coefficient of stage 2")
     parser.add_argument("--input-size", type=int, default=d.input_size, help="network input side (px, multiple of 32)")
+    parser.add_argument("--input-height", type=int, default=None,
+                        help="train on an INPUT_SIZE x INPUT_HEIGHT rectangle (e.g. 384 x 288, the deployed input)")
+    parser.add_argument("--init", default=None, help="start from this detector checkpoint (fine-tuning)")
     parser.add_argument("--width", type=float, default=d.width, help="filter-count multiplier")
     parser.add_argument("--anchors", choices=ANCHOR_CHOICES, default=d.anchors)
     parser.add_argument("--stage1-epochs", type=int, default=d.stage1_epochs)
     parser.add_argument("--stage2-epochs", type=int, default=d.stage2_epochs)
     parser.add_argument("--stage1-freeze", choices=FREEZE_PARTS, default=d.stage1_freeze,
                         help="what stage 1 freezes (see the module docstring)")
+    parser.add_argument("--stage2-freeze", choices=FREEZE_PARTS, default=d.stage2_freeze,
+                        help="what stage 2 freezes (backbone: fine-tune the output convs of an --init checkpoint)")
     parser.add_argument("--lr", type=float, default=d.learning_rate, dest="learning_rate")
     parser.add_argument("--final-lr-fraction", type=float, default=d.final_lr_fraction)
     parser.add_argument("--batch-size", type=int, default=d.batch_size)

@@ -81,7 +81,7 @@ import torch
 from tqdm import tqdm
 
 from lidar_pitch_device import validate as v
-from policies.perception.checkpoint import save_sdsn
+from policies.perception.checkpoint import load_sdsn_checkpoint, save_sdsn
 from policies.perception.sdsn import (
     BOX_FEATURES,
     DEFAULT_DISTANCE_EDGES_M,
@@ -179,6 +179,7 @@ class SdsnOptions:
     distance_context: bool = True
     mirror: bool = True
     threads: int = 2
+    init: str | None = None
     tensorboard: bool = False
     export: str | None = None
     progress: bool = True
@@ -355,7 +356,13 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(opts.seed)
         model = SDSN(model_cfg)
-    model.fit_normalizer(train_data.sequences)
+    if opts.init is not None:  # fine-tuning: the checkpoint's weights and input normaliser
+        init = load_sdsn_checkpoint(opts.init)
+        v.require(init.config.to_dict() == model_cfg.to_dict(), "init",
+                  f"{opts.init}'s network differs from these options' (compare its meta['options'])")
+        model.load_state_dict(init.model.state_dict())
+    else:
+        model.fit_normalizer(train_data.sequences)
     opt = _optimizer(model, opts.learning_rate, opts.weight_decay)
     start, wall = 0, 0.0
     if resume:
@@ -437,6 +444,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--velocity-head", action="store_true",
                         help="the speed net's output layer also reads the window's velocity channels")
     parser.add_argument("--no-mirror", action="store_false", dest="mirror")
+    parser.add_argument("--init", default=None,
+                        help="start from this SDSN checkpoint's weights and normaliser (fine-tuning)")
     add_run_control_arguments(parser, d)
 
 

@@ -109,7 +109,9 @@ def random_zoom(
     A box maps to ``x' = s (x − S/2) + S/2 + t_x S`` (same for ``y``), is clipped to the canvas and
     dropped when less than ``min_kept`` of its area (or under 2 px of width or height) is left.
 
-    :param x: ``float (B, 3, S, S)`` images in ``[0, 1]``.
+    On a rectangular canvas (``W × H``) the same holds per axis: ``x`` with ``W``, ``y`` with ``H``.
+
+    :param x: ``float (B, 3, H, W)`` images in ``[0, 1]`` (``H = W = S`` in the square case).
     :param boxes: per image, ``(n, 5)`` rows ``[x1, y1, x2, y2, class]`` in input pixels.
     :param gen: the random generator (the draws are ``3 B`` uniforms, in a fixed order).
     :param jitter: the zoom's half-range (0 returns the inputs unchanged).
@@ -118,7 +120,7 @@ def random_zoom(
     """
     if jitter <= 0.0:
         return x, boxes
-    b, size = x.shape[0], x.shape[-1]
+    b, height, width = x.shape[0], x.shape[-2], x.shape[-1]
     u = torch.rand(b, 3, generator=gen, dtype=torch.float64)
     scale = 1.0 - jitter + 2.0 * jitter * u[:, 0]
     room = (scale - 1.0).abs() / 2.0
@@ -134,12 +136,13 @@ def random_zoom(
         if len(bx) == 0:
             moved.append(bx)
             continue
-        s, tx, ty = float(scale[i]), float(shift[i, 0]) * size, float(shift[i, 1]) * size
+        s, tx, ty = float(scale[i]), float(shift[i, 0]) * width, float(shift[i, 1]) * height
         nb = bx.clone()
-        nb[:, [0, 2]] = s * (bx[:, [0, 2]] - size / 2) + size / 2 + tx
-        nb[:, [1, 3]] = s * (bx[:, [1, 3]] - size / 2) + size / 2 + ty
+        nb[:, [0, 2]] = s * (bx[:, [0, 2]] - width / 2) + width / 2 + tx
+        nb[:, [1, 3]] = s * (bx[:, [1, 3]] - height / 2) + height / 2 + ty
         area = (nb[:, 2] - nb[:, 0]) * (nb[:, 3] - nb[:, 1])
-        nb[:, :4] = nb[:, :4].clamp(0.0, float(size))
+        nb[:, [0, 2]] = nb[:, [0, 2]].clamp(0.0, float(width))
+        nb[:, [1, 3]] = nb[:, [1, 3]].clamp(0.0, float(height))
         w, h = nb[:, 2] - nb[:, 0], nb[:, 3] - nb[:, 1]
         keep = (w >= 2.0) & (h >= 2.0) & (w * h >= min_kept * area)
         moved.append(nb[keep])

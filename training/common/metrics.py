@@ -50,12 +50,31 @@ def average_precision(
     if n_gt == 0:
         return float("nan")
     scores, tp, ignored = _match(detections_per_image, gts, hard, iou)
-    scores, tp = scores[~ignored], tp[~ignored]
+    return ranked_average_precision(scores[~ignored], tp[~ignored], n_gt)
+
+
+def ranked_average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: float,
+                             weights: np.ndarray | None = None) -> float:
+    """All-point AP of matched detections (:func:`average_precision` after the matching).
+
+    :param scores: each detection's score.
+    :param tp: whether it is a true positive (ignored ones already left out).
+    :param n_gt: the ground-truth boxes that count.
+    :param weights: each detection's multiplicity (a bootstrap resample that draws an image
+        ``k`` times counts its detections ``k`` times, and its boxes in ``n_gt``); default 1.
+    """
+    if n_gt <= 0:
+        return float("nan")
     if len(scores) == 0:
         return 0.0
-    order = np.argsort(-scores, kind="stable")
-    tp = tp[order]
-    ctp, cfp = np.cumsum(tp), np.cumsum(~tp)
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    tp = np.asarray(tp, dtype=bool)[order]
+    w = np.ones(len(tp)) if weights is None else np.asarray(weights, dtype=np.float64)[order]
+    keep = w > 0
+    tp, w = tp[keep], w[keep]
+    if len(tp) == 0:
+        return 0.0
+    ctp, cfp = np.cumsum(w * tp), np.cumsum(w * ~tp)
     recall = ctp / n_gt
     precision = ctp / (ctp + cfp)
     # all-point interpolation: p_interp(r) = max_{r' >= r} p(r'), summed over recall steps
