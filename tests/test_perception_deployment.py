@@ -179,7 +179,7 @@ def test_sdsn_fine_tuning_keeps_the_checkpoints_normaliser(deployed_data: Path, 
     tuned = load_sdsn_checkpoint(runs / "ft-0" / "model.pt").model.state_dict()
     for name, a in base.items():
         assert torch.allclose(a.float(), tuned[name].float(), atol=1e-4), name
-    with pytest.raises(ValueError, match="init"):
+    with pytest.raises(SystemExit):  # the CLI's one-line error
         train_cli.main(["sdsn", "--data", str(deployed_data), "--runs", str(runs), "--name", "bad", "--init",
                         str(MODELS_DIR / "sdsn.pt"), "--lstm-hidden", "8", "--epochs", "1", "--no-progress"])
 
