@@ -237,6 +237,28 @@ def test_shipped_controller_holds_a_constant_speed(seed):
     assert math.degrees(float(np.mean(errors))) < HOLD_TOL_DEG_S
 
 
+def test_batched_samples_between_ticks_give_the_same_voltages():
+    """The physics' fast path (``hold_steps`` + ``observe`` between PID ticks) feeds the learned
+    controller every 1 ms sample, exactly as one ``update`` a millisecond does."""
+    rng = np.random.default_rng(3)
+    readings = np.cumsum(rng.normal(0.0, 3e-4, 500))
+    times = np.arange(500) * 1e-3
+    one, batched = OnboardController(ControlConfig(), "learned"), OnboardController(ControlConfig(), "learned")
+    for mcu in (one, batched):
+        mcu.reset(0.0)
+        mcu.set_command(math.radians(-10), math.radians(10), math.radians(25))
+    expected = [one.update(float(y), float(t)) for y, t in zip(readings, times)]
+    got, j = [], 0
+    while j < len(times):
+        got.append(batched.update(float(readings[j]), float(times[j])))
+        m = 1 + batched.hold_steps(times[j + 1:])
+        batched.observe(readings[j + 1:j + m], times[j + 1:j + m])
+        got += [batched.voltage] * (m - 1)
+        j += m
+    assert got == pytest.approx(expected, abs=1e-12)
+    assert len(set(expected)) > 5
+
+
 def test_learned_controller_runs_through_the_main_env():
     env = gym.make("LidarPitch-v0", scenario="empty", controller="learned")
     assert env.unwrapped.controller.kind == "learned" and env.unwrapped.controller.learned is not None

@@ -244,6 +244,12 @@ class OnboardController:
             raise ValueError(f"t_s: time went backwards, {float(times_s[0])!r} after {self._t_last!r}")
         if self.hold_steps(times_s) < len(times_s):
             raise ValueError("observe: a PID tick falls within the samples; call update() there")
+        if self.learned is not None:  # the learned controller's 1 ms samples, as update() takes them
+            samples = np.floor((times_s - self._t0) * SAMPLE_RATE_HZ + _TICK_TOL).astype(np.int64)
+            for y, k in zip(encoder_angle_rad.tolist(), samples.tolist()):
+                for _ in range(k - self._k_sample):
+                    self.learned.add_sample(y)
+                self._k_sample = max(k, self._k_sample)
         ks = np.floor((times_s - self._t0) * self._observer_rate + _TICK_TOL).astype(np.int64)
         previous = np.maximum.accumulate(np.concatenate([[self._k_observer], ks]))
         ticks = np.flatnonzero(ks > previous[:-1])
