@@ -121,6 +121,7 @@ def test_env_controller_tracks_a_sweep(kind):
     assert cruise.max() < CRUISE_MAX_DEG_S
 
 
+@pytest.mark.slow  # a 7 s episode of the env
 def test_env_learned_controller_tracks_a_sweep():
     """``controller="learned"`` on the same sweep: the same turn-around tolerance, looser cruise bounds.
 

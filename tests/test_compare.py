@@ -35,6 +35,7 @@ def _check_paired(rows: list[dict[str, str]]) -> None:
         assert len(set(lists[0])) == len(lists[0])
 
 
+@pytest.mark.slow  # an evaluate.py --quick subprocess
 def test_quick_run_writes_the_report(tmp_path: Path) -> None:
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "evaluate.py", "--quick", "--out", str(out)], cwd=REPO,
