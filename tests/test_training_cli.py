@@ -47,9 +47,10 @@ def test_train_detector_writes_run_folder_and_resumes(tiny_data: Path, tmp_path:
     assert len((pieces / "log.jsonl").read_text().splitlines()) == 2
     # bad input ends the command with one line on stderr and exit status 1 (experiments.cli.dispatch)
     capsys.readouterr()
-    assert train_cli.main([*common, "--name", "whole"]) == 1
-    err = capsys.readouterr().err.strip()
-    assert "already holds a run" in err and "\n" not in err
+    with pytest.raises(SystemExit) as exit_info:  # one line on stderr, exit status 1
+        train_cli.main([*common, "--name", "whole"])
+    message = str(exit_info.value.code)
+    assert "already holds a run" in message and "\n" not in message
 
 
 @pytest.mark.slow  # a dataset, then train.py runs
