@@ -57,8 +57,10 @@ COLUMNS = ("policy", "scenario", "seed", METRIC, *SCORES, "density_per_s", "swee
 FIXED_BEST = "fixed-best"  # the reference row: per scenario, the grid's best fixed speed in hindsight
 DEFAULT_FIXED_GRID = (5.0, 8.0, 12.0, 16.0, 24.0, 36.0, 60.0)
 LEARNED = "sb3"
+AGENTS = (LEARNED, "sb3-mtrs", "sb3-oracle")  # the learned planners: scan only, the MTRS's features, the truth's
 CASCADE = "cascade"
 ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
+RANGE_MATCHED = "fixed-range-matched"  # the cascade's range model at a fixed speed: a fixed sweep too
 QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24"), "scenarios": ("paper-3ms", "multi-target"),
          "seeds": (1000,), "episode_seconds": 3.0}
 LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
@@ -323,9 +325,13 @@ def fixed_best_rows(rows: Sequence[dict[str, Any]], grid: Sequence[str], scenari
 
 def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
                      fixed_sweeps: Sequence[str]) -> list[tuple[str, str, str]]:
-    """(A, B, role): the cascade against every fixed sweep, ``fixed-best``, its oracle and the agent; the
-    oracle against the agent (as available)."""
+    """(A, B, role): the cascade against every fixed sweep (``fixed-range-matched`` included),
+    ``fixed-best``, its oracle and every agent; the oracle against the scan-only agent and the
+    agent on the truth's features (as available)."""
     fixed = [p for p in fixed_sweeps if p in policies]
+    if RANGE_MATCHED in policies and RANGE_MATCHED not in fixed:
+        fixed.append(RANGE_MATCHED)
+    agents = [p for p in AGENTS if p in policies]
     pairs = []
     if CASCADE in policies:
         pairs += [(CASCADE, p, "cascade vs fixed sweep") for p in fixed]
@@ -333,10 +339,9 @@ def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
             pairs.append((CASCADE, FIXED_BEST, "cascade vs fixed-best"))
         if ORACLE in policies:
             pairs.append((CASCADE, ORACLE, "cascade vs oracle cascade"))
-        if LEARNED in policies:
-            pairs.append((CASCADE, LEARNED, "cascade vs agent"))
-    if ORACLE in policies and LEARNED in policies:
-        pairs.append((ORACLE, LEARNED, "oracle cascade vs agent"))
+        pairs += [(CASCADE, p, "cascade vs agent") for p in agents]
+    if ORACLE in policies:
+        pairs += [(ORACLE, p, "oracle cascade vs agent") for p in agents if p in (LEARNED, "sb3-oracle")]
     if not pairs and len(policies) > 1:  # neither the cascade nor the oracle: the best against the next
         ranked = sorted(policies, key=lambda p: -_finite(scenario_scores[p][METRIC]["mean"], -math.inf))
         pairs.append((ranked[0], ranked[1], "best vs next"))

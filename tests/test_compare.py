@@ -130,3 +130,22 @@ def test_statistics_are_nan_aware() -> None:
     assert p["n_pairs"] == 4 and p["wins"] == 3 and p["losses"] == 1 and p["p_a_beats_b"] == 0.75
     big = paired(list(np.arange(10.0) + 5), list(np.arange(10.0)))
     assert verdict(big) == 1 and big["mean_diff"] == 5.0
+
+
+def test_the_cascade_is_paired_with_every_fixed_sweep_and_agent() -> None:
+    from experiments.compare import comparison_pairs
+
+    policies = ["cascade", "cascade-oracle", "sb3", "sb3-mtrs", "sb3-oracle", "fixed-5", "fixed-12",
+                "fixed-range-matched", "fixed-best"]
+    pairs = {(a, b): role for a, b, role in comparison_pairs(policies, {}, ["fixed-5", "fixed-12"])}
+    for b in ("fixed-5", "fixed-12", "fixed-range-matched"):
+        assert pairs[("cascade", b)] == "cascade vs fixed sweep"
+    assert pairs[("cascade", "fixed-best")] == "cascade vs fixed-best"
+    assert pairs[("cascade", "cascade-oracle")] == "cascade vs oracle cascade"
+    for agent in ("sb3", "sb3-mtrs", "sb3-oracle"):
+        assert pairs[("cascade", agent)] == "cascade vs agent"
+    assert ("cascade-oracle", "sb3-oracle") in pairs and ("cascade-oracle", "sb3") in pairs
+    assert ("cascade-oracle", "sb3-mtrs") not in pairs
+    # without the cascade, the oracle's pairs only
+    assert comparison_pairs(["cascade-oracle", "sb3", "fixed-12"], {}, ["fixed-12"]) == [
+        ("cascade-oracle", "sb3", "oracle cascade vs agent")]
