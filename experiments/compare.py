@@ -559,7 +559,8 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
     md = [f"# Learned against analytic: {', '.join(policies)}", "",
           f"{n_ep} episodes: {len(policies)} policies × {len(scenarios)} scenarios × {len(seeds)} seeds "
           f"(the same seeds {seed_text} for every policy: paired), {meta['episode_s']:g} s each; "
-          f"{meta['wall_s']:.0f} s wall with {meta['workers']} worker(s)."
+          f"{meta['wall_s']:.0f} s wall {'in this resumed run ' if meta.get('resumed') else ''}with "
+          f"{meta['workers']} worker(s); the episodes' own times sum to {meta.get('episode_wall_s', math.nan):.0f} s."
           + (" **Quick smoke run: too few episodes to conclude anything.**" if meta["quick"] else ""), "",
           "## Findings", "",
           "Generated from the numbers below. Q (scan quality, pts/m²) = the time-weighted usable density of a "
@@ -787,6 +788,9 @@ def run(args: argparse.Namespace) -> Path:
         rows = run_tasks(tasks, meta["workers"], runner.options_from_args(args), log=log,
                          resume=getattr(args, "resume", False))
         write_csv(out / "results.csv", rows)
+        # each episode's own time, whichever run played it (a resumed run plays only the rest)
+        meta["episode_wall_s"] = float(sum(r["wall_s"] for r in rows if math.isfinite(r["wall_s"])))
+        meta["resumed"] = bool(getattr(args, "resume", False))
         if meta["fixed_grid"]:
             best_rows, meta["fixed_best"] = fixed_best_rows(rows, meta["fixed_grid"], meta["scenarios"], meta["seeds"])
             if best_rows:

@@ -61,6 +61,9 @@ def test_quick_run_writes_the_report(tmp_path: Path) -> None:
     assert summary["findings"]
     report = (out / "report.md").read_text()
     assert "## Findings" in report and "## Paired comparisons" in report and "## Headline: Q" in report
+    episode_wall = sum(float(r["wall_s"]) for r in rows)
+    assert abs(cfg["episode_wall_s"] - episode_wall) < 1e-6 * max(episode_wall, 1.0) and cfg["resumed"] is False
+    assert f"the episodes' own times sum to {episode_wall:.0f} s" in report
     for p in policies:
         assert (out / "clouds" / f"{p}.png").is_file()
     assert not list(tmp_path.glob(".report.*")), "no temporary folder left behind"
