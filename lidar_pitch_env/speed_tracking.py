@@ -47,23 +47,39 @@ PROGRAMS = ("mix", "square", "sweep")
 
 @dataclass(frozen=True)
 class TrackingReward:
-    """``r = -tracking_weight * e - chatter_weight * |du|`` per PID period.
+    """``r = -tracking_weight * e - chatter_weight * |du| - overshoot_weight * p`` per PID period.
 
     ``e`` is the mean over the period's 1 ms intervals of ``|w - w_ref|`` in deg/s (``w`` the
     head's true mean speed over each millisecond, ``w_ref`` the ideal reference: the speed mode's
     step, or the sweep's trapezoid between the ticks, as ``evaluate.py control`` measures it);
     ``du`` is the voltage change from the last period, in volts.
 
+    ``p`` is the overshoot: the period's largest ``(w - w_ref) s`` in deg/s (0 if ``w`` never
+    passes ``w_ref``), ``s`` the sign of the reference's last change (the step's direction),
+    charged only in the period where the reference changes and those that start less than
+    ``overshoot_window_s`` after it (by default a square wave's step period and the next; a
+    sweep's ramps and the period after), so the spike past the new speed as the gears close is
+    charged, and a steady ripple on a plateau is not (that would pay the controller to hold a
+    plateau short of it). ``evaluate.py control``
+    measures overshoot as the largest ``(w - w_new) s`` from a step to the next, over ``|dw|``.
+
     :param tracking_weight: per deg/s of mean |speed error|.
     :param chatter_weight: per volt of voltage change.
+    :param overshoot_weight: per deg/s of overshoot past the reference after a change (0.05: chosen on
+        the validation units 200-203 against 0.1, docs/learned-controller.md).
+    :param overshoot_window_s: how long after the reference's last change overshoot is charged.
     """
 
     tracking_weight: float = 0.1
     chatter_weight: float = 0.02
+    overshoot_weight: float = 0.05
+    overshoot_window_s: float = 0.1
 
     def __post_init__(self) -> None:
         v.non_negative(self.tracking_weight, "tracking_weight")
         v.non_negative(self.chatter_weight, "chatter_weight")
+        v.non_negative(self.overshoot_weight, "overshoot_weight")
+        v.non_negative(self.overshoot_window_s, "overshoot_window_s")
 
 
 @dataclass(frozen=True)
@@ -170,14 +186,16 @@ class SpeedTrackingEnv(gym.Env):
     (the MCU builds the same vector when ``controller="learned"``).
 
     ## Rewards
-    :class:`TrackingReward`: ``-0.1`` per deg/s of the period's mean |speed error| and ``-0.02``
-    per volt of voltage change (chatter).
+    :class:`TrackingReward`: ``-0.1`` per deg/s of the period's mean |speed error|, ``-0.02``
+    per volt of voltage change (chatter), and ``-0.05`` per deg/s of overshoot past the reference
+    in the direction of its last change, in the periods within 0.1 s of that change.
 
     ## Episode End
     No termination; truncation after ``episode_s`` (10 s: 200 decisions at 20 Hz).
 
     ## Info
-    ``mean_abs_speed_error_deg_s`` (the period's), ``voltage_v``, ``voltage_change_v``,
+    ``mean_abs_speed_error_deg_s`` (the period's), ``overshoot_deg_s`` (the charged overshoot ``p``
+    of :class:`TrackingReward`, 0 outside its window), ``voltage_v``, ``voltage_change_v``,
     ``speed_ref_rad_s`` (at the period's tick), ``program`` (``square`` or ``sweep``), and the
     period's true ``pitch_rad`` and 1 ms ``speed_rad_s`` arrays (for analysis; not the agent's).
 
@@ -236,6 +254,9 @@ class SpeedTrackingEnv(gym.Env):
         self.observation.reset(enc)
         self._volts = 0.0
         self._steps = 0
+        # the overshoot term: the reference at the end of the last period (from rest: 0), the sign
+        # of its last change, the time since that change
+        self._last_ref, self._ref_sign, self._since_change_s = 0.0, 0.0, math.inf
         # the first PID period at 0 V, as the MCU after power-up
         _, readings = self.device.run(self._n_sub, 0.0)
         self.observation.add_samples(np.asarray(readings[1:]))
@@ -264,10 +285,12 @@ class SpeedTrackingEnv(gym.Env):
         speed = np.diff(np.asarray(pitch)) / PHYSICS_DT_S
         err_deg_s = math.degrees(float(np.mean(np.abs(speed - ref))))
         du = abs(volts - self._volts)
+        overshoot_deg_s = self._overshoot(speed, ref)
         r = self.reward_config
-        reward = -r.tracking_weight * err_deg_s - r.chatter_weight * du
+        reward = -r.tracking_weight * err_deg_s - r.chatter_weight * du - r.overshoot_weight * overshoot_deg_s
         info: dict[str, Any] = {
-            "mean_abs_speed_error_deg_s": err_deg_s, "voltage_v": volts, "voltage_change_v": du,
+            "mean_abs_speed_error_deg_s": err_deg_s, "overshoot_deg_s": overshoot_deg_s, "voltage_v": volts,
+            "voltage_change_v": du,
             "speed_ref_rad_s": w0, "program": self._program_name, "pitch_rad": np.asarray(pitch),
             "speed_rad_s": speed, "reference_rad_s": ref,
         }
@@ -281,6 +304,20 @@ class SpeedTrackingEnv(gym.Env):
     @property
     def _program_name(self) -> str:
         return "square" if isinstance(self.program, SquareProgram) else "sweep"
+
+    def _overshoot(self, speed: np.ndarray, ref: np.ndarray) -> float:
+        """The period's charged overshoot (deg/s, :class:`TrackingReward`); tracks the reference's changes."""
+        change = np.diff(np.concatenate(([self._last_ref], ref)))
+        moved = np.nonzero(np.abs(change) > 1e-9)[0]
+        if len(moved):
+            self._ref_sign = math.copysign(1.0, float(change[moved[-1]]))
+            self._since_change_s = 0.0
+        else:
+            self._since_change_s += self.dt
+        self._last_ref = float(ref[-1])
+        if self._ref_sign == 0.0 or self._since_change_s >= self.reward_config.overshoot_window_s - 1e-9:
+            return 0.0
+        return math.degrees(max(0.0, float(np.max((speed - ref) * self._ref_sign))))
 
     def _tick(self) -> None:
         """The MCU's references at the PID tick at ``self._t`` (after the tick's encoder reading)."""

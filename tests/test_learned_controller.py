@@ -32,7 +32,13 @@ from lidar_pitch_device.control.learned import (
     save_model,
 )
 from lidar_pitch_env.device import PitchDevice
-from lidar_pitch_env.speed_tracking import SpeedTrackingEnv, SquareProgram, reference_between_ticks
+from lidar_pitch_env.speed_tracking import (
+    ProgramRanges,
+    SpeedTrackingEnv,
+    SquareProgram,
+    TrackingReward,
+    reference_between_ticks,
+)
 
 HOLD_TOL_DEG_S = 1.5
 
@@ -59,7 +65,10 @@ def test_tracking_env_spaces_and_a_hand_worked_step():
     speed = np.diff(info["pitch_rad"]) / 1e-3
     err_deg_s = math.degrees(float(np.mean(np.abs(speed - w_ref))))
     assert info["mean_abs_speed_error_deg_s"] == pytest.approx(err_deg_s)
-    assert reward == pytest.approx(-0.1 * err_deg_s - 0.02 * 1.0)
+    # the overshoot term: the reference has just changed (from rest to w_ref), so the period is charged
+    over_deg_s = math.degrees(max(0.0, float(np.max((speed - w_ref) * math.copysign(1.0, w_ref)))))
+    assert info["overshoot_deg_s"] == pytest.approx(over_deg_s)
+    assert reward == pytest.approx(-0.1 * err_deg_s - 0.02 * 1.0 - 0.05 * over_deg_s)
     # the observation: the newest 50 readings are the encoder at the period's samples, relative to the last
     readings = u.device.encode(info["pitch_rad"][1:])
     norm = spec.speed_scale_rad_s * h * 1e-3
@@ -70,6 +79,46 @@ def test_tracking_env_spaces_and_a_hand_worked_step():
     with pytest.raises(ValueError, match="action"):
         env.step(np.array([math.nan]))
     env.close()
+
+
+def test_tracking_reward_charges_overshoot_after_a_change_by_hand():
+    # a 5 deg/s square wave reversing at 0.2 s, then every 0.4 s; the first tick at 0.05 s
+    ranges = ProgramRanges(square_amplitude_deg_s=(5.0, 5.0), square_half_period_s=(0.4, 0.4))
+    env = SpeedTrackingEnv(program="square", ranges=ranges, reward=TrackingReward(overshoot_weight=0.3))
+    env.reset(seed=3)
+    w_ref = env.program.speed(0.05)
+    sign = math.copysign(1.0, w_ref)
+
+    def past(info, ref, s):  # the period's largest (w - w_ref) s, deg/s
+        return math.degrees(float(np.max((info["speed_rad_s"] - ref) * s)))
+
+    # 4 V towards the reference: the head passes 5 deg/s within the step's period and the next (charged)
+    for k, action in enumerate((sign, 0.0)):
+        _, reward, _, _, info = env.step(np.array([action]))
+        over = past(info, w_ref, sign)
+        assert over > 0 and info["overshoot_deg_s"] == pytest.approx(over)
+        du = 4.0 if k == 0 else 0.0
+        assert reward == pytest.approx(-0.1 * info["mean_abs_speed_error_deg_s"] - 0.02 * du - 0.3 * over)
+    # the third period after the change starts 0.1 s after it: no longer charged, though still past the reference
+    _, reward, _, _, info = env.step(np.array([0.0]))
+    assert past(info, w_ref, sign) > 0 and info["overshoot_deg_s"] == 0.0
+    assert reward == pytest.approx(-0.1 * info["mean_abs_speed_error_deg_s"])
+    # the reversal at 0.2 s: charged again, in the new direction (the head, still moving the old way, is not past it)
+    _, reward, _, _, info = env.step(np.array([-sign]))
+    assert env.program.speed(0.2) == pytest.approx(-w_ref)
+    assert past(info, -w_ref, sign) > 0 and info["overshoot_deg_s"] == pytest.approx(max(0.0, past(info, -w_ref, -sign)))
+    env.close()
+    with pytest.raises(ValueError, match="overshoot_weight"):
+        TrackingReward(overshoot_weight=-1.0)
+
+
+def test_best_export_score_charges_only_overshoot_above_the_is_pid():
+    from training.controller import selection_score
+
+    row = {"mean_error_deg_s": 1.5, "control_overshoot_pct": 20.0, "control_is_pid_overshoot_pct": 12.0}
+    assert selection_score(row, 0.1) == pytest.approx(1.5 + 0.1 * 8.0)
+    assert selection_score({**row, "control_overshoot_pct": 11.0}, 0.1) == pytest.approx(1.5)  # below: no credit
+    assert selection_score(row, 0.0) == pytest.approx(1.5)
 
 
 def test_tracking_env_passes_the_gymnasium_checker():
