@@ -112,6 +112,15 @@ class AgentArgs:
     """initial log standard deviation of the Gaussian actions (ppo, recurrent-ppo; sac: -3 as SB3's)"""
     clip_range: float = 0.2
     """PPO's clipping of the policy ratio"""
+    use_sde: bool = False
+    """generalised state-dependent exploration (ppo, recurrent-ppo): the exploration noise is a
+    function of the observation whose matrix is drawn again every --sde-sample-freq steps, so an
+    exploring range command holds still between draws instead of jumping at every 50 ms step"""
+    sde_sample_freq: int = -1
+    """with --use-sde: env steps between draws of the noise matrix (-1: once per rollout)"""
+    init_action: str = ""
+    """the initial policy's mean command, LOW,HIGH,SPEED in deg and deg/s (ppo, recurrent-ppo; e.g.
+    -20,30,12: the full-range search sweep); empty: the zero action (a 0.5 deg band at +5 deg, 31 deg/s)"""
     target_kl: float = 0.0
     """stop a PPO update's epochs early past this KL divergence (0: no limit)"""
     buffer_size: int = 30_000
@@ -163,6 +172,29 @@ class AgentArgs:
         v.require(bool(self.scenario_list), "scenarios", "needs at least one scenario")
         v.require(bool(self.eval_scenario_list), "eval_scenarios", "needs at least one scenario")
         v.require(all(n > 0 for n in self.hidden), "net_arch", f"sizes must be > 0, got {self.net_arch!r}")
+        v.require(not self.use_sde or self.algo != "sac", "use_sde", "only with ppo or recurrent-ppo")
+        v.require(self.sde_sample_freq >= -1, "sde_sample_freq", f"must be >= -1, got {self.sde_sample_freq!r}")
+        v.require(not self.init_action or self.algo != "sac", "init_action", "only with ppo or recurrent-ppo")
+        self.initial_action()
+
+    def initial_action(self) -> np.ndarray | None:
+        """``--init-action`` as the sweep action in [-1, 1]^3, or ``None`` when not given."""
+        if not self.init_action:
+            return None
+        from lidar_pitch_device.actions import encode_sweep
+        from lidar_pitch_env.config import EnvConfig
+
+        try:
+            low, high, speed = (float(x) for x in self.init_action.split(","))
+        except ValueError:
+            raise ValueError(f"init_action: LOW,HIGH,SPEED (three numbers), got {self.init_action!r}") from None
+        limits = EnvConfig().sweep
+        v.require(limits.pitch_range_deg[0] <= low < high <= limits.pitch_range_deg[1], "init_action",
+                  f"needs {limits.pitch_range_deg[0]:g} <= LOW < HIGH <= {limits.pitch_range_deg[1]:g} deg, "
+                  f"got {low:g}, {high:g}")
+        v.require(limits.speed_deg_s[0] <= speed <= limits.speed_deg_s[1], "init_action",
+                  f"SPEED must be in {limits.speed_deg_s[0]:g}..{limits.speed_deg_s[1]:g} deg/s, got {speed:g}")
+        return encode_sweep(low, high, speed, limits)
 
     @property
     def scenario_list(self) -> list[str]:
@@ -366,14 +398,29 @@ def make_model(args: AgentArgs, env: Any, tb_dir: Path) -> Any:
         return SAC("MultiInputPolicy", env, buffer_size=args.buffer_size, learning_starts=args.learning_starts,
                    train_freq=args.train_freq, gradient_steps=args.gradient_steps, **common)
     on_policy = {"n_steps": args.n_steps, "n_epochs": args.n_epochs, "gae_lambda": args.gae_lambda,
-                 "ent_coef": args.ent_coef, "clip_range": args.clip_range, "target_kl": args.target_kl or None}
+                 "ent_coef": args.ent_coef, "clip_range": args.clip_range, "target_kl": args.target_kl or None,
+                 "use_sde": args.use_sde, "sde_sample_freq": args.sde_sample_freq}
     if args.algo == "recurrent-ppo":
         from sb3_contrib import RecurrentPPO
 
-        return RecurrentPPO("MultiInputLstmPolicy", env, **on_policy, **common)
-    from stable_baselines3 import PPO
+        model = RecurrentPPO("MultiInputLstmPolicy", env, **on_policy, **common)
+    else:
+        from stable_baselines3 import PPO
 
-    return PPO("MultiInputPolicy", env, **on_policy, **common)
+        model = PPO("MultiInputPolicy", env, **on_policy, **common)
+    set_initial_action(model.policy, args.initial_action())
+    return model
+
+
+def set_initial_action(policy: Any, action: np.ndarray | None) -> None:
+    """Make ``action`` the new policy's mean for every observation: the action head's bias (its
+    weights start at SB3's orthogonal gain 0.01, so the mean moves by about 0.01 around it)."""
+    if action is None:
+        return
+    import torch
+
+    with torch.no_grad():
+        policy.action_net.bias.copy_(torch.as_tensor(action, dtype=policy.action_net.bias.dtype))
 
 
 def load_model(args: AgentArgs, zip_path: Path, env: Any, tb_dir: Path) -> Any:
@@ -420,7 +467,8 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
     return {
         "env_id": ENV_ID,
         "algo": args.algo,
-        "policy_kwargs": policy_kwargs(args),
+        # the policy's own kwargs; SB3's algorithm passes use_sde to it separately
+        "policy_kwargs": {**policy_kwargs(args), **({"use_sde": True} if args.use_sde else {})},
         "frame_stack": args.n_stack,
         "wrapper_order": wrapper_order(args.algo),
         "frame_observation_space": describe_space(frame_space),
