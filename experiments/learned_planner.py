@@ -35,9 +35,17 @@ def _read(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) if r[k] not in ("", None) else math.nan for r in rows]) for k in keys}
 
 
-def curves(groups: list[tuple[str, list[Path]]], out: Path) -> list[dict]:
-    """Mean and min-max band per group; returns one summary row per run."""
+def curves(groups: list[tuple[str, list[Path]]], out: Path,
+           references: list[tuple[str, float, float]] | None = None) -> list[dict]:
+    """Mean and min-max band per group; returns one summary row per run. ``references``:
+    ``(label, reward, Q)`` drawn as dashed horizontal lines (a fixed policy on the same
+    evaluation episodes, say)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for label, reward, q in references or []:
+        for ax, y in zip(axes, (reward, q)):
+            ax.axhline(y, ls="--", lw=1.0, color="0.4")
+            ax.annotate(label, (0.0, y), xycoords=("axes fraction", "data"), fontsize=7, color="0.3",
+                        xytext=(3, 2), textcoords="offset points")
     summary = []
     for label, runs in groups:
         data = [(_read(r / "learning_curve.csv"), r) for r in runs if (r / "learning_curve.csv").is_file()]
@@ -193,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--runs", action="append", required=True, help="a glob of run folders (repeat per group)")
     c.add_argument("--label", action="append", required=True, help="the group's label (one per --runs)")
     c.add_argument("--out", type=Path, required=True)
+    c.add_argument("--ref", action="append", default=[], metavar="LABEL=REWARD,Q",
+                   help="a dashed reference line on both panels (repeat)")
     t = sub.add_parser("traces")
     t.add_argument("--policies", default="sb3-oracle,cascade-oracle")
     t.add_argument("--scenarios", default=",".join(PAPER))
@@ -214,7 +224,15 @@ def main(argv: list[str] | None = None) -> int:
         if len(a.runs) != len(a.label):
             raise SystemExit("curves: one --label per --runs")
         groups = [(lab, sorted(Path(x) for x in glob.glob(g))) for g, lab in zip(a.runs, a.label)]
-        for row in curves(groups, a.out):
+        refs = []
+        for item in a.ref:
+            label, _, values = item.rpartition("=")
+            try:
+                reward, q = (float(x) for x in values.split(","))
+            except ValueError:
+                raise SystemExit(f"--ref: LABEL=REWARD,Q, got {item!r}") from None
+            refs.append((label, reward, q))
+        for row in curves(groups, a.out, refs):
             print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
     elif a.cmd == "score":
         from experiments.compare import parse_seeds

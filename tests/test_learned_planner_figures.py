@@ -41,9 +41,21 @@ def test_curves_summarise_each_run(tmp_path: Path) -> None:
         w.writeheader()
         for i, r in enumerate([1.0, 2.0, 4.0, 6.0]):
             w.writerow({"timesteps": (i + 1) * 10_000, "wall_s": (i + 1) * 60.0, "mean_reward": r, "scan_quality": 3 * r})
-    rows = curves([("a", [run])], tmp_path / "c.png")
+    rows = curves([("a", [run])], tmp_path / "c.png", references=[("start", 1.5, 4.5)])
     assert (tmp_path / "c.png").is_file()
     (row,) = rows
     assert row["timesteps"] == 40_000 and row["last_reward"] == 6.0 and row["best_reward"] == 6.0
     assert row["wall_min"] == pytest.approx(4.0)
     assert row["slope_per_10k"] == pytest.approx(2.0)  # the last three points: 2, 4, 6 at 10k apart
+
+
+def test_curves_cli_reads_reference_lines(tmp_path: Path) -> None:
+    from experiments.learned_planner import main
+
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "learning_curve.csv").write_text("timesteps,wall_s,mean_reward,scan_quality\n1000,10,1,2\n2000,20,2,4\n")
+    assert main(["curves", "--runs", str(run), "--label", "x", "--ref", "fixed-24=4.8,16.8",
+                 "--out", str(tmp_path / "c.png")]) == 0
+    with pytest.raises(SystemExit, match="--ref"):
+        main(["curves", "--runs", str(run), "--label", "x", "--ref", "fixed-24=4.8", "--out", str(tmp_path / "d.png")])
