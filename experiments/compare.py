@@ -191,6 +191,14 @@ def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int]
     return sorted(tasks, key=lambda t: not t.camera)
 
 
+def job_tasks(meta: dict[str, Any], cloud_dir: Path | None = None) -> list[Task]:
+    """The job's episodes (``meta`` from :func:`resolve`): its policies, then the fixed grid's sweeps not among them."""
+    grid_only = [p for p in meta["fixed_grid"] if p not in meta["policies"]]
+    tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
+                 cloud_dir, meta["cloud_scenario"])
+    return tasks + plan(grid_only, meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
+
+
 # --- the episodes (run in worker processes) -------------------------------------------------------
 
 _POLICIES: dict[str, Any] = {}
@@ -782,9 +790,7 @@ def run(args: argparse.Namespace) -> Path:
         if cloud_dir is not None:
             cloud_dir.mkdir()
         grid_only = [p for p in meta["fixed_grid"] if p not in meta["policies"]]
-        tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
-                     cloud_dir, meta["cloud_scenario"])
-        tasks += plan(grid_only, meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
+        tasks = job_tasks(meta, cloud_dir)
         rows = run_tasks(tasks, meta["workers"], runner.options_from_args(args), log=log,
                          resume=getattr(args, "resume", False))
         write_csv(out / "results.csv", rows)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -18,19 +19,26 @@ pytestmark = pytest.mark.timeout(900)
 
 
 def _compare(out: Path, **options) -> tuple[list[dict[str, str]], dict]:
-    """A small comparison (2 policies x 2 scenarios x 2 seeds, 2 s episodes): its CSV rows (less the
-    wall time) and its summary's numbers."""
+    """A small comparison (2 policies x 2 scenarios x 2 seeds, 2 s episodes, their fixed-best row): its CSV
+    rows (less the wall time), and the rest of its report: summary.json whole but for the wall time, and
+    report.md with the wall times blanked."""
     args = argparse.Namespace(policies="fixed-12,fixed-24", scenarios="paper-3ms,multi-target", seeds="1000-1001",
                               episode_seconds=2.0, workers=2, out=out, quick=False, curve=out.parent / "none.csv",
                               cloud_scenario=None, no_figures=True, backend="process", address=None, resume=False,
-                              fixed_grid="none")
+                              fixed_grid="12,24")
     for k, value in options.items():
         setattr(args, k, value)
     compare.run(args)
     with (out / "results.csv").open(newline="") as fh:
         rows = [{k: x for k, x in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
     summary = json.loads((out / "summary.json").read_text())
-    return rows, {"scores": summary["scores"], "paired": summary["paired"], "findings": summary["findings"]}
+    assert summary["config"].pop("wall_s") > 0
+    report = (out / "report.md").read_text()
+    report, n_wall = re.subn(r"; \d+ s wall with", "; _ s wall with", report)
+    report, n_rows = re.subn(r"^(\| [\w-]+ \| \d+ \| )[\d.]+ \|$", r"\1_ |", report, flags=re.M)
+    assert (n_wall, n_rows) == (1, 3), "the report's wall times were found (fixed-12, fixed-24, fixed-best)"
+    assert "fixed-best" in summary["scores"]["paper-3ms"]
+    return rows, {"summary": json.dumps(summary, sort_keys=True), "report": report}  # as text: NaN equals NaN
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +52,7 @@ def test_ray_local_instance_gives_the_same_results_row_by_row(on_processes, tmp_
     try:
         rows, numbers = _compare(tmp_path / "cmp", backend="ray")  # the runner uses the connected instance
         assert ray.is_initialized(), "an instance the runner did not start is left running"
-        assert len(rows) == 8 == len(on_processes[0])
+        assert len(rows) == 8 == len(on_processes[0])  # fixed-best is in the summary, not results.csv
         for mine, theirs in zip(rows, on_processes[0], strict=True):
             assert mine == theirs
         assert numbers == on_processes[1]
