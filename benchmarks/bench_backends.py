@@ -63,6 +63,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="pool processes, and the local Ray instance's CPUs")
     parser.add_argument("--blocks", type=int, default=2,
                         help="seed blocks, each run on both backends in ABBA order (default: %(default)s)")
+    parser.add_argument("--overhead", type=int, default=500,
+                        help="then time this many no-op tasks on each backend (0: not): the per-task cost")
     args = parser.parse_args()
 
     meta = compare.resolve(argparse.Namespace(
@@ -116,6 +118,27 @@ def main() -> None:
           f"({n_tasks - len(differ)} of {n_tasks} episodes the same)")
     for k in differ[:5]:
         print(f"  differs: {k}")
+    if args.overhead > 10:
+        _overhead(args.overhead, args.workers)
+
+
+def _overhead(n: int, workers: int) -> None:
+    """Per-task cost of each backend: (time of n no-op tasks - time of 10) / (n - 10), start-up cancelled out
+    (each run a new pool; on one Ray instance, after a warm-up run)."""
+    ray = runner.import_ray()
+    runner.connect(None, workers)
+    try:
+        for backend in ("process", "ray"):
+            options = runner.RunnerOptions(backend=backend, workers=workers, progress=False)
+            took = []
+            for count in (10, 10, n):  # the first warms Ray's workers up
+                t0 = time.perf_counter()
+                runner.run_tasks(runner.default_key, [{"seed": i} for i in range(count)], options)
+                took.append(time.perf_counter() - t0)
+            print(f"per-task cost, {n} no-op tasks on {workers} workers: {backend} "
+                  f"{(took[2] - took[1]) / (n - 10) * 1000:.2f} ms")
+    finally:
+        ray.shutdown()
 
 
 if __name__ == "__main__":
