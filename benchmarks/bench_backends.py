@@ -13,8 +13,9 @@ Prints every block's wall time and the 1-minute load average, the ratio Ray / pr
 only, and with Ray's start-up), and per backend the share of worker time spent inside episodes
 (the rest: worker start-up and imports, scheduling, result transfer, idle workers at the end).
 
-    python benchmarks/bench_backends.py                       # the goal's 20 seeds, the fixed sweeps and range-matched
-    python benchmarks/bench_backends.py --fixed-grid none     # without the grid's sweeps (400 episodes)
+    python benchmarks/bench_backends.py        # the goal's 20 seeds: the fixed sweeps, range-matched, the grid (800)
+    python benchmarks/bench_backends.py --fixed-grid none     # without the grid's other sweeps (400 episodes)
+    python benchmarks/bench_backends.py --policies fixed-5,fixed-12,fixed-24 --fixed-grid none --blocks 4   # 300
     python benchmarks/bench_backends.py --policies fixed-12,fixed-24 --seeds 1000-1003 --episode-seconds 5
 """
 
