@@ -32,9 +32,9 @@ def _compare(out: Path, **options) -> tuple[list[dict[str, str]], dict]:
     with (out / "results.csv").open(newline="") as fh:
         rows = [{k: x for k, x in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["config"].pop("wall_s") > 0
+    assert summary["config"].pop("wall_s") > 0 and summary["config"].pop("episode_wall_s") > 0
     report = (out / "report.md").read_text()
-    report, n_wall = re.subn(r"; \d+ s wall with", "; _ s wall with", report)
+    report, n_wall = re.subn(r"; \d+ s wall (.*) own times sum to \d+ s\.", r"; _ s wall \1 own times sum to _ s.", report)
     report, n_rows = re.subn(r"^(\| [\w-]+ \| \d+ \| )[\d.]+ \|$", r"\1_ |", report, flags=re.M)
     assert (n_wall, n_rows) == (1, 3), "the report's wall times were found (fixed-12, fixed-24, fixed-best)"
     assert "fixed-best" in summary["scores"]["paper-3ms"]
