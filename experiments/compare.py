@@ -57,7 +57,8 @@ COLUMNS = ("policy", "scenario", "seed", METRIC, *SCORES, "density_per_s", "swee
 FIXED_BEST = "fixed-best"  # the reference row: per scenario, the grid's best fixed speed in hindsight
 DEFAULT_FIXED_GRID = (5.0, 8.0, 12.0, 16.0, 24.0, 36.0, 60.0)
 LEARNED = "sb3"
-AGENTS = (LEARNED, "sb3-mtrs", "sb3-oracle")  # the learned planners: scan only, the MTRS's features, the truth's
+ORACLE_AGENT = "sb3-oracle"  # the learned planner on ground-truth features: against the oracle cascade
+AGENTS = (LEARNED, "sb3-mtrs", ORACLE_AGENT)  # the learned planners: scan only, the MTRS's features, the truth's
 CASCADE = "cascade"
 ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
 RANGE_MATCHED = "fixed-range-matched"  # the cascade's range model at a fixed speed: a fixed sweep too
@@ -129,7 +130,7 @@ def report_order(names: Iterable[str]) -> list[str]:
     """The cascade, its oracle and the agent first, then the others (fixed sweeps by speed, numbers in order)."""
     import re
 
-    first = [CASCADE, ORACLE, LEARNED, "sb3-mtrs", "sb3-oracle"]
+    first = [CASCADE, ORACLE, *AGENTS]
 
     def key(name: str) -> tuple:
         parts = tuple((0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name) if t)
@@ -191,12 +192,16 @@ def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int]
     return sorted(tasks, key=lambda t: not t.camera)
 
 
+def grid_only(meta: dict[str, Any]) -> list[str]:
+    """The fixed grid's sweeps that are not policies of the job: run for ``fixed-best`` only."""
+    return [p for p in meta["fixed_grid"] if p not in meta["policies"]]
+
+
 def job_tasks(meta: dict[str, Any], cloud_dir: Path | None = None) -> list[Task]:
-    """The job's episodes (``meta`` from :func:`resolve`): its policies, then the fixed grid's sweeps not among them."""
-    grid_only = [p for p in meta["fixed_grid"] if p not in meta["policies"]]
+    """The job's episodes (``meta`` from :func:`resolve`): its policies, then :func:`grid_only`'s sweeps."""
     tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
                  cloud_dir, meta["cloud_scenario"])
-    return tasks + plan(grid_only, meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
+    return tasks + plan(grid_only(meta), meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
 
 
 # --- the episodes (run in worker processes) -------------------------------------------------------
@@ -349,7 +354,7 @@ def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
             pairs.append((CASCADE, ORACLE, "cascade vs oracle cascade"))
         pairs += [(CASCADE, p, "cascade vs agent") for p in agents]
     if ORACLE in policies:
-        pairs += [(ORACLE, p, "oracle cascade vs agent") for p in agents if p in (LEARNED, "sb3-oracle")]
+        pairs += [(ORACLE, p, "oracle cascade vs agent") for p in agents if p in (LEARNED, ORACLE_AGENT)]
     if not pairs and len(policies) > 1:  # neither the cascade nor the oracle: the best against the next
         ranked = sorted(policies, key=lambda p: -_finite(scenario_scores[p][METRIC]["mean"], -math.inf))
         pairs.append((ranked[0], ranked[1], "best vs next"))
@@ -789,7 +794,7 @@ def run(args: argparse.Namespace) -> Path:
         cloud_dir = out / "clouds" if figures_on else None
         if cloud_dir is not None:
             cloud_dir.mkdir()
-        grid_only = [p for p in meta["fixed_grid"] if p not in meta["policies"]]
+        grid_sweeps = grid_only(meta)
         tasks = job_tasks(meta, cloud_dir)
         rows = run_tasks(tasks, meta["workers"], runner.options_from_args(args), log=log,
                          resume=getattr(args, "resume", False))
@@ -801,7 +806,7 @@ def run(args: argparse.Namespace) -> Path:
             best_rows, meta["fixed_best"] = fixed_best_rows(rows, meta["fixed_grid"], meta["scenarios"], meta["seeds"])
             if best_rows:
                 meta["policies"] = [*meta["policies"], FIXED_BEST]
-            rows = [r for r in rows if r["policy"] not in grid_only] + best_rows
+            rows = [r for r in rows if r["policy"] not in grid_sweeps] + best_rows
         summary = summarise(rows, meta["policies"], meta["scenarios"], meta["seeds"], meta["fixed"])
         summary["findings"] = findings(summary, meta["scenarios"], meta["policies"])
         figures: dict[str, Any] = {}
