@@ -12,9 +12,11 @@ the killed run had written (no finished episode lost), holds every episode exact
 twice, none missing) and the resumed run ran only the others; ``results.json`` and ``episodes.csv``
 are the same bytes as the uninterrupted run's. Exit status 1 if any check fails.
 
-The default study is 3 target speeds x 10 pitch speeds x 34 seeds (tuning 100-116, evaluation
-1000-1016) = 1,020 episodes of 2 s (the study's ``--episode-seconds``; its default is 12 s), so that
-the three runs take minutes on one core:
+The default study is 4 scenarios (the 3 target speeds and paper-random, which the study reports
+beside its fit) x 11 pitch speeds x 34 seeds (tuning 100-116, evaluation 1000-1016) = 1,496
+episodes of 2 s (the study's ``--episode-seconds``; its default is 12 s), so that the three runs
+take minutes on one core. (docs/cluster.md quotes a run from before paper-random joined the
+study: 1,020 episodes.)
 
     python benchmarks/check_resume_at_scale.py --dir /tmp/resume-check
     python benchmarks/check_resume_at_scale.py --signal INT --workers 2
@@ -36,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from experiments.runner import EpisodeLog, log_path  # noqa: E402
-from experiments.sweep_speed import PITCH_SPEEDS_DEG_S, TARGET_SPEEDS_M_S  # noqa: E402
+from experiments.sweep_speed import PITCH_SPEEDS_DEG_S, REPORT_SCENARIOS, TARGET_SPEEDS_M_S  # noqa: E402
 
 
 def _complete_lines(path: Path) -> list[bytes]:
@@ -113,7 +115,8 @@ def main() -> int:
 
     seeds = parse_seeds(args.tuning_seeds) + parse_seeds(args.eval_seeds)
     speeds = [x for x in args.pitch_speeds.split(",") if x.strip()]
-    total = len(TARGET_SPEEDS_M_S) * len(speeds) * len(seeds)
+    scenarios = len(TARGET_SPEEDS_M_S) + len(REPORT_SCENARIOS)
+    total = scenarios * len(speeds) * len(seeds)
     if not 0 < args.at < 1:
         raise SystemExit(f"--at: must be between 0 and 1, got {args.at}")
     after = max(1, round(args.at * total))
@@ -123,7 +126,7 @@ def main() -> int:
         shutil.rmtree(args.dir)
     args.dir.mkdir(parents=True)
     whole, resumed = args.dir / "whole", args.dir / "resumed"
-    print(f"{total} episodes: {len(TARGET_SPEEDS_M_S)} target speeds x {len(speeds)} pitch speeds x {len(seeds)} seeds "
+    print(f"{total} episodes: {scenarios} scenarios x {len(speeds)} pitch speeds x {len(seeds)} seeds "
           f"({args.tuning_seeds}, {args.eval_seeds}), {args.episode_seconds:g} s each; {args.backend} backend, "
           f"{args.workers} worker(s); SIG{args.signal} at {after} logged", flush=True)
 

@@ -1,21 +1,23 @@
 """The pitch-speed study (paper §5.2.3, Table 7, Figs. 20-21): scores against pitch speed.
 
 For each target speed (1, 3, 5 m/s: the scenarios ``paper-1ms`` ... ``paper-5ms``) and each
-pitch speed from 2 to 60 deg/s, the range model (fed the true distance class, so that only the
+pitch speed from 3 to 60 deg/s, the range model (fed the true distance class, so that only the
 speed varies) sweeps at that fixed speed for several seeds; every score is measured, and the
-study's metric is the headline scan quality Q (``docs/models.md`` §8).
+study's metric is the headline scan quality Q (``docs/models.md`` §8). ``paper-random``
+(``REPORT_SCENARIOS``) is run the same way and reported beside the fit, never fitted on: how much
+the pitch speed matters at all for a walker whose speed and heading keep changing.
 
 The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, ``docs/models.md`` §3) are
-*fitted* here, so the seeds are split: a grid search on the **tuning seeds** (default 100-109)
+*fitted* here, so the seeds are split: a grid search on the **tuning seeds** (default 100-119)
 picks the triple whose omega* lands, for the most target speeds, inside the band of pitch speeds
 whose Q is within 10 % of the best (ties broken by the summed distance of omega* to the best
-pitch speed); the **evaluation seeds** (default 1000-1009, the report's) then show omega* against
+pitch speed); the **evaluation seeds** (default 1000-1019, the report's) then show omega* against
 the measured best on episodes no constant was fitted on. ``delta_max`` (the displacement during
 the crossing; RMS smear about ``delta_max / sqrt(12)``) is searched only over lengths a person can
 be smeared by and still be recognised (0.1-4.4 m, an RMS smear up to about 1.3 m). The report also says which
 need (capture or deformation, or the floor/ceiling) sets omega* for each target speed.
 
-    python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-109] [--eval-seeds 1000-1009]
+    python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-119] [--eval-seeds 1000-1019]
 """
 
 from __future__ import annotations
@@ -31,7 +33,12 @@ import numpy as np
 from experiments.io import atomic_dir, write_json
 
 TARGET_SPEEDS_M_S = (1.0, 3.0, 5.0)
-PITCH_SPEEDS_DEG_S = (2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 24.0, 32.0, 45.0, 60.0)
+#: scenarios whose Q-against-speed curve is measured and reported beside the fit, not fitted on: a
+#: walker whose speed (0-3 m/s) and heading change every 3 s has no one target speed to plan for,
+#: and its curve says how much the pitch speed can matter there at all
+REPORT_SCENARIOS = ("paper-random",)
+#: the grid the shipped constants were fitted on: finer from 12 to 27 deg/s, where the bands' ends lie
+PITCH_SPEEDS_DEG_S = (3.0, 5.0, 8.0, 12.0, 15.0, 18.0, 21.0, 24.0, 27.0, 40.0, 60.0)
 SCORES = ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
 METRIC = "scan_quality"
 DESKEW = ("deformation_raw_m", "deformation_deskewed_m")
@@ -41,8 +48,8 @@ K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 #: delta_max / sqrt(12)): 0.1 m to 4.4 m, 25 % apart, up to an RMS smear of about a body's width
 #: and a half (beyond it a person is not recognisable as one)
 DELTA_GRID_M = tuple(round(0.1 * 1.25**i, 3) for i in range(18))
-DEFAULT_TUNING_SEEDS = "100-109"
-DEFAULT_EVAL_SEEDS = "1000-1009"
+DEFAULT_TUNING_SEEDS = "100-119"
+DEFAULT_EVAL_SEEDS = "1000-1019"
 OMEGA_MIN_GRID_DEG_S = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)  # 2 deg/s: the sweep action's own floor
 
 
@@ -71,14 +78,16 @@ def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
     from policies.cascade import CascadeConfig, CascadeOracle
 
     v, w, seed, seconds = task
+    scenario = v if isinstance(v, str) else f"paper-{v:g}ms"  # a REPORT_SCENARIOS name, or a target speed
     policy = CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=w), view="lidar")
-    result = run_episode(policy, f"paper-{v:g}ms", seed, seconds, keep_env=True)
+    result = run_episode(policy, scenario, seed, seconds, keep_env=True)
     try:
         env = result.env.unwrapped
         raw, deskewed = deskew_effect(env.cloud, env.scorer.deformation_records, env.dt)
     finally:
         result.env.close()
-    row = {"target_speed_m_s": v, "pitch_speed_deg_s": w, "seed": seed, **result.scores,
+    row = {"scenario": scenario, "target_speed_m_s": math.nan if isinstance(v, str) else v,
+           "pitch_speed_deg_s": w, "seed": seed, **result.scores,
            "deformation_raw_m": raw, "deformation_deskewed_m": deskewed}
     return row
 
@@ -235,6 +244,31 @@ def choose_constants(samples: dict[float, list], tables: dict[float, dict[float,
     return results[0], results
 
 
+def scenario_curve(rows, scenario: str, seeds, speeds) -> dict[str, Any]:
+    """A report-only scenario's mean Q per pitch speed over ``seeds``, its best speed and 10 % band,
+    and the curve's spread: the lowest mean Q over the grid against the best (1.0: flat)."""
+    keep = set(seeds)
+    table = {}
+    for w in speeds:
+        sel = [r[METRIC] for r in rows if r["scenario"] == scenario and r["pitch_speed_deg_s"] == w
+               and r["seed"] in keep and math.isfinite(r[METRIC])]
+        if sel:
+            table[w] = float(np.mean(sel))
+    if not table:
+        return {"scores": {}, "best_omega_deg_s": math.nan, "band_deg_s": [math.nan, math.nan],
+                "worst_over_best": math.nan}
+    best, lo, hi = band(table)
+    return {"scores": {f"{w:g}": q for w, q in table.items()}, "best_omega_deg_s": best, "band_deg_s": [lo, hi],
+            "worst_over_best": min(table.values()) / table[best] if table[best] > 0 else math.nan}
+
+
+def _normalise(row: dict[str, Any]) -> dict[str, Any]:
+    """A row of any version of the study: the scenario named (rows before REPORT_SCENARIOS had none)."""
+    if "scenario" not in row:
+        row = {"scenario": f"paper-{row['target_speed_m_s']:g}ms", **row}
+    return row
+
+
 def _tables(rows, seeds, speeds):
     """Per target speed: mean Q per pitch speed (the metric) and every score's mean, over ``seeds``."""
     tables: dict[float, dict[float, float]] = {}
@@ -243,7 +277,8 @@ def _tables(rows, seeds, speeds):
     for v in TARGET_SPEEDS_M_S:
         tables[v], score_tables[v] = {}, {}
         for w in speeds:
-            sel = [r for r in rows if r["target_speed_m_s"] == v and r["pitch_speed_deg_s"] == w and r["seed"] in keep]
+            sel = [r for r in rows if r["scenario"] == f"paper-{v:g}ms" and r["pitch_speed_deg_s"] == w
+                   and r["seed"] in keep]
             score_tables[v][w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel)
                                   else math.nan for k in (METRIC, *SCORES, *DESKEW)}
             tables[v][w] = score_tables[v][w][METRIC]
@@ -262,17 +297,20 @@ def run(args: argparse.Namespace) -> Path:
         import csv
 
         with open(args.from_csv) as f:
-            rows = [{k: float(x) for k, x in r.items()} for r in csv.DictReader(f)]
+            rows = [{k: x if k == "scenario" else float(x) for k, x in r.items()} for r in csv.DictReader(f)]
         speeds = sorted({r["pitch_speed_deg_s"] for r in rows})
     else:
-        tasks = [(v, w, s, args.episode_seconds) for v in TARGET_SPEEDS_M_S for w in speeds
+        tasks = [(v, w, s, args.episode_seconds) for v in (*TARGET_SPEEDS_M_S, *REPORT_SCENARIOS) for w in speeds
                  for s in (*tuning, *evaluation)]
         rows = _run_episodes(tasks, args)
-    rows.sort(key=lambda r: (r["target_speed_m_s"], r["pitch_speed_deg_s"], r["seed"]))
+    rows = [_normalise(r) for r in rows]
+    rows.sort(key=lambda r: (r["scenario"], r["pitch_speed_deg_s"], r["seed"]))
     tune_tables, _ = _tables(rows, tuning, speeds)
     eval_tables, score_tables = _tables(rows, evaluation, speeds)
-    tune_samples = {v: _omega_star_samples(v, tuning[:2], args.episode_seconds) for v in TARGET_SPEEDS_M_S}
-    eval_samples = {v: _omega_star_samples(v, evaluation[:2], args.episode_seconds) for v in TARGET_SPEEDS_M_S}
+    # omega* is averaged over every decision the cascade-oracle makes on every seed of the set (not
+    # on its first two seeds only, a small sample of the targets planned for)
+    tune_samples = {v: _omega_star_samples(v, tuning, args.episode_seconds) for v in TARGET_SPEEDS_M_S}
+    eval_samples = {v: _omega_star_samples(v, evaluation, args.episode_seconds) for v in TARGET_SPEEDS_M_S}
     pick, grid = choose_constants(tune_samples, tune_tables)
     k, delta, floor = pick["k"], pick["delta_max_m"], pick["omega_min_deg_s"]
     with atomic_dir(args.out) as out:
@@ -292,6 +330,9 @@ def run(args: argparse.Namespace) -> Path:
                 "binding_need": binding_needs(eval_samples[v], k, delta, floor),
                 "scores": {f"{w:g}": score_tables[v][w] for w in speeds},
             }
+        results["report_scenarios"] = {
+            name: {"evaluation": scenario_curve(rows, name, evaluation, speeds),
+                   "tuning": scenario_curve(rows, name, tuning, speeds)} for name in REPORT_SCENARIOS}
         results["grid"] = [{key: g[key] for key in ("k", "delta_max_m", "omega_min_deg_s", "inside", "log_distance")}
                            for g in grid]
         eval_rows = [r for r in rows if r["seed"] in set(evaluation)]
@@ -336,7 +377,7 @@ def _deskew_summary(rows) -> dict[str, Any]:
     """Per target speed: mean RMS deformation of complete sweeps, raw and deskewed, and the cut."""
     out = {}
     for v in TARGET_SPEEDS_M_S:
-        sel = [r for r in rows if r["target_speed_m_s"] == v and math.isfinite(r["deformation_raw_m"])]
+        sel = [r for r in rows if r["scenario"] == f"paper-{v:g}ms" and math.isfinite(r["deformation_raw_m"])]
         raw = float(np.mean([r["deformation_raw_m"] for r in sel])) if sel else math.nan
         desk = float(np.mean([r["deformation_deskewed_m"] for r in sel])) if sel else math.nan
         out[f"{v:g}"] = {"raw_m": raw, "deskewed_m": desk, "removed_pct": 100 * (1 - desk / raw) if sel else math.nan,
@@ -416,6 +457,11 @@ def _figures(out: Path, score_tables, results, speeds) -> None:
             line = ax.plot(speeds, ys, marker="o", label=f"{v:g} m/s")[0]
             star = results["per_target_speed"][f"{v:g}"]["omega_star_deg_s"]
             ax.axvline(star, color=line.get_color(), linestyle="--", alpha=0.6)
+        if key == METRIC:
+            for name, r in results.get("report_scenarios", {}).items():
+                curve = r["evaluation"]["scores"]
+                ax.plot([float(w) for w in curve], list(curve.values()), marker="s", color="0.4", linestyle=":",
+                        label=f"{name} (not fitted)")
         ax.set(xscale="log", xlabel="pitch speed (deg/s)", title=key)
         ax.set_xticks([2, 5, 10, 20, 60], labels=["2", "5", "10", "20", "60"])
         ax.xaxis.set_minor_formatter(plt.NullFormatter())
@@ -436,7 +482,7 @@ def _report(out: Path, results, speeds, args) -> None:
         f"Command: `python evaluate.py sweep-speed --tuning-seeds {args.tuning_seeds} --eval-seeds {args.eval_seeds} "
         f"--episode-seconds {args.episode_seconds:g} --pitch-speeds {args.pitch_speeds}`. {len(tuning)} tuning and "
         f"{len(evaluation)} evaluation seeds per cell, {args.episode_seconds:g} s episodes, scenarios "
-        "paper-1ms/3ms/5ms; the range model is fed the true distance class and the pitch speed is fixed, so only the "
+        "paper-1ms/3ms/5ms (and paper-random, reported only); the range model is fed the true distance class and the pitch speed is fixed, so only the "
         "speed varies. Metric: the scan quality Q (pts/m², `docs/models.md` §8).",
         "",
         f"**Constants fitted on the tuning seeds:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, omega_min = "
@@ -458,6 +504,15 @@ def _report(out: Path, results, speeds, args) -> None:
         lines.append(f"| {v} m/s | {r['omega_star_deg_s']:.1f} | {r['best_omega_deg_s']:g} | {lo:.1f}-{hi:.1f} | "
                      f"{'yes' if r['omega_star_in_band'] else 'no'} | {t['omega_star_deg_s']:.1f}, "
                      f"{t['best_omega_deg_s']:g}, {t['band_deg_s'][0]:.1f}-{t['band_deg_s'][1]:.1f} | {needs} |")
+    for name, r in results.get("report_scenarios", {}).items():
+        e, t = r["evaluation"], r["tuning"]
+        curve = ", ".join(f"{w}: {q:.1f}" for w, q in e["scores"].items())
+        lines += ["", f"**{name}** (measured, not fitted: its walker changes speed and heading every 3 s, so "
+                  "there is no one target speed to plan for): Q per pitch speed on the evaluation seeds "
+                  f"{curve}; best at {e['best_omega_deg_s']:g} deg/s, band within 10 % "
+                  f"{e['band_deg_s'][0]:.1f}-{e['band_deg_s'][1]:.1f} deg/s, the grid's worst speed at "
+                  f"{100 * e['worst_over_best']:.0f} % of the best (tuning seeds: best {t['best_omega_deg_s']:g}, band "
+                  f"{t['band_deg_s'][0]:.1f}-{t['band_deg_s'][1]:.1f}, worst {100 * t['worst_over_best']:.0f} %)."]
     lines += ["", "![scores](scores_vs_pitch_speed.png)", "",
               "## Deskewing with the Kalman tracker", "",
               "RMS deformation of the complete sweeps (evaluation seeds), as assembled and after deskewing each sweep "

@@ -43,14 +43,15 @@ class SpeedModel:
     """Constants of the minimum matching speed model (docs/models.md §3).
 
     ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are fitted by the pitch-speed study on
-    its tuning seeds (``python evaluate.py sweep-speed --tuning-seeds 100-105 --eval-seeds
-    1000-1005 --pitch-speeds 3,5,8,12,18,27,40,60``: a grid search for the triple whose omega* lies
-    in the band of pitch speeds within 10 % of the best scan quality Q for the most target
-    speeds) and judged on its evaluation seeds, where omega* lands inside the band for 1 and 3 m/s
-    and below it for 5 m/s (see the README). ``delta_max`` is the target's displacement while the
-    plane crosses it, 3.55 m (an RMS smear of about 1 m): Q's trade-off of density against smear
-    peaks there, at 8 and 18 deg/s for the 1 and 3 m/s targets; the deformation need sets omega*
-    for every target of the study, the capture need (``k`` = 0.25) for none.
+    its tuning seeds (``python evaluate.py sweep-speed --tuning-seeds 100-119 --eval-seeds
+    1000-1019 --pitch-speeds 3,5,8,12,15,18,21,24,27,40,60``: a grid search for the triple whose
+    omega* lies in the band of pitch speeds within 10 % of the best scan quality Q for the most
+    target speeds) and judged on its evaluation seeds, where omega* lands inside the band for 1 and
+    3 m/s and above it for 5 m/s (see the README). ``delta_max`` is the target's displacement while
+    the plane crosses it, 4.44 m (an RMS smear of about 1.3 m, the longest of the study's grid): Q
+    changes little with the speed while frames complete (docs/models.md §8.9), so the band is where
+    frames complete and the slowest of those wins; the deformation need sets omega* for every target
+    of the study above the 5 deg/s floor, the capture need (``k`` = 0.25) for none.
 
     :param k: sweeps of the target's band wanted before it can leave reach.
     :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
@@ -61,10 +62,10 @@ class SpeedModel:
     """
 
     k: float = 0.25
-    delta_max_m: float = 3.553
+    delta_max_m: float = 4.441
     range_min_m: float = 0.5
     range_max_m: float = 20.0
-    speed_min_rad_s: float = math.radians(2.0)
+    speed_min_rad_s: float = math.radians(5.0)
     speed_max_rad_s: float = math.radians(60.0)
 
     def __post_init__(self) -> None:

@@ -80,8 +80,9 @@ def test_sweep_speed_killed_at_half_way_and_resumed_ends_with_the_same_results(t
            "--episode-seconds", "1", "--workers", "2", "--out"]
     _run([*cmd, str(tmp_path / "whole")])
     out = tmp_path / "resumed"
-    before = _kill_partway([*cmd, str(out)], out, after=6, total=12)
+    # 3 target speeds and paper-random (reported only), 2 pitch speeds, 2 seeds
+    before = _kill_partway([*cmd, str(out)], out, after=8, total=16)
     _run([*cmd, str(out), "--resume"])
     assert (out / "results.json").read_text() == (tmp_path / "whole" / "results.json").read_text()
     assert _csv(out / "episodes.csv", drop=()) == _csv(tmp_path / "whole" / "episodes.csv", drop=())
-    _resumed_log(out, before, 12)
+    _resumed_log(out, before, 16)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from experiments.sweep_speed import band, choose_constants, omega_star
+from experiments.sweep_speed import _normalise, band, choose_constants, omega_star, scenario_curve
 
 
 def test_band_interpolates_where_the_curve_crosses_ninety_percent():
@@ -35,3 +35,23 @@ def test_grid_search_finds_constants_that_put_omega_star_in_every_band():
         _, lo, hi = band(tables[v])
         assert lo <= star <= hi
     assert len(grid) > 100 and {"k", "delta_max_m", "omega_min_deg_s"} <= set(pick)
+
+
+def test_a_report_only_scenarios_curve_gives_its_band_and_spread_on_its_own_seeds_only():
+    rows = [{"scenario": "paper-random", "pitch_speed_deg_s": w, "seed": seed, "scan_quality": q}
+            for seed, scale in ((100, 1.0), (1000, 2.0)) for w, q in ((6.0, 9.0 * scale), (12.0, 10.0 * scale),
+                                                                    (24.0, 5.0 * scale))]
+    rows.append({"scenario": "paper-3ms", "pitch_speed_deg_s": 24.0, "seed": 1000, "scan_quality": 99.0})
+    rows.append({"scenario": "paper-random", "pitch_speed_deg_s": 24.0, "seed": 1001, "scan_quality": math.nan})
+    curve = scenario_curve(rows, "paper-random", [1000, 1001], [6.0, 12.0, 24.0])
+    assert curve["scores"] == {"6": 18.0, "12": 20.0, "24": 10.0}  # another scenario's row and NaN left out
+    assert curve["best_omega_deg_s"] == 12.0
+    lo, hi = curve["band_deg_s"]
+    assert lo == 6.0 and 12.0 < hi < 24.0  # 6 deg/s is at 90 % exactly: inside
+    assert curve["worst_over_best"] == pytest.approx(0.5)
+    assert math.isnan(scenario_curve(rows, "paper-random", [5], [6.0])["best_omega_deg_s"])
+
+
+def test_rows_of_the_study_before_report_scenarios_read_as_their_paper_scenario():
+    assert _normalise({"target_speed_m_s": 3.0, "seed": 1})["scenario"] == "paper-3ms"
+    assert _normalise({"scenario": "paper-random", "target_speed_m_s": math.nan})["scenario"] == "paper-random"
