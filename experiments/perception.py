@@ -623,11 +623,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop-scenarios", default=",".join(LOOP_SCENARIOS), help="scenarios of the in-loop study")
     parser.add_argument("--loop-episode-s", type=float, default=None,
                         help="length (s) of the in-loop episodes (default: the env's 20 s)")
-    parser.add_argument("--workers", type=int, default=1, help="processes for the in-loop episodes and generation")
+    parser.add_argument("--workers", type=int, default=1, help="processes for the in-loop episodes and for generating a missing test split or fresh set")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (latency is also timed at 1)")
     parser.add_argument("--latency-frames", type=int, default=200, help="frames timed (at least 100)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="processes simulating the test split's episodes when it must be regenerated")
     from experiments.runner import add_arguments as add_runner_arguments
 
     add_runner_arguments(parser, resume=False)

@@ -293,3 +293,24 @@ def test_q_tid_is_the_product_and_zero_when_nobody_was_caught() -> None:
     assert q_tid({"tap": 0.5, "integrity": 0.4, "density": 100.0}) == pytest.approx(20.0)
     assert q_tid({"tap": 0.0, "integrity": math.nan, "density": math.nan}) == 0.0
     assert math.isnan(q_tid({"tap": math.nan, "integrity": math.nan, "density": math.nan}))
+
+
+def test_loop_summary_pairs_the_headline_q_beside_q_tid() -> None:
+    """The in-loop comparison reports scores v2's Q (``info["scan_quality"]``) per scenario and pairs it per
+    seed between weights, with Q_tid and TAP × density beside it (each from its own field, not one another)."""
+    from experiments.perception_loop import summarise
+
+    def episode(weights: str, seed: int, q: float, tap: float) -> dict:
+        scores = {"scan_quality": q, "tap": tap, "integrity": 0.5, "density": 10.0}
+        return {"weights": weights, "scenario": "paper-3ms", "seed": seed, "scores": scores, "q": q,
+                "q_tid": tap * 0.5 * 10.0, "tap_density": tap * 10.0, "rows": np.zeros((0, 7), np.int64),
+                "unmatched": 0, "expected": 0, "covered": 0}
+
+    eps = [episode("models", 1, 30.0, 0.4), episode("compare", 1, 20.0, 0.4),
+           episode("models", 2, 50.0, 0.2), episode("compare", 2, 60.0, 0.6)]
+    s = summarise(eps, reference="compare")
+    per = s["weights"]["models"]["per_scenario"]["paper-3ms"]
+    assert per["q"]["mean"] == pytest.approx(40.0) and per["q_tid"]["mean"] == pytest.approx(1.5)
+    d = s["paired"]["models"]["paper-3ms"]
+    assert d["q"]["mean_diff"] == pytest.approx(0.0) and (d["q"]["wins"], d["q"]["losses"]) == (1, 1)
+    assert d["q_tid"]["mean_diff"] == pytest.approx(-1.0) and d["tap_density"]["losses"] == 1

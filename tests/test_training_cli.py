@@ -135,3 +135,17 @@ def test_detector_size_records_the_chosen_setting_and_load_detector_uses_it(tiny
         train_cli.main(["detector-size", str(tmp_path / "missing.pt"), "--data", str(tiny_data)])
     with pytest.raises(SystemExit, match="no setting runs under"):
         train_cli.main([*args[:-2], "--max-latency-ms", "0.001", "--dry-run"])
+
+
+@pytest.mark.parametrize("program", ["train", "evaluate"])
+def test_every_command_builds_its_options(program: str) -> None:
+    """Each train.py / evaluate.py command's options build into one parser (two options of one name, as a
+    merge once left ``--workers`` twice in ``evaluate.py perception``, stop argparse before ``--help``)."""
+    import argparse
+    import importlib
+
+    commands = importlib.import_module(program).COMMANDS
+    for name, (module, _) in commands.items():
+        parser = argparse.ArgumentParser(prog=f"{program}.py {name}")
+        importlib.import_module(module).add_arguments(parser)
+        assert parser.format_help().startswith("usage:"), name
