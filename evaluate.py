@@ -4,6 +4,8 @@
     python evaluate.py control --out DIR                              # the control experiments
     python evaluate.py control-cascade --out DIR                      # the cascade on each speed controller
     python evaluate.py sweep-speed --out DIR                          # the pitch-speed study
+    python evaluate.py perception --out DIR                           # the detector and SDSN on held-out data
+    python evaluate.py perception-weights --new DIR --out DIR         # new perception weights against the shipped
     python evaluate.py [compare] [--quick]                            # the comparison report (default)
 """
 
@@ -22,6 +24,8 @@ COMMANDS = {
     "sweep-speed": ("experiments.sweep_speed", "the pitch-speed study: scores against pitch speed, omega*"),
     "compare": ("experiments.compare", "every policy on the paper's scenarios, paired seeds: the report"),
     "perception": ("experiments.perception", "the detector and SDSN on held-out data: AP, accuracies, latency"),
+    "perception-weights": ("experiments.perception_weights",
+                           "new detector and SDSN weights against the shipped: fresh-set AP, accuracies, the loop's Q"),
 }
 DEFAULT_COMMAND = "compare"
 
