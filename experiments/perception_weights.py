@@ -38,14 +38,31 @@ import torch
 from tqdm import tqdm
 
 from experiments.io import write_json
-from experiments.perception import _fmt, _pct, detector_metrics, fresh_data, parse_seeds, sdsn_metrics
+from experiments.perception import (
+    _cached_detections,
+    _fmt,
+    _pct,
+    detector_metrics,
+    fresh_data,
+    ignore_boxes,
+    parse_seeds,
+    sdsn_metrics,
+    split_truncated,
+)
 from experiments.perception_loop import loop_episode, loop_table, summarise
-from policies.perception.pretrained import MODELS_DIR
-from training.datasets import load_detector_split, load_sdsn_split
+from policies.perception.boxes import box_iou_np
+from policies.perception.checkpoint import load_detector_checkpoint
+from policies.perception.pretrained import MODELS_DIR, detector_from_checkpoint
+from training.datasets import DetectorSplit, load_detector_split, load_sdsn_split
+from training.detector import AP_SCORE_THRESHOLD
 
 #: The paper's scenarios (the in-loop comparison's default).
 PAPER_SCENARIOS: tuple[str, ...] = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
 PARTS: tuple[str, ...] = ("detector", "sdsn", "loop")
+#: Score thresholds of the error breakdown: the detector's deployed 0.25 and the cascade's 0.4.
+ERROR_THRESHOLDS: tuple[float, ...] = (0.25, 0.4)
+#: A false positive with at least this IoU on a person (but under 0.5) is a badly placed box.
+BADLY_PLACED_IOU = 0.1
 SUBSETS: tuple[tuple[str, str], ...] = (("all", "every positive box (truncated counted)"),
                                         ("truncated", "touching the image's edge (truncated)"),
                                         ("not_truncated", "not touching the edge"))
@@ -66,13 +83,55 @@ def _weights(args: argparse.Namespace) -> dict[str, tuple[Path, Path]]:
     return out
 
 
+def error_breakdown(dets: list[np.ndarray], split: DetectorSplit,
+                    thresholds: tuple[float, ...] = ERROR_THRESHOLDS) -> dict[str, Any]:
+    """Where a detector's errors are, at each score threshold: the recall of the positive boxes
+    touching the edge and not (a box is found when a detection at IoU >= 0.5 covers it), and its
+    false positives (one-to-one matching by score, as VOC) as badly placed (IoU 0.1-0.5 on a
+    person), duplicates (IoU >= 0.5 on a person already matched) or background, per frame.
+    Detections on difficult boxes count as neither."""
+    trunc = [t & ~d for t, d in zip(ignore_boxes(split, split_truncated(split)), split.difficult, strict=True)]
+    out: dict[str, Any] = {}
+    for thr in thresholds:
+        found = {"truncated": [0, 0], "not_truncated": [0, 0]}
+        fp = {"badly_placed": 0, "duplicate": 0, "background": 0}
+        for d, g, hard, tr in zip(dets, split.boxes, split.difficult, trunc, strict=True):
+            d = d[d[:, 4] >= thr]
+            g = np.asarray(g, dtype=np.float64).reshape(-1, 4)
+            iou = box_iou_np(d[:, :4], g) if len(d) and len(g) else np.zeros((len(d), len(g)))
+            for k in np.flatnonzero(~np.asarray(hard, bool)):
+                key = "truncated" if tr[k] else "not_truncated"
+                found[key][1] += 1
+                found[key][0] += int(len(d) > 0 and iou[:, k].max() >= 0.5)
+            taken = np.zeros(len(g), dtype=bool)
+            for j in np.argsort(-d[:, 4], kind="stable"):
+                cand = np.flatnonzero((iou[j] >= 0.5) & ~taken) if len(g) else []
+                if len(cand):
+                    k = cand[np.argmax(iou[j, cand])]
+                    taken[k] = True
+                    continue
+                if len(g) and (iou[j] >= 0.5).any():
+                    if not np.asarray(hard, bool)[iou[j] >= 0.5].all():
+                        fp["duplicate"] += 1
+                elif len(g) and iou[j].max() >= BADLY_PLACED_IOU:
+                    fp["badly_placed"] += 1
+                else:
+                    fp["background"] += 1
+        out[f"{thr:g}"] = {"recall": {k: f / n if n else float("nan") for k, (f, n) in found.items()},
+                           "false_positives_per_frame": {k: v / max(len(dets), 1) for k, v in fp.items()}}
+    return out
+
+
 def detector_part(weights: dict[str, tuple[Path, Path]], fresh: Path, data: Path, out: Path) -> dict[str, Any]:
     """Both detectors on the fresh set and on ``data``'s validation split (detections cached in ``out``)."""
     res: dict[str, Any] = {}
     for split_name, split in (("fresh", load_detector_split(fresh, "test")), ("val", load_detector_split(data, "val"))):
         res[split_name] = {}
         for name, (det, _) in weights.items():
-            m = detector_metrics(det, split, training_input=False, cache=out / f"dets-{split_name}-{name}.npz")
+            cache = out / f"dets-{split_name}-{name}.npz"
+            m = detector_metrics(det, split, training_input=False, cache=cache)
+            run_det = detector_from_checkpoint(load_detector_checkpoint(det), score_threshold=AP_SCORE_THRESHOLD)
+            m["errors"] = error_breakdown(_cached_detections(run_det, split, det, cache), split)
             res[split_name][name] = m
             print(f"{split_name} {name}: AP@0.5 " + " / ".join(
                 f"{k} {m['by_truncation'][k]['ap50']:.4f}" for k, _ in SUBSETS), flush=True)
@@ -148,7 +207,17 @@ def report_md(res: dict[str, Any]) -> str:
                 lines.append(f"| people at {band} m | – | {_fmt(o['ap50_by_distance_m'][band])} | "
                              f"{_fmt(n['ap50_by_distance_m'][band])} |")
             lines += [f"| recall / false positives a frame at score ≥ 0.25 | – | {_fmt(o['recall'])} / "
-                      f"{o['false_positives_per_frame']:.2f} | {_fmt(n['recall'])} / {n['false_positives_per_frame']:.2f} |", ""]
+                      f"{o['false_positives_per_frame']:.2f} | {_fmt(n['recall'])} / {n['false_positives_per_frame']:.2f} |"]
+            for thr in (o.get("errors") or {}):
+                eo, en = o["errors"][thr], n["errors"][thr]
+                lines += [f"| recall at score ≥ {thr}: touching the edge / not | – | "
+                          f"{_fmt(eo['recall']['truncated'])} / {_fmt(eo['recall']['not_truncated'])} | "
+                          f"{_fmt(en['recall']['truncated'])} / {_fmt(en['recall']['not_truncated'])} |",
+                          f"| false positives a frame at score ≥ {thr}: badly placed / duplicate / background | – | "
+                          + " / ".join(f"{eo['false_positives_per_frame'][k]:.3f}" for k in ("badly_placed", "duplicate", "background"))
+                          + " | " + " / ".join(f"{en['false_positives_per_frame'][k]:.3f}"
+                                              for k in ("badly_placed", "duplicate", "background")) + " |"]
+            lines.append("")
     sd = res.get("sdsn")
     if sd:
         lines += ["## SDSN accuracy on windows of ground-truth boxes", "",
@@ -207,4 +276,4 @@ def run(args: argparse.Namespace) -> Path:
     return out
 
 
-__all__ = ["PAPER_SCENARIOS", "PARTS", "add_arguments", "detector_part", "loop_part", "report_md", "run", "sdsn_part"]
+__all__ = ["PAPER_SCENARIOS", "PARTS", "add_arguments", "detector_part", "error_breakdown", "loop_part", "report_md", "run", "sdsn_part"]

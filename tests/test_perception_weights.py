@@ -59,3 +59,21 @@ def test_bad_parts_stop_with_one_line(tmp_path: Path) -> None:
     pw.add_arguments(p)
     with pytest.raises(ValueError, match="--parts: unknown nonsense"):
         pw.run(p.parse_args(["--new", str(tmp_path), "--parts", "sdsn,nonsense"]))
+
+
+def test_error_breakdown_sorts_misses_and_false_positives() -> None:
+    """Recall split by the edge, and each unmatched detection as badly placed, duplicate or background."""
+    from tests.test_perception_deployment import _split
+
+    inner, edge = [100.0, 50.0, 140.0, 150.0], [0.0, 60.0, 30.0, 160.0]
+    split = _split([[inner, edge], [inner]], [0, 1])
+    dets = [np.array([[*inner, 0.9], [101.0, 51.0, 141.0, 151.0, 0.8],  # a hit and its duplicate
+                      [0.0, 60.0, 20.0, 100.0, 0.5],  # on the cut person, badly placed (IoU ~0.27)
+                      [250.0, 10.0, 300.0, 60.0, 0.3]]),  # background, under the 0.4 threshold
+            np.array([[*inner, 0.35]])]
+    e = pw.error_breakdown(dets, split, thresholds=(0.25, 0.4))
+    low, high = e["0.25"], e["0.4"]
+    assert low["recall"] == {"truncated": 0.0, "not_truncated": 1.0}
+    assert high["recall"] == {"truncated": 0.0, "not_truncated": 0.5}
+    assert low["false_positives_per_frame"] == {"badly_placed": 0.5, "duplicate": 0.5, "background": 0.5}
+    assert high["false_positives_per_frame"] == {"badly_placed": 0.5, "duplicate": 0.5, "background": 0.0}
