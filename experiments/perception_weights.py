@@ -16,9 +16,9 @@
 - ``loop``: the cascade with each set of weights on the same (scenario, seed) episodes
   (:func:`experiments.perception_loop.loop_episode`): the SDSN's accuracy per step in the loop and
   the system's Q (scores v2), Q_tid and TAP × density, paired per scenario against ``--old``
-  (:func:`experiments.perception_loop.summarise`). Each episode is appended to
-  ``OUT/loop.jsonl`` as it ends (with the weights' SHA-256), seed by seed, so a stopped run
-  resumes where it stopped and what it has is paired seeds.
+  (:func:`experiments.perception_loop.summarise`). Each episode is appended to the runner's episode
+  log ``OUT/loop.jsonl`` as it ends (keyed with the weights' SHA-256), so a stopped run resumes
+  where it stopped and changed weights run again.
 
 This is the part of ``evaluate.py perception --compare-models`` that compares weights, without the
 original test split's regeneration, the plain-loss checkpoints and the latency timing.
@@ -35,7 +35,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from experiments.io import write_json
 from experiments.perception import (
@@ -152,35 +151,25 @@ def sdsn_part(weights: dict[str, tuple[Path, Path]], fresh: Path, data: Path) ->
     return res
 
 
-def _read_loop(path: Path, shas: dict[str, str]) -> list[dict[str, Any]]:
-    """The episodes of ``loop.jsonl`` run with these weights (same SHA-256), rows back as arrays."""
-    eps = []
-    if path.exists():
-        for line in path.read_text().splitlines():
-            e = json.loads(line)
-            if shas.get(e["weights"]) == e["sha"]:
-                e["rows"] = np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7)
-                eps.append(e)
-    return eps
+def _loop_task(spec: tuple) -> dict[str, Any]:
+    """One in-loop episode for the runner: ``spec`` is :func:`loop_episode`'s job plus the weights'
+    SHA-256, which is in the spec (so in its log key) so that changed weights run again."""
+    return loop_episode(spec[:-1])
 
 
 def loop_part(weights: dict[str, tuple[Path, Path]], scenarios: list[str], seeds: list[int],
               episode_s: float | None, out: Path) -> dict[str, Any]:
-    """The cascade with each set of weights on the same episodes, one at a time, appended to ``loop.jsonl``."""
+    """The cascade with each set of weights on the same episodes, one at a time, each logged to
+    ``loop.jsonl`` as it ends (:func:`experiments.runner.run_tasks`): a rerun takes what is there."""
+    from experiments.runner import RunnerOptions, run_tasks
+
     shas = {name: _sha(det) + _sha(sd) for name, (det, sd) in weights.items()}
-    path = out / "loop.jsonl"
-    done = {(e["weights"], e["scenario"], e["seed"]) for e in _read_loop(path, shas)}
-    jobs = [(name, str(det), str(sd), sc, seed, episode_s) for seed in seeds for sc in scenarios
-            for name, (det, sd) in weights.items() if (name, sc, seed) not in done]
-    for job in tqdm(jobs, desc="cascade episodes", unit="ep", file=sys.stderr):
-        e = loop_episode(job)
-        e = {**e, "sha": shas[e["weights"]], "rows": e["rows"].tolist()}
-        with path.open("a") as fh:
-            fh.write(json.dumps(e, default=float) + "\n")
-    eps = [e for e in _read_loop(path, shas) if e["scenario"] in scenarios and e["seed"] in seeds]
-    complete = {(e["scenario"], e["seed"]) for e in eps if e["weights"] == "new"} & \
-               {(e["scenario"], e["seed"]) for e in eps if e["weights"] == "old"}
-    eps = [e for e in eps if (e["scenario"], e["seed"]) in complete]
+    specs = [(name, str(det), str(sd), sc, seed, episode_s, shas[name]) for seed in seeds for sc in scenarios
+             for name, (det, sd) in weights.items()]
+    outcome = run_tasks(_loop_task, specs, RunnerOptions(workers=1, desc="cascade episodes"),
+                        log=out / "loop.jsonl", resume=True)
+    outcome.check("cascade episodes")
+    eps = [{**e, "rows": np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7)} for e in outcome.ok()]
     summary = summarise(eps, reference="old")
     summary["seeds"] = sorted({e["seed"] for e in eps})
     summary["episode_s"] = episode_s

@@ -70,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_runner_arguments(parser)
 
 
+def scenario_of(v: float | str) -> str:
+    """The scenario of a study task: a target speed's ``paper-<v>ms``, or a REPORT_SCENARIOS name."""
+    return v if isinstance(v, str) else f"paper-{v:g}ms"
+
+
 def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
     import torch
 
@@ -78,7 +83,7 @@ def _episode(task: tuple[float, float, int, float]) -> dict[str, Any]:
     from policies.cascade import CascadeConfig, CascadeOracle
 
     v, w, seed, seconds = task
-    scenario = v if isinstance(v, str) else f"paper-{v:g}ms"  # a REPORT_SCENARIOS name, or a target speed
+    scenario = scenario_of(v)
     policy = CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=w), view="lidar")
     result = run_episode(policy, scenario, seed, seconds, keep_env=True)
     try:
@@ -147,7 +152,7 @@ def _omega_star_samples(v: float, seeds, seconds: float) -> list[tuple[float, fl
             return plan(target)
 
         policy.plan = recording
-        run_episode(policy, f"paper-{v:g}ms", seed, seconds)
+        run_episode(policy, scenario_of(v), seed, seconds)
         samples += record
     return samples
 
@@ -247,13 +252,8 @@ def choose_constants(samples: dict[float, list], tables: dict[float, dict[float,
 def scenario_curve(rows, scenario: str, seeds, speeds) -> dict[str, Any]:
     """A report-only scenario's mean Q per pitch speed over ``seeds``, its best speed and 10 % band,
     and the curve's spread: the lowest mean Q over the grid against the best (1.0: flat)."""
-    keep = set(seeds)
-    table = {}
-    for w in speeds:
-        sel = [r[METRIC] for r in rows if r["scenario"] == scenario and r["pitch_speed_deg_s"] == w
-               and r["seed"] in keep and math.isfinite(r[METRIC])]
-        if sel:
-            table[w] = float(np.mean(sel))
+    means = _score_table(rows, scenario, seeds, speeds, keys=(METRIC,))
+    table = {w: m[METRIC] for w, m in means.items() if math.isfinite(m[METRIC])}
     if not table:
         return {"scores": {}, "best_omega_deg_s": math.nan, "band_deg_s": [math.nan, math.nan],
                 "worst_over_best": math.nan}
@@ -265,23 +265,26 @@ def scenario_curve(rows, scenario: str, seeds, speeds) -> dict[str, Any]:
 def _normalise(row: dict[str, Any]) -> dict[str, Any]:
     """A row of any version of the study: the scenario named (rows before REPORT_SCENARIOS had none)."""
     if "scenario" not in row:
-        row = {"scenario": f"paper-{row['target_speed_m_s']:g}ms", **row}
+        row = {"scenario": scenario_of(row["target_speed_m_s"]), **row}
     return row
+
+
+def _score_table(rows, scenario: str, seeds, speeds,
+                 keys=(METRIC, *SCORES, *DESKEW)) -> dict[float, dict[str, float]]:
+    """Per pitch speed: each of ``keys``' mean over ``seeds`` in ``scenario`` (NaN where none is finite)."""
+    keep = set(seeds)
+    out = {}
+    for w in speeds:
+        sel = [r for r in rows if r["scenario"] == scenario and r["pitch_speed_deg_s"] == w and r["seed"] in keep]
+        out[w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel) else math.nan
+                  for k in keys}
+    return out
 
 
 def _tables(rows, seeds, speeds):
     """Per target speed: mean Q per pitch speed (the metric) and every score's mean, over ``seeds``."""
-    tables: dict[float, dict[float, float]] = {}
-    score_tables: dict[float, dict[float, dict[str, float]]] = {}
-    keep = set(seeds)
-    for v in TARGET_SPEEDS_M_S:
-        tables[v], score_tables[v] = {}, {}
-        for w in speeds:
-            sel = [r for r in rows if r["scenario"] == f"paper-{v:g}ms" and r["pitch_speed_deg_s"] == w
-                   and r["seed"] in keep]
-            score_tables[v][w] = {k: float(np.nanmean([r[k] for r in sel])) if any(np.isfinite(r[k]) for r in sel)
-                                  else math.nan for k in (METRIC, *SCORES, *DESKEW)}
-            tables[v][w] = score_tables[v][w][METRIC]
+    score_tables = {v: _score_table(rows, scenario_of(v), seeds, speeds) for v in TARGET_SPEEDS_M_S}
+    tables = {v: {w: m[METRIC] for w, m in t.items()} for v, t in score_tables.items()}
     return tables, score_tables
 
 
@@ -377,7 +380,7 @@ def _deskew_summary(rows) -> dict[str, Any]:
     """Per target speed: mean RMS deformation of complete sweeps, raw and deskewed, and the cut."""
     out = {}
     for v in TARGET_SPEEDS_M_S:
-        sel = [r for r in rows if r["scenario"] == f"paper-{v:g}ms" and math.isfinite(r["deformation_raw_m"])]
+        sel = [r for r in rows if r["scenario"] == scenario_of(v) and math.isfinite(r["deformation_raw_m"])]
         raw = float(np.mean([r["deformation_raw_m"] for r in sel])) if sel else math.nan
         desk = float(np.mean([r["deformation_deskewed_m"] for r in sel])) if sel else math.nan
         out[f"{v:g}"] = {"raw_m": raw, "deskewed_m": desk, "removed_pct": 100 * (1 - desk / raw) if sel else math.nan,
