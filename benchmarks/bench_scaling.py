@@ -1,7 +1,12 @@
 """How a LidarPitch-v0 step's cost grows with the work, in one run, rounds interleaved.
 
 Prints, each the best of ``--rounds`` rounds interleaved over all settings (a shared machine's
-load changes from minute to minute; the best round is the least disturbed):
+load changes from minute to minute; the best round is the least disturbed). Every round of a
+setting replays the same work: the same seeded episode from its reset, the same ``--steps``
+steps (the default 100, 5 s: more than one pass of the 12 deg/s sweep over the pitch range), so
+a round differs from another only by the machine's noise. (Until session 8 the rounds were
+consecutive windows of one long run, and the best window was kept: the cheapest part of the
+sweep, where few rays meet people, which made crowds look 2x cheaper than they are.)
 
 * step time against the number of people (``crowd`` scenarios of 0, 1, 3, 8, 16, 32 people, a
   fifth standing, the others walking 0.8-2 m/s in front of the scanner), as a ratio to the
@@ -17,7 +22,7 @@ load changes from minute to minute; the best round is the least disturbed):
 
 Writes the table to ``--out`` (JSON) and a log-log plot to ``--plot``.
 
-    python benchmarks/bench_scaling.py [--steps 20] [--rounds 12] [--plot docs/bench_scaling.png]
+    python benchmarks/bench_scaling.py [--steps 100] [--rounds 5] [--plot docs/bench_scaling.png]
 """
 
 from __future__ import annotations
@@ -35,7 +40,9 @@ from tqdm import tqdm
 import lidar_pitch_env  # noqa: F401
 import lidar_pitch_env.world as world_module
 from lidar_pitch_device.config import DeviceConfig, LidarConfig
+from lidar_pitch_env.config import EnvConfig
 from lidar_pitch_env.env import LidarPitchEnv
+from lidar_pitch_env.people import rays as people_rays_module
 from lidar_pitch_env.people.person import Person
 from lidar_pitch_env.raycast import RayCaster
 from lidar_pitch_env.scenarios import crowd
@@ -44,34 +51,42 @@ from lidar_pitch_env.world import SensingWorld
 from policies import load_policy
 
 PEOPLE = (0, 1, 3, 8, 16, 32)
-STAGES = ("physics", "poses", "rays: Bullet", "rays: culling, attribution", "camera", "scoring", "bookkeeping")
+STAGES = ("physics", "poses", "rays: Bullet", "rays: people, closed form", "rays: culling, attribution", "camera",
+          "scoring", "bookkeeping")
 
 
-def make(people: int = 1, camera: bool = False, beams: int = 541) -> gym.Env:
+def make(people: int = 1, camera: bool = False, beams: int = 541, people_rays: str = "bullet") -> gym.Env:
     device = DeviceConfig(lidar=LidarConfig(resolution_deg=0.5 if beams == 541 else 0.25))
-    return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device, disable_env_checker=True)
+    return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device,
+                    config=EnvConfig(people_rays=people_rays), disable_env_checker=True)
 
 
 class Runner:
-    """One env, stepped by the fixed 12 deg/s sweep; episodes restart with the next seed."""
+    """One env, stepped by the fixed 12 deg/s sweep from the reset of one seed."""
 
     def __init__(self, env: gym.Env, seed: int = 0) -> None:
-        self.env, self.seed = env, seed
+        self.env = env
+        self.seed = seed
         self.policy = load_policy("fixed-12")
         self.obs, _ = env.reset(seed=seed)
 
     def run(self, steps: int) -> float:
-        """Seconds per step over ``steps`` steps (the resets between episodes not counted)."""
+        """Seconds per step over the next ``steps`` steps (episode resets not counted)."""
         start = time.perf_counter()
         resets = 0.0
         for _ in range(steps):
             self.obs, _, _, truncated, _ = self.env.step(self.policy.predict(self.obs)[0])
             if truncated:
-                self.seed += 1
                 t = time.perf_counter()
                 self.obs, _ = self.env.reset(seed=self.seed)
                 resets += time.perf_counter() - t
         return (time.perf_counter() - start - resets) / steps
+
+    def replay(self, steps: int) -> float:
+        """Seconds per step of the first ``steps`` steps of the seed's episode (the reset not
+        counted): the same work every call, so calls differ only by the machine's noise."""
+        self.obs, _ = self.env.reset(seed=self.seed)
+        return self.run(steps)
 
 
 class StageTimer:
@@ -113,6 +128,7 @@ class StageTimer:
             (Person, "apply", "poses"),
             (SensingWorld, "cast", "rays: culling, attribution"),
             (RayCaster, "bullet", "rays: Bullet"),
+            (people_rays_module, "cast_people", "rays: people, closed form"),
             (SensingWorld, "render_camera", "camera"),
             (ScanScorer, "add_returns", "scoring"),
             (ScanScorer, "add_pitch", "scoring"),
@@ -132,12 +148,12 @@ class StageTimer:
         return {s: self.totals.get(s, 0.0) / total for s in STAGES}
 
 
-def stage_shares(people: int, camera: bool, steps: int) -> tuple[dict[str, float], float]:
+def stage_shares(people: int, camera: bool, steps: int, people_rays: str = "bullet") -> tuple[dict[str, float], float]:
     """Shares of a step by stage, and the instrumented step time (s)."""
-    runner = Runner(make(people, camera))
+    runner = Runner(make(people, camera, people_rays=people_rays))
     runner.run(10)
     with StageTimer() as timer:
-        step_s = runner.run(steps)
+        step_s = runner.replay(steps)
     runner.env.close()
     return timer.shares(), step_s
 
@@ -156,7 +172,7 @@ def bare_ray_ratio(people: int, steps: int, rounds: int) -> tuple[float, float, 
     runner = Runner(env)
     runner.run(5)
     world.cast = recording
-    runner.run(steps)
+    runner.replay(steps)
     world.cast = inner
     r_max = env.unwrapped.device_config.lidar.range_max_m
     batches = [(o, o + d * r_max) for o, d in rays]
@@ -164,7 +180,7 @@ def bare_ray_ratio(people: int, steps: int, rounds: int) -> tuple[float, float, 
     best_step, best_bare = float("inf"), float("inf")
     for _ in range(rounds):
         runner2 = Runner(make(people))
-        best_step = min(best_step, runner2.run(steps))
+        best_step = min(best_step, runner2.replay(steps))
         runner2.env.close()
         start = time.perf_counter()
         for frm, to in batches:
@@ -200,7 +216,10 @@ def plot(results: dict, path: str) -> None:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
     people = [n for n in PEOPLE if n > 0]
     ms = [results["people_ms"][str(n)] for n in people]
-    ax.loglog(people, ms, "o-", label="step (no camera)")
+    ax.loglog(people, ms, "o-", label="step, people in Bullet (default)")
+    if "people_ms_analytic" in results:
+        ms_a = [results["people_ms_analytic"][str(n)] for n in people]
+        ax.loglog(people, ms_a, "s-", color="C4", label="step, people in closed form")
     ax.loglog(people, [ms[0] * n for n in people], ":", color="grey", label="linear in people")
     ax.axhline(results["people_ms"]["0"], color="C2", ls="--", lw=1, label="no people")
     ax.axhline(3 * ms[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person")
@@ -222,8 +241,9 @@ def plot(results: dict, path: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20, help="steps per setting and round")
-    parser.add_argument("--rounds", type=int, default=12)
+    parser.add_argument("--steps", type=int, default=100,
+                        help="steps per setting and round, from the reset")
+    parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--vec-steps", type=int, default=300)
     parser.add_argument("--out", default=None, help="write the results as JSON")
     parser.add_argument("--plot", default=None, help="write the log-log plot (PNG)")
@@ -235,17 +255,17 @@ def main() -> None:
         return
 
     settings = {f"people {n}": (lambda n=n: make(n)) for n in PEOPLE}
+    settings.update({f"people {n} analytic": (lambda n=n: make(n, people_rays="analytic")) for n in PEOPLE})
     settings["beams 1081"] = lambda: make(1, beams=1081)
     settings["camera 20 Hz"] = lambda: make(1, camera=True)
     runners = {name: Runner(build()) for name, build in settings.items()}
     for r in runners.values():
         r.run(5)  # warm: compiled kernels, first path chunks
     best = dict.fromkeys(runners, float("inf"))
-    # short bursts, many rounds: a load spike then spoils one burst of one setting, not a round
+    # rounds interleaved over the settings: a load spike spoils one round of one setting
     for _ in tqdm(range(args.rounds), desc="rounds"):
         for name, runner in runners.items():
-            steps = args.steps // 4 if name == "camera 20 Hz" else args.steps
-            best[name] = min(best[name], runner.run(max(steps, 5)))
+            best[name] = min(best[name], runner.replay(args.steps))
     vec = {1: 0.0, 2: 0.0}
     for _ in tqdm(range(3), desc="make_vec rounds"):
         for n in vec:
@@ -258,29 +278,38 @@ def main() -> None:
     for r in runners.values():
         r.env.close()
     one = best["people 1"]
-    print(f"best of {args.rounds} interleaved rounds, {args.steps} steps each (camera: a quarter), fixed 12 deg/s sweep")
+    one_analytic = best["people 1 analytic"]
+    print(f"best of {args.rounds} interleaved rounds, each the first {args.steps} steps of the same seeded episode "
+          "fixed 12 deg/s sweep")
     print("make_vec: best of 3 rounds")
     print(f"{'setting':26s}{'ms a step':>11s}{'x one person':>14s}{'real-time x':>13s}")
     for name, s in best.items():
-        print(f"{name:26s}{s * 1e3:11.2f}{s / one:14.2f}{dt / s:13.1f}")
+        ref = one_analytic if name.endswith("analytic") else one
+        print(f"{name:26s}{s * 1e3:11.2f}{s / ref:14.2f}{dt / s:13.1f}")
+    print("(x one person: against the one-person step of the same people_rays; analytic: people met in closed "
+          f"form; one person analytic / bullet = {one_analytic / one:.2f})")
     print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")
 
     ray_rows = {}
     for people in (1, 32):
-        step_s, bare_s, n_rays = bare_ray_ratio(people, 3 * args.steps, 4)
+        step_s, bare_s, n_rays = bare_ray_ratio(people, args.steps, 3)
         ray_rows[people] = (step_s, bare_s, n_rays)
         print(f"people {people}: step {step_s * 1e3:.2f} ms, bare rayTestBatch of its {n_rays:.0f} rays "
               f"{bare_s * 1e3:.2f} ms: step / bare = {step_s / bare_s:.2f}")
 
     shares = {}
-    for label, people, camera in (("1 person", 1, False), ("32 people", 32, False), ("1 person, camera", 1, True)):
-        share, step_s = stage_shares(people, camera, 6 * args.steps // (4 if camera else 1))
+    for label, people, camera, rays in (("1 person", 1, False, "bullet"), ("32 people", 32, False, "bullet"),
+                                        ("1 person, camera", 1, True, "bullet"),
+                                        ("1 person, analytic people", 1, False, "analytic"),
+                                        ("32 people, analytic people", 32, False, "analytic")):
+        share, step_s = stage_shares(people, camera, args.steps, rays)
         shares[label] = share
         parts = ", ".join(f"{s} {100 * f:.0f} %" for s, f in share.items() if f >= 0.005)
         print(f"stages, {label} ({step_s * 1e3:.2f} ms a step instrumented): {parts}")
 
     results = {
         "people_ms": {str(n): best[f"people {n}"] * 1e3 for n in PEOPLE},
+        "people_ms_analytic": {str(n): best[f"people {n} analytic"] * 1e3 for n in PEOPLE},
         "beams": {"541": {"ms": one * 1e3, "rays": rays_541}, "1081": {"ms": best["beams 1081"] * 1e3, "rays": rays_1081}},
         "camera_ms": best["camera 20 Hz"] * 1e3,
         "vec_steps_s": {str(k): v for k, v in vec.items()},

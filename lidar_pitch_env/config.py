@@ -144,6 +144,7 @@ class RewardConfig:
 
 
 ACTION_TYPES = ("sweep", "voltage")
+PEOPLE_RAYS = ("analytic", "bullet")
 
 
 @dataclass(frozen=True)
@@ -165,6 +166,10 @@ class EnvConfig:
     :param sweep: mapping of the ``sweep`` action.
     :param reward: reward weights.
     :param initial_pitch_deg: the head's pitch at reset.
+    :param people_rays: how rays meet people: ``analytic`` (each segment's primitive intersected
+        in closed form, :mod:`lidar_pitch_env.people.rays`; the default, no PyBullet calls) or
+        ``bullet`` (PyBullet's ``rayTestBatch`` at the people's bodies, moved before each batch:
+        the reference model, about 1 mm larger at hull and box edges by Bullet's collision margin).
     """
 
     control_period_s: float = 0.05
@@ -177,6 +182,7 @@ class EnvConfig:
     sweep: SweepLimits = field(default_factory=SweepLimits)
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_pitch_deg: float = 0.0
+    people_rays: str = "analytic"
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")
@@ -195,6 +201,7 @@ class EnvConfig:
         v.one_of(self.controller, CONTROLLER_KINDS, "controller")
         v.positive(self.max_sweep_s, "max_sweep_s")
         v.finite(self.initial_pitch_deg, "initial_pitch_deg")
+        v.one_of(self.people_rays, PEOPLE_RAYS, "people_rays")
 
     @property
     def substeps(self) -> int:

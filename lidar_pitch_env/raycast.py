@@ -22,6 +22,8 @@ import math
 import numpy as np
 import pybullet as pb
 
+from lidar_pitch_device._jit import jit
+
 NO_HIT = -1
 _AZ_BINS = 1440  # 0.25 deg cells
 _EL_BINS = 720
@@ -119,6 +121,52 @@ def inside_bounds(az: np.ndarray, el: np.ndarray, bounds, margin_rad: float = 0.
     if hi <= math.pi:
         return inside & (az >= lo) & (az <= hi)
     return inside & ((az >= lo) | (az <= hi - 2.0 * math.pi))
+
+
+@jit
+def _wrap_scalar(angle):
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@jit
+def boxes_masks(az, el, lo, hi, origin, margins, out):
+    """``out[j] = inside_bounds(az, el, angular_bounds(lo[j], hi[j], origin), margins[j])`` for
+    every box ``j`` at once (compiled; the same arithmetic as the two functions)."""
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    k = len(az)
+    for j in range(lo.shape[0]):
+        m = margins[j]
+        x0, y0, z0 = lo[j, 0] - ox, lo[j, 1] - oy, lo[j, 2] - oz
+        x1, y1, z1 = hi[j, 0] - ox, hi[j, 1] - oy, hi[j, 2] - oz
+        if x0 <= 0.0 <= x1 and y0 <= 0.0 <= y1:
+            for i in range(k):
+                out[j, i] = True
+            continue
+        centre = math.atan2(0.5 * (y0 + y1), 0.5 * (x0 + x1))
+        d_lo, d_hi = np.inf, -np.inf
+        d_max = 0.0
+        for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+            dlt = _wrap_scalar(math.atan2(cy, cx) - centre)
+            d_lo = min(d_lo, dlt)
+            d_hi = max(d_hi, dlt)
+            d_max = max(d_max, math.hypot(cx, cy))
+        d_min = math.hypot(max(x0, 0.0, -x1), max(y0, 0.0, -y1))
+        el_hi = math.atan2(z1, d_min if z1 >= 0.0 else d_max)
+        el_lo = math.atan2(z0, d_max if z0 >= 0.0 else d_min)
+        e_lo, e_hi = el_lo - m, el_hi + m
+        width = (centre + d_hi) - (centre + d_lo) + 2.0 * m
+        a_lo = _wrap_scalar(centre + d_lo - m)
+        a_hi = a_lo + width
+        full = width >= 2.0 * math.pi
+        wraps = a_hi > math.pi
+        a_hi2 = a_hi - 2.0 * math.pi
+        for i in range(k):
+            e = el[i]
+            inside = e >= e_lo and e <= e_hi
+            if inside and not full:
+                a = az[i]
+                inside = (a >= a_lo or a <= a_hi2) if wraps else (a >= a_lo and a <= a_hi)
+            out[j, i] = inside
 
 
 class RayCaster:

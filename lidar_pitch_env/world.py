@@ -2,7 +2,11 @@
 
 One class owns the client (panda-gym's pattern); the environment asks it for ray casts and
 images by time. People are kinematic: their poses are a function of time, refreshed while rays
-are cast so that each ray meets poses at most ``pose_period_s / 2`` old.
+are cast so that each ray meets poses at most ``pose_period_s / 2`` old. Rays meet the scenery in
+PyBullet (the ground's top face, ``z = 0``, in closed form where nothing else can be met) and
+people either in closed form at those poses (``people_rays="analytic"``,
+:mod:`lidar_pitch_env.people.rays`) or in PyBullet, their bodies moved to the poses first
+(``"bullet"``, the reference model).
 """
 
 from __future__ import annotations
@@ -18,8 +22,10 @@ from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
 from lidar_pitch_env.config import ScenarioConfig
 from lidar_pitch_env.people import Person
+from lidar_pitch_env.people import _quat as quat
+from lidar_pitch_env.people import rays as people_rays_module
 from lidar_pitch_env.people.person import fill_aabbs, poses_at
-from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, angular_bounds, direction_angles, inside_bounds
+from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, boxes_masks, direction_angles
 from lidar_pitch_env.scene import build_scene
 
 GROUND = -2  # owner code of ground returns
@@ -49,11 +55,16 @@ class SensingWorld:
     :param device: the scanner's configuration (lidar range, head, camera).
     :param pose_period_s: how often people's poses are refreshed while casting.
     :param render_gui: open PyBullet's GUI (``render_mode="human"``).
+    :param people_rays: ``analytic`` or ``bullet`` (see ``EnvConfig.people_rays``).
     """
 
-    def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False) -> None:
+    def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
+                 people_rays: str = "analytic") -> None:
+        if people_rays not in ("analytic", "bullet"):
+            raise ValueError(f"people_rays: 'analytic' or 'bullet', got {people_rays!r}")
         self.device = device
         self.pose_period_s = pose_period_s
+        self.people_rays = people_rays
         self._gui = render_gui
         self.client = connect(gui=render_gui)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
@@ -67,6 +78,8 @@ class SensingWorld:
         self._applied: list = []
         self.pivot_m = np.array([0.0, 0.0, device.head.pivot_height_m])
         self._pivot = self.pivot_m.tolist()
+        self._lever_m = float(np.linalg.norm(device.head.lidar_offset_m))
+        self._shape_scales = np.zeros(0)
 
     # -- episode ----------------------------------------------------------------------------
     def reset(self, scenario: ScenarioConfig, rng: np.random.Generator) -> None:
@@ -82,6 +95,9 @@ class SensingWorld:
         self._pose_cache: dict[float, list] = {}
         for person in self.people:
             person.spawn(c)
+            if self.people_rays == "analytic":  # Bullet's rays pass through people (group 0)
+                for body in person.body_ids:
+                    c.setCollisionFilterGroupMask(body, -1, 0, 0)
         self._applied = poses_at(self.people, 0.0)  # the pose each person's bodies hold
         for person, pose in zip(self.people, self._applied):
             person.apply(pose)
@@ -96,6 +112,7 @@ class SensingWorld:
             segment[list(person.body_ids)] = np.arange(len(person.body_ids))
         self._owner_of_body = owner
         self._segment_of_body = segment  # body id -> the person's segment (Person.segment_of)
+        self._shape_scales = np.array([p.shape_scale for p in self.people])
         # the static mask: every obstacle's angular bounds, widened for the lidar's lever arm
         lever = float(np.linalg.norm(self.device.head.lidar_offset_m))
         mask = AngularMask(self.pivot_m, margin_rad=math.asin(min(1.0, lever / 1.0)) if lever > 0 else 0.0)
@@ -143,23 +160,37 @@ class SensingWorld:
         need_static = self._static_mask.contains(az, el)
         poses0 = self.poses(t0_s)
         poses1 = self.poses(t1_s)
-        fill_aabbs([*poses0, *poses1, *self._applied])
+        bullet_people = self.people_rays == "bullet"
+        fill_aabbs([*poses0, *poses1, *(self._applied if bullet_people else ())])
         # A ray may meet a person if it passes the box that holds the person over the step, or
-        # the box of the pose the person's bodies stand in now (left from an earlier batch):
-        # every other ray provably misses that person, whatever pose its bodies hold.
+        # (Bullet) the box of the pose the person's bodies stand in now (left from an earlier
+        # batch): every other ray provably misses that person, whatever pose its bodies hold.
         dt = t1_s - t0_s
-        masks = np.zeros((len(self.people), k), dtype=bool)  # ray may meet person j
-        for j, (p0, p1, now) in enumerate(zip(poses0, poses1, self._applied)):
-            v = max(math.hypot(*p0.velocity.tolist()), math.hypot(*p1.velocity.tolist()))
-            margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
-            (lo0, hi0), (lo1, hi1), (lo2, hi2) = p0.aabb, p1.aabb, now.aabb
-            lo = np.minimum(np.minimum(lo0, lo1) - margin, lo2).tolist()
-            hi = np.maximum(np.maximum(hi0, hi1) + margin, hi2).tolist()
-            masks[j] = inside_bounds(az, el, angular_bounds(lo, hi, self._pivot), margin_rad=0.01)
+        n = len(self.people)
+        masks = np.zeros((n, k), dtype=bool)  # ray may meet person j
+        if n:
+            lo = np.empty((n, 3))
+            hi = np.empty((n, 3))
+            margins = np.empty(n)
+            for j, (p0, p1) in enumerate(zip(poses0, poses1)):
+                v = max(math.hypot(*p0.velocity.tolist()), math.hypot(*p1.velocity.tolist()))
+                margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
+                (lo0, hi0), (lo1, hi1) = p0.aabb, p1.aabb
+                lo[j] = np.minimum(lo0, lo1) - margin
+                hi[j] = np.maximum(hi0, hi1) + margin
+                if bullet_people:
+                    lo2, hi2 = self._applied[j].aabb
+                    lo[j] = np.minimum(lo[j], lo2)
+                    hi[j] = np.maximum(hi[j], hi2)
+                margins[j] = self._angular_margin(lo[j].tolist(), hi[j].tolist())
+            boxes_masks(az, el, lo, hi, self.pivot_m, margins, masks)
         person_rays = masks.any(axis=0) if len(self.people) else np.zeros(k, dtype=bool)
         if not cull:
             person_rays[:] = True
             masks[:] = True
+            need_static = np.ones(k, dtype=bool)
+        if not bullet_people:
+            return self._cast_analytic(times_s, origins, directions, t0_s, t1_s, need_static, masks, person_rays)
         body = np.full(k, NO_HIT, dtype=np.int64)
         link = np.full(k, NO_HIT, dtype=np.int64)
         frac = np.full(k, np.inf)
@@ -210,6 +241,73 @@ class SensingWorld:
                 segment[hit_idx] = seg
                 # Person.to_local, all people at once: p_local = R_s^T (p - x_s)
                 local[hit_idx] = ((position[hit_idx] - origin)[:, None, :] @ frame)[:, 0, :]
+        return RayHits(dist, position, owner, segment, local)
+
+    def _angular_margin(self, lo: list, hi: list) -> float:
+        """How far (rad) a ray's direction may lie outside a box's bounds seen from the pivot and
+        still meet it: 0.01 rad, plus the lever arm's parallax (rays start up to ``lever`` from
+        the pivot: ``asin(lever / d)`` for a box ``d`` away, over ``cos`` of its steepest
+        elevation for the azimuth)."""
+        lever = self._lever_m
+        if lever == 0.0:
+            return 0.01
+        p = self.pivot_m
+        gap = [max(lo[i] - p[i], 0.0, p[i] - hi[i]) for i in range(3)]
+        d = math.sqrt(gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2)
+        if d <= lever:
+            return math.pi  # the ray's origin may be inside the box's reach: every ray
+        steep = max(abs(lo[2] - p[2]), abs(hi[2] - p[2]))
+        cos_el = math.cos(min(math.atan2(steep, max(math.hypot(gap[0], gap[1]), 1e-9)) + math.asin(lever / d), 1.5))
+        return 0.01 + math.asin(lever / d) / max(cos_el, 1e-3)
+
+    def _cast_analytic(self, times_s, origins, directions, t0_s, t1_s, need_static, masks, person_rays) -> RayHits:
+        """:meth:`cast` with people met in closed form (:mod:`lidar_pitch_env.people.rays`).
+
+        Bullet (in which people are invisible to rays) answers the rays that may meet an obstacle,
+        the plane ``z = 0`` the others; then each pose slot's rays that may meet a person are
+        intersected with those people's primitives at the slot's centre pose, and a person nearer
+        than the scenery's hit wins.
+        """
+        k = len(times_s)
+        caster = self.caster
+        body = np.full(k, NO_HIT, dtype=np.int64)
+        dist = np.full(k, np.inf)
+        if need_static.any():
+            idx = np.flatnonzero(need_static)
+            b, _, f = caster.bullet(origins[idx], directions[idx])
+            body[idx], dist[idx] = b, f * caster.max_range_m
+        caster.ground_into(~need_static, origins, directions, body, dist)
+        caster.rays_total += k
+        owner = np.full(k, STATIC, dtype=np.int64)
+        hit = body >= 0
+        owner[hit] = self._owner_of_body[body[hit]]
+        segment = np.full(k, -1, dtype=np.int64)
+        batches = []  # (rays hit in the batch, their rows in the batch's pose arrays, positions, matrices)
+        if person_rays.any():
+            table = people_rays_module.shape_table()
+            slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
+            for s in np.unique(slot[person_rays]).tolist():
+                sel = person_rays & (slot == s)
+                who = np.flatnonzero(masks[:, sel].any(axis=1))
+                t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
+                posed = poses_at([self.people[j] for j in who.tolist()], t_pose)
+                positions = np.stack([p.positions for p in posed])
+                matrices = quat.matrices(np.stack([p.orientations for p in posed]))  # one batch
+                rays = np.flatnonzero(sel)
+                people_rays_module.cast_people(
+                    origins, directions, caster.max_range_m, rays, masks[who], positions, matrices,
+                    self._shape_scales[who], *table, dist, owner, segment, who)
+                hit_rays = rays[segment[rays] >= 0]
+                if len(hit_rays):
+                    row = np.zeros(len(self.people), dtype=np.int64)
+                    row[who] = np.arange(len(who))
+                    batches.append((hit_rays, row[owner[hit_rays]], positions, matrices))
+        position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
+        position += origins
+        local = np.zeros((k, 3))
+        for hit_rays, r, positions, matrices in batches:  # Person.to_local, all people at once
+            seg = segment[hit_rays]
+            local[hit_rays] = ((position[hit_rays] - positions[r, seg])[:, None, :] @ matrices[r, seg])[:, 0, :]
         return RayHits(dist, position, owner, segment, local)
 
     def _bullet_into(self, idx, origins, directions, body, link, frac) -> None:

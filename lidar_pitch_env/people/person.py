@@ -399,6 +399,12 @@ class Person:
         out[inside] = self._lookup[offset[inside]]
         return out
 
+    @property
+    def shape_scale(self) -> float:
+        """World metres per skeleton metre of the PyBullet shapes: the height rounded to
+        ``SHAPE_QUANTUM_M`` (people of the same rounded height share shapes)."""
+        return round(self.height_m / SHAPE_QUANTUM_M) * SHAPE_QUANTUM_M / SKELETON_HEIGHT_M
+
     def spawn(self, client) -> None:
         """Create the bodies in ``client`` (a ``BulletClient``), posed at ``t = 0``."""
         if self._bodies:
