@@ -5,6 +5,7 @@ Prints:
   with the camera;
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
+* the same with ``EnvConfig(ray_model="analytic")`` (every body met in closed form);
 * panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed (``pip install
   panda-gym``), measured in rounds interleaved with ours;
 * what the default pose period costs in accuracy: the RMS difference of the true ranges of rays
@@ -33,9 +34,9 @@ def make(scenario: str, camera: bool = False, config: EnvConfig | None = None):
                     disable_env_checker=True)
 
 
-def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False):
+def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str = "bullet"):
     """Wall time per step of a fixed 12 deg/s sweep; optionally record each step's rays."""
-    env = make(scenario, camera)
+    env = make(scenario, camera, config=EnvConfig(ray_model=ray_model))
     world = env.unwrapped.world
     rays: list[tuple[np.ndarray, np.ndarray]] = []
     if record:
@@ -132,11 +133,14 @@ def main() -> None:
 
     # Interleave ours and the reference and keep each one's best round: on a shared machine
     # the load changes from minute to minute, and the best round is the least disturbed.
-    step_s, panda, bare_s = float("inf"), None, float("inf")
+    step_s, panda, bare_s, analytic_s = float("inf"), None, float("inf"), float("inf")
     for _ in range(args.rounds):
         env, s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True)
         step_s = min(step_s, s)
         bare_s = min(bare_s, bare_ray_time(env, rays))
+        env.close()
+        env, s, _, _ = time_env(args.scenario, args.steps, camera=False, ray_model="analytic")
+        analytic_s = min(analytic_s, s)
         env.close()
         p = panda_rtf()
         if p is not None:
@@ -150,10 +154,12 @@ def main() -> None:
           f"best of {args.rounds} interleaved rounds, pybullet API {pb.getAPIVersion()}")
     print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
     print(f"{'LidarPitch-v0, no camera':34s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
+    print(f"{'  the same, ray_model=analytic':34s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
     print(f"{'LidarPitch-v0, camera 320x240':34s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
     if panda is not None:
         print(f"{'panda-gym PandaReach-v3':34s}{'':10s}{panda:14.1f}")
-        print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f}")
+        print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f} "
+              f"(ray_model=analytic: {dt / analytic_s / panda:.2f})")
     print(f"bare rayTestBatch of the same rays: {bare_s * 1e6:.0f} us a step; "
           f"our step / bare ray casting: {step_s / bare_s:.2f}")
     print(f"pose period {EnvConfig().pose_period_s * 1e3:g} ms vs 0.5 ms: person-ray range difference "

@@ -55,10 +55,10 @@ STAGES = ("physics", "poses", "rays: Bullet", "rays: people, closed form", "rays
           "scoring", "bookkeeping")
 
 
-def make(people: int = 1, camera: bool = False, beams: int = 541, people_rays: str = "bullet") -> gym.Env:
+def make(people: int = 1, camera: bool = False, beams: int = 541, ray_model: str = "bullet") -> gym.Env:
     device = DeviceConfig(lidar=LidarConfig(resolution_deg=0.5 if beams == 541 else 0.25))
     return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device,
-                    config=EnvConfig(people_rays=people_rays), disable_env_checker=True)
+                    config=EnvConfig(ray_model=ray_model), disable_env_checker=True)
 
 
 class Runner:
@@ -148,9 +148,9 @@ class StageTimer:
         return {s: self.totals.get(s, 0.0) / total for s in STAGES}
 
 
-def stage_shares(people: int, camera: bool, steps: int, people_rays: str = "bullet") -> tuple[dict[str, float], float]:
+def stage_shares(people: int, camera: bool, steps: int, ray_model: str = "bullet") -> tuple[dict[str, float], float]:
     """Shares of a step by stage, and the instrumented step time (s)."""
-    runner = Runner(make(people, camera, people_rays=people_rays))
+    runner = Runner(make(people, camera, ray_model=ray_model))
     runner.run(10)
     with StageTimer() as timer:
         step_s = runner.replay(steps)
@@ -216,13 +216,14 @@ def plot(results: dict, path: str) -> None:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
     people = [n for n in PEOPLE if n > 0]
     ms = [results["people_ms"][str(n)] for n in people]
-    ax.loglog(people, ms, "o-", label="step, people in Bullet (default)")
+    ax.loglog(people, ms, "o-", label="ray_model=bullet (default)")
     if "people_ms_analytic" in results:
         ms_a = [results["people_ms_analytic"][str(n)] for n in people]
-        ax.loglog(people, ms_a, "s-", color="C4", label="step, people in closed form")
+        ax.loglog(people, ms_a, "s-", color="C4", label="ray_model=analytic (closed form)")
+        ax.axhline(3 * ms_a[0], color="C4", ls="-.", lw=1, label="3x its one-person step")
     ax.loglog(people, [ms[0] * n for n in people], ":", color="grey", label="linear in people")
-    ax.axhline(results["people_ms"]["0"], color="C2", ls="--", lw=1, label="no people")
-    ax.axhline(3 * ms[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person")
+    ax.axhline(results["people_ms"]["0"], color="C2", ls="--", lw=1, label="no people (bullet)")
+    ax.axhline(3 * ms[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person (bullet)")
     ax.set_xlabel("people in the scene")
     ax.set_ylabel("ms a step")
     ax.set_title("step time against people")
@@ -255,7 +256,7 @@ def main() -> None:
         return
 
     settings = {f"people {n}": (lambda n=n: make(n)) for n in PEOPLE}
-    settings.update({f"people {n} analytic": (lambda n=n: make(n, people_rays="analytic")) for n in PEOPLE})
+    settings.update({f"people {n} analytic": (lambda n=n: make(n, ray_model="analytic")) for n in PEOPLE})
     settings["beams 1081"] = lambda: make(1, beams=1081)
     settings["camera 20 Hz"] = lambda: make(1, camera=True)
     runners = {name: Runner(build()) for name, build in settings.items()}
@@ -286,7 +287,7 @@ def main() -> None:
     for name, s in best.items():
         ref = one_analytic if name.endswith("analytic") else one
         print(f"{name:26s}{s * 1e3:11.2f}{s / ref:14.2f}{dt / s:13.1f}")
-    print("(x one person: against the one-person step of the same people_rays; analytic: people met in closed "
+    print("(x one person: against the one-person step of the same ray_model; analytic: people met in closed "
           f"form; one person analytic / bullet = {one_analytic / one:.2f})")
     print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")
 

@@ -144,7 +144,7 @@ class RewardConfig:
 
 
 ACTION_TYPES = ("sweep", "voltage")
-PEOPLE_RAYS = ("analytic", "bullet")
+RAY_MODELS = ("analytic", "bullet")
 
 
 @dataclass(frozen=True)
@@ -166,10 +166,12 @@ class EnvConfig:
     :param sweep: mapping of the ``sweep`` action.
     :param reward: reward weights.
     :param initial_pitch_deg: the head's pitch at reset.
-    :param people_rays: how rays meet people: ``analytic`` (each segment's primitive intersected
-        in closed form, :mod:`lidar_pitch_env.people.rays`; the default, no PyBullet calls) or
-        ``bullet`` (PyBullet's ``rayTestBatch`` at the people's bodies, moved before each batch:
-        the reference model, about 1 mm larger at hull and box edges by Bullet's collision margin).
+    :param ray_model: how rays meet bodies: ``bullet`` (PyBullet's ``rayTestBatch``, people's
+        bodies moved to their poses before each batch: the default and the reference model) or
+        ``analytic`` (every body a primitive intersected in closed form in one compiled loop,
+        :mod:`lidar_pitch_env.people.rays`: no PyBullet calls and no body moves for rays, 2x
+        faster with crowds; hits within Bullet's convex-cast tolerance, a fraction of a
+        millimetre, except grazing rays: ``docs/performance.md``).
     """
 
     control_period_s: float = 0.05
@@ -182,7 +184,7 @@ class EnvConfig:
     sweep: SweepLimits = field(default_factory=SweepLimits)
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_pitch_deg: float = 0.0
-    people_rays: str = "analytic"
+    ray_model: str = "bullet"
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")
@@ -201,7 +203,7 @@ class EnvConfig:
         v.one_of(self.controller, CONTROLLER_KINDS, "controller")
         v.positive(self.max_sweep_s, "max_sweep_s")
         v.finite(self.initial_pitch_deg, "initial_pitch_deg")
-        v.one_of(self.people_rays, PEOPLE_RAYS, "people_rays")
+        v.one_of(self.ray_model, RAY_MODELS, "ray_model")
 
     @property
     def substeps(self) -> int:

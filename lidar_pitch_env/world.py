@@ -2,11 +2,12 @@
 
 One class owns the client (panda-gym's pattern); the environment asks it for ray casts and
 images by time. People are kinematic: their poses are a function of time, refreshed while rays
-are cast so that each ray meets poses at most ``pose_period_s / 2`` old. Rays meet the scenery in
-PyBullet (the ground's top face, ``z = 0``, in closed form where nothing else can be met) and
-people either in closed form at those poses (``people_rays="analytic"``,
-:mod:`lidar_pitch_env.people.rays`) or in PyBullet, their bodies moved to the poses first
-(``"bullet"``, the reference model).
+are cast so that each ray meets poses at most ``pose_period_s / 2`` old. With
+``ray_model="bullet"`` (the reference) rays meet the bodies in PyBullet, people's bodies moved to
+those poses first (the ground's top face, ``z = 0``, in closed form where nothing else can be
+met); with ``"analytic"`` every body (the ground plane, the scenery's boxes, capsules and spheres,
+people's segments at those poses) is intersected in closed form (:mod:`lidar_pitch_env.people.rays`),
+and PyBullet only renders the camera.
 """
 
 from __future__ import annotations
@@ -38,6 +39,45 @@ _LIMB_SPEED_M_S = 2.0
 _MARGIN_SLACK_M = 0.05
 
 
+_UNIT_SCALE = np.ones(1)
+_ONE = np.zeros(1, dtype=np.int64)
+
+
+def _static_table(client, bodies: list[int]):
+    """The scenery's bodies as one :func:`~lidar_pitch_env.people.rays.cast_people` "person":
+    ``(positions (1, B, 3), matrices (1, B, 3, 3), shape table)``, from PyBullet's own collision
+    shapes and poses (boxes, capsules, spheres: what the scenes build), or ``None`` for none."""
+    if not bodies:
+        return None
+    kinds, sizes, bounds, positions, matrices = [], [], [], [], []
+    for body in bodies:
+        shapes = client.getCollisionShapeData(body, -1)
+        if len(shapes) != 1:
+            raise ValueError(f"ray_model='analytic': body {body} has {len(shapes)} collision shapes, not one")
+        _, _, geom, dims, _, frame_pos, frame_orn = shapes[0]
+        pos, orn = client.getBasePositionAndOrientation(body)
+        if geom == pb.GEOM_BOX:
+            kind, size = people_rays_module.BOX, [0.5 * dims[0], 0.5 * dims[1], 0.5 * dims[2]]
+            bound = 0.5 * math.sqrt(dims[0] ** 2 + dims[1] ** 2 + dims[2] ** 2)
+        elif geom == pb.GEOM_CAPSULE:  # dims: (cylinder length, radius)
+            kind, size = people_rays_module.CAPSULE, [dims[1], 0.5 * dims[0], 0.0]
+            bound = dims[1] + 0.5 * dims[0]
+        elif geom == pb.GEOM_SPHERE:  # a capsule of no length
+            kind, size, bound = people_rays_module.CAPSULE, [dims[0], 0.0, 0.0], dims[0]
+        else:
+            raise ValueError(f"ray_model='analytic': body {body}: geometry type {geom} has no closed form here")
+        world_pos, world_orn = client.multiplyTransforms(pos, orn, frame_pos, frame_orn)
+        kinds.append(kind)
+        sizes.append(size)
+        bounds.append(bound)
+        positions.append(world_pos)
+        matrices.append(np.array(client.getMatrixFromQuaternion(world_orn)).reshape(3, 3))
+    n = len(bodies)
+    table = (np.array(kinds, dtype=np.int64), np.zeros((n, 3)), np.array(sizes, dtype=float), np.array(bounds),
+             np.zeros(n + 1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0))
+    return np.array(positions, dtype=float)[None], np.stack(matrices)[None], table
+
+
 @dataclass
 class RayHits:
     """Result of casting a step's rays (one entry per ray)."""
@@ -55,16 +95,16 @@ class SensingWorld:
     :param device: the scanner's configuration (lidar range, head, camera).
     :param pose_period_s: how often people's poses are refreshed while casting.
     :param render_gui: open PyBullet's GUI (``render_mode="human"``).
-    :param people_rays: ``analytic`` or ``bullet`` (see ``EnvConfig.people_rays``).
+    :param ray_model: ``analytic`` or ``bullet`` (see ``EnvConfig.ray_model``).
     """
 
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
-                 people_rays: str = "analytic") -> None:
-        if people_rays not in ("analytic", "bullet"):
-            raise ValueError(f"people_rays: 'analytic' or 'bullet', got {people_rays!r}")
+                 ray_model: str = "bullet") -> None:
+        if ray_model not in ("analytic", "bullet"):
+            raise ValueError(f"ray_model: 'analytic' or 'bullet', got {ray_model!r}")
         self.device = device
         self.pose_period_s = pose_period_s
-        self.people_rays = people_rays
+        self.ray_model = ray_model
         self._gui = render_gui
         self.client = connect(gui=render_gui)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
@@ -80,6 +120,7 @@ class SensingWorld:
         self._pivot = self.pivot_m.tolist()
         self._lever_m = float(np.linalg.norm(device.head.lidar_offset_m))
         self._shape_scales = np.zeros(0)
+        self._static = None  # the scenery as primitives (ray_model="analytic")
 
     # -- episode ----------------------------------------------------------------------------
     def reset(self, scenario: ScenarioConfig, rng: np.random.Generator) -> None:
@@ -95,9 +136,8 @@ class SensingWorld:
         self._pose_cache: dict[float, list] = {}
         for person in self.people:
             person.spawn(c)
-            if self.people_rays == "analytic":  # Bullet's rays pass through people (group 0)
-                for body in person.body_ids:
-                    c.setCollisionFilterGroupMask(body, -1, 0, 0)
+        if self.ray_model == "analytic":
+            self._static = _static_table(c, scenery.obstacle_ids)
         self._applied = poses_at(self.people, 0.0)  # the pose each person's bodies hold
         for person, pose in zip(self.people, self._applied):
             person.apply(pose)
@@ -160,7 +200,7 @@ class SensingWorld:
         need_static = self._static_mask.contains(az, el)
         poses0 = self.poses(t0_s)
         poses1 = self.poses(t1_s)
-        bullet_people = self.people_rays == "bullet"
+        bullet_people = self.ray_model == "bullet"
         fill_aabbs([*poses0, *poses1, *(self._applied if bullet_people else ())])
         # A ray may meet a person if it passes the box that holds the person over the step, or
         # (Bullet) the box of the pose the person's bodies stand in now (left from an earlier
@@ -272,31 +312,38 @@ class SensingWorld:
         caster = self.caster
         body = np.full(k, NO_HIT, dtype=np.int64)
         dist = np.full(k, np.inf)
-        if need_static.any():
-            idx = np.flatnonzero(need_static)
-            b, _, f = caster.bullet(origins[idx], directions[idx])
-            body[idx], dist[idx] = b, f * caster.max_range_m
-        caster.ground_into(~need_static, origins, directions, body, dist)
+        caster.ground_into(np.ones(k, dtype=bool), origins, directions, body, dist)
         caster.rays_total += k
         owner = np.full(k, STATIC, dtype=np.int64)
-        hit = body >= 0
-        owner[hit] = self._owner_of_body[body[hit]]
+        owner[body >= 0] = GROUND
         segment = np.full(k, -1, dtype=np.int64)
+        static_rays = np.flatnonzero(need_static)
+        if len(static_rays) and self._static is not None:  # the scenery: one "body" of B primitives
+            positions, matrices, table = self._static
+            hit_body = np.full(k, -1, dtype=np.int64)
+            people_rays_module.cast_people(
+                origins, directions, caster.max_range_m, static_rays, np.ones((1, len(static_rays)), dtype=bool),
+                positions, matrices, _UNIT_SCALE, *table, dist, np.full(k, -1, dtype=np.int64), hit_body, _ONE)
+            owner[hit_body >= 0] = STATIC
         batches = []  # (rays hit in the batch, their rows in the batch's pose arrays, positions, matrices)
-        if person_rays.any():
+        candidates = np.flatnonzero(person_rays)
+        if len(candidates):
             table = people_rays_module.shape_table()
-            slot = np.floor(times_s / self.pose_period_s).astype(np.int64)
-            for s in np.unique(slot[person_rays]).tolist():
-                sel = person_rays & (slot == s)
-                who = np.flatnonzero(masks[:, sel].any(axis=1))
+            # rays come in firing order, so each pose slot's candidates are one contiguous run
+            slot = np.floor(times_s[candidates] / self.pose_period_s).astype(np.int64)
+            cuts = np.flatnonzero(slot[1:] != slot[:-1]) + 1
+            may = masks[:, candidates]
+            for a, b in zip([0, *cuts.tolist()], [*cuts.tolist(), len(candidates)]):
+                s = int(slot[a])
+                who = np.flatnonzero(may[:, a:b].any(axis=1))
                 t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
                 posed = poses_at([self.people[j] for j in who.tolist()], t_pose)
                 positions = np.stack([p.positions for p in posed])
                 matrices = quat.matrices(np.stack([p.orientations for p in posed]))  # one batch
-                rays = np.flatnonzero(sel)
+                rays = candidates[a:b]
                 people_rays_module.cast_people(
-                    origins, directions, caster.max_range_m, rays, masks[who], positions, matrices,
-                    self._shape_scales[who], *table, dist, owner, segment, who)
+                    origins, directions, caster.max_range_m, rays, np.ascontiguousarray(may[who, a:b]), positions,
+                    matrices, self._shape_scales[who], *table, dist, owner, segment, who)
                 hit_rays = rays[segment[rays] >= 0]
                 if len(hit_rays):
                     row = np.zeros(len(self.people), dtype=np.int64)

@@ -1,4 +1,4 @@
-"""Rays against people in closed form (``people_rays="analytic"``) against PyBullet's answers."""
+"""Rays in closed form (``ray_model="analytic"``: people, scenery, ground) against PyBullet's answers."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import rays as R
 from lidar_pitch_env.raycast import angular_bounds, boxes_masks, direction_angles, inside_bounds
+from lidar_pitch_env.world import GROUND, STATIC
 
 RANGE_M = 20.0
 
@@ -147,15 +148,14 @@ def test_box_masks_equal_the_bounds_one_by_one():
     assert out[:5].all() and 0 < out.mean() < 1
 
 
-def _episode(people_rays: str, scenario: str, seed: int, steps: int, device=None):
+def _episode(ray_model: str, scenario: str, seed: int, steps: int, device=None):
     kwargs = {"device": device} if device is not None else {}
-    env = gym.make("LidarPitch-v0", scenario=scenario, config=replace(EnvConfig(), people_rays=people_rays),
+    env = gym.make("LidarPitch-v0", scenario=scenario, config=replace(EnvConfig(), ray_model=ray_model),
                    disable_env_checker=True, **kwargs)
     obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
     rewards = []
-    for _ in range(steps):
-        obs, r, _, truncated, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    for _ in range(steps):  # full-range sweeps at about 20 deg/s
+        obs, r, _, truncated, info = env.step(np.array([-1.0, 1.0, -0.2], dtype=np.float32))
         rewards.append(r)
     cloud = env.unwrapped.cloud
     out = {"owner": cloud.owner.copy(), "true": cloud.true_xyz.copy(), "beam": cloud.beam.copy(),
@@ -164,30 +164,37 @@ def _episode(people_rays: str, scenario: str, seed: int, steps: int, device=None
     return out
 
 
-@pytest.mark.parametrize("scenario", ["multi-target", "paper-3ms"])
+@pytest.mark.parametrize("scenario", ["multi-target", "lab"])
 def test_an_episode_on_either_model_sees_the_same_scene(scenario):
-    """The scenery's returns are the same; people's differ by Bullet's tolerance and grazing rays."""
-    a = _episode("analytic", scenario, 3, 120)
-    b = _episode("bullet", scenario, 3, 120)
-    key_a = set(zip(a["time"].tolist(), a["beam"].tolist()))
-    key_b = set(zip(b["time"].tolist(), b["beam"].tolist()))
-    assert len(key_a ^ key_b) <= 0.01 * (a["owner"] >= 0).sum() + 5  # returns gained or lost at body edges
+    """The same rays meet the same bodies: the ground to the last bits, the scenery's boxes to a
+    micrometre, its capsules and spheres and the people to Bullet's convex-cast tolerance (a ray
+    grazing a body's edge may hit in one and miss in the other)."""
+    a = _episode("analytic", scenario, 3, 200)
+    b = _episode("bullet", scenario, 3, 200)
+    ia = {k: i for i, k in enumerate(zip(a["time"].tolist(), a["beam"].tolist()))}
+    keys_b = list(zip(b["time"].tolist(), b["beam"].tolist()))
+    matched = [i for i, k in enumerate(keys_b) if k in ia]
+    assert len(ia) - len(matched) + len(keys_b) - len(matched) <= 0.002 * len(keys_b)  # returns gained or lost
+    idx_b = np.array(matched)
+    idx_a = np.array([ia[keys_b[i]] for i in matched])
+    assert (a["owner"][idx_a] == b["owner"][idx_b]).mean() > 0.999
+    same = a["owner"][idx_a] == b["owner"][idx_b]
+    gap = np.linalg.norm(a["true"][idx_a] - b["true"][idx_b], axis=1)
+    for owner, tol_median, tol_95 in ((GROUND, 1e-12, 1e-12), (STATIC, 1e-5, 3e-3)):
+        sel = same & (b["owner"][idx_b] == owner)
+        assert sel.sum() > 1000
+        assert np.median(gap[sel]) < tol_median and np.percentile(gap[sel], 95) < tol_95, owner
+    if scenario == "lab":  # boxes: Bullet's box test is exact too
+        sel = same & (b["owner"][idx_b] == STATIC)
+        assert np.percentile(gap[sel], 99) < 1e-5
     on_a, on_b = (a["owner"] >= 0).sum(), (b["owner"] >= 0).sum()
     assert on_b > 200 and abs(int(on_a) - int(on_b)) <= 0.02 * on_b
-    # the returns on scenery, matched by (time, beam): same true point (the range noise is drawn
-    # per return, so its stream shifts where a person gains or loses one)
-    ia = {k: i for i, k in enumerate(zip(a["time"].tolist(), a["beam"].tolist()))}
-    idx_b = [i for i, k in enumerate(zip(b["time"].tolist(), b["beam"].tolist())) if k in ia and b["owner"][i] < 0]
-    idx_a = [ia[(b["time"][i], b["beam"][i])] for i in idx_b]
-    scenery_a = a["owner"][idx_a] < 0
-    assert scenery_a.mean() > 0.999
-    assert np.allclose(a["true"][idx_a][scenery_a], b["true"][idx_b][scenery_a], atol=1e-9)
     qa, qb = a["info"]["scan_quality"], b["info"]["scan_quality"]
     assert qb is not None and qb > 0 and abs(qa - qb) <= 0.03 * qb
 
 
-@pytest.mark.parametrize("people_rays", ["analytic", "bullet"])
-def test_culling_stays_exact_with_a_lever_arm(people_rays):
+@pytest.mark.parametrize("ray_model", ["analytic", "bullet"])
+def test_culling_stays_exact_with_a_lever_arm(ray_model):
     """With the lidar off the pitch axis, rays start up to the lever from the pivot: the culling's
     margin must grow with it for a person close by, or rays at the body's edge are lost."""
     device = DeviceConfig(head=HeadConfig(lidar_offset_m=(0.1, 0.0, 0.25)))
@@ -196,7 +203,7 @@ def test_culling_stays_exact_with_a_lever_arm(people_rays):
         PersonConfig(motion="static", start_xy_m=(2.2, 0.9)),
     ))
     env = gym.make("LidarPitch-v0", scenario=near, device=device,
-                   config=replace(EnvConfig(), people_rays=people_rays), disable_env_checker=True)
+                   config=replace(EnvConfig(), ray_model=ray_model), disable_env_checker=True)
     world = env.unwrapped.world
     inner = world.cast
     checked = {"person": 0}

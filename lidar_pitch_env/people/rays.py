@@ -1,10 +1,10 @@
-"""Rays against people's bodies, answered exactly without PyBullet (``EnvConfig.people_rays``).
+"""Rays against people's bodies, answered exactly without PyBullet (``EnvConfig.ray_model``).
 
 A person's body is 16 rigid segments, each one primitive (:mod:`~lidar_pitch_env.people.body`):
 a capsule (axis z), a box or a convex hull. In PyBullet each segment is a static body that must be
 moved (16 ``resetBasePositionAndOrientation`` calls a person) before every ray batch that may
 meet it, and Bullet answers a ray at a hull by a GJK convex cast, 12-26 us a ray against 2 us for
-a triangle mesh (``benchmarks/bench_people_rays.py``). Here the same primitives are intersected
+a triangle mesh (``benchmarks/bench_ray_model.py``). Here the same primitives are intersected
 in closed form, in one compiled loop over the rays and the people each ray may meet, at the
 poses the segments would have been moved to:
 
@@ -19,7 +19,7 @@ Bullet grows a hull by its 1 mm collision margin (a rounded 1 mm skin); here the
 are moved out by the same 1 mm (a sharp skin: the two differ only within about a millimetre of
 an edge). What else differs is the tolerance of Bullet's convex cast (GJK), which stops within a
 fraction of a millimetre of the surface, and grazing rays that one method counts as a hit and
-the other as a miss. ``tests/test_people_rays.py`` measures the difference on rays at every segment;
+the other as a miss. ``tests/test_ray_model.py`` measures the difference on rays at every segment;
 ``docs/performance.md`` gives its size on whole episodes.
 
 Shapes are in skeleton units about each segment's frame; a person's PyBullet shapes are the
@@ -167,7 +167,8 @@ def cast_people(origins, directions, max_range, rays, may_meet, positions, matri
                 bound, plane_start, normals, offsets, dist, owner, segment, people):
     """Intersect ``rays`` (indices into ``origins``/``directions``) with the people they may meet.
 
-    :param may_meet: ``(len(people), K)`` bool, ray ``i`` may meet person ``people[n]`` (row n).
+    :param may_meet: ``(len(people), len(rays))`` bool: ray ``rays[m]`` may meet person ``people[n]``
+        (row n, column m).
     :param positions: ``(len(people), S, 3)`` segment origins; ``matrices`` ``(len(people), S, 3,
         3)`` segment axes as columns; ``scales`` ``(len(people),)`` world metres per skeleton metre.
     :param dist: ``(K,)`` the nearest hit so far (m, ``inf`` for none), lowered in place where a
@@ -183,7 +184,7 @@ def cast_people(origins, directions, max_range, rays, may_meet, positions, matri
             best = max_range
         hit_n, hit_s = -1, -1
         for n in range(n_people):
-            if not may_meet[n, i]:
+            if not may_meet[n, ii]:
                 continue
             k = scales[n]
             for s in range(n_seg):
