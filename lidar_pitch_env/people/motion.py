@@ -258,5 +258,8 @@ class Path:
         while i + 1 >= len(self._row_list):
             self._extend()
         f = s - i
-        a, b = self._row_list[i], self._row_list[i + 1]
-        return tuple([p + f * (q - p) for p, q in zip(a, b)])  # a + f (b - a), in Python floats
+        a0, a1, a2, a3, a4, a5 = self._row_list[i]
+        b0, b1, b2, b3, b4, b5 = self._row_list[i + 1]
+        # a + f (b - a), in Python floats, written out
+        return (a0 + f * (b0 - a0), a1 + f * (b1 - a1), a2 + f * (b2 - a2), a3 + f * (b3 - a3),
+                a4 + f * (b4 - a4), a5 + f * (b5 - a5))

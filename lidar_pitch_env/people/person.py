@@ -473,6 +473,37 @@ class Person:
                 return  # the client is gone
 
 
+def _pose_rows(people: list[Person], t_s: float):
+    """``(xs, ys, headings, speeds, table (n, ROW_LENGTH))``: :meth:`Person._pose_row` of many
+    people, the rows of those on a pure gait interpolated together (the same arithmetic, one
+    array operation per gait), the others (standing, blending) one by one."""
+    if not math.isfinite(t_s):
+        raise ValueError(f"t_s: must be finite, got {t_s!r}")
+    n = len(people)
+    xs, ys, headings, speeds = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    table = np.empty((n, poses.ROW_LENGTH))
+    on_gait: dict[str, tuple[list[int], list[float]]] = {"walk": ([], []), "run": ([], [])}
+    for i, person in enumerate(people):
+        x, y, heading, speed, phase, run = person.path.sample(t_s)
+        xs[i], ys[i], headings[i], speeds[i] = x, y, heading, speed
+        s = min(1.0, speed / STAND_BELOW_M_S)
+        if s * s * (3.0 - 2.0 * s) >= 1.0 and run in (0.0, 1.0):
+            which = on_gait["run" if run else "walk"]
+            which[0].append(i)
+            which[1].append(phase)
+        else:
+            table[i] = person._pose_row(t_s)[4]
+    for name, (rows, phases) in on_gait.items():
+        if rows:  # PoseSource.row for each phase, together
+            source = poses.gait(name)
+            m = source.samples
+            sample = np.mod(np.array(phases), 1.0) * m
+            k = np.minimum(sample.astype(np.int64), m - 1)
+            a = source.rows[k]
+            table[rows] = a + (sample - k)[:, None] * (source.rows[k + 1] - a)
+    return xs, ys, headings, speeds, table
+
+
 def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
     """Every person's pose at ``t_s``, computed together (one stacked transform for all).
 
@@ -480,9 +511,8 @@ def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
     """
     if not people:
         return []
-    parts = [p._pose_row(t_s) for p in people]
-    n = len(parts)
-    xs, ys, headings, speeds, rows = zip(*parts)
+    n = len(people)
+    xs, ys, headings, speeds, table = _pose_rows(people, t_s)
     k = [p._scale for p in people]
     c = [math.cos(h) for h in headings]
     sn = [math.sin(h) for h in headings]
@@ -504,7 +534,6 @@ def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
     velocity = np.zeros((n, 3))
     velocity[:, 0] = [v * a for v, a in zip(speeds, c)]
     velocity[:, 1] = [v * b for v, b in zip(speeds, sn)]
-    table = np.stack(rows)
     positions = table[:, poses.POS].reshape(n, NUM_SEGMENTS, 3) @ to_world.transpose(0, 2, 1)
     positions[:, :, 0] += np.array(xs)[:, None]
     positions[:, :, 1] += np.array(ys)[:, None]
