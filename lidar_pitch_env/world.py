@@ -333,13 +333,19 @@ class SensingWorld:
             slot = np.floor(times_s[candidates] / self.pose_period_s).astype(np.int64)
             cuts = np.flatnonzero(slot[1:] != slot[:-1]) + 1
             may = masks[:, candidates]
-            for a, b in zip([0, *cuts.tolist()], [*cuts.tolist(), len(candidates)]):
-                s = int(slot[a])
-                who = np.flatnonzero(may[:, a:b].any(axis=1))
-                t_pose = min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s)
-                posed = poses_at([self.people[j] for j in who.tolist()], t_pose)
-                positions = np.stack([p.positions for p in posed])
-                matrices = quat.matrices(np.stack([p.orientations for p in posed]))  # one batch
+            runs = list(zip([0, *cuts.tolist()], [*cuts.tolist(), len(candidates)]))
+            whos = [np.flatnonzero(may[:, a:b].any(axis=1)) for a, b in runs]
+            # every slot's people posed in one batch, each slot at its centre
+            t_poses = [min(max((int(slot[a]) + 0.5) * self.pose_period_s, t0_s), t1_s) for a, _ in runs]
+            posed = poses_at([self.people[j] for who in whos for j in who.tolist()],
+                             [t for who, t in zip(whos, t_poses) for _ in range(len(who))])
+            all_positions = np.stack([p.positions for p in posed])
+            all_matrices = quat.matrices(np.stack([p.orientations for p in posed]))
+            start = 0
+            for (a, b), who in zip(runs, whos):
+                positions = all_positions[start:start + len(who)]
+                matrices = all_matrices[start:start + len(who)]
+                start += len(who)
                 rays = candidates[a:b]
                 people_rays_module.cast_people(
                     origins, directions, caster.max_range_m, rays, np.ascontiguousarray(may[who, a:b]), positions,

@@ -473,17 +473,17 @@ class Person:
                 return  # the client is gone
 
 
-def _pose_rows(people: list[Person], t_s: float):
+def _pose_rows(people: list[Person], times: list[float]):
     """``(xs, ys, headings, speeds, table (n, ROW_LENGTH))``: :meth:`Person._pose_row` of many
-    people, the rows of those on a pure gait interpolated together (the same arithmetic, one
-    array operation per gait), the others (standing, blending) one by one."""
-    if not math.isfinite(t_s):
-        raise ValueError(f"t_s: must be finite, got {t_s!r}")
+    people, each at its time, the rows of those on a pure gait interpolated together (the same
+    arithmetic, one array operation per gait), the others (standing, blending) one by one."""
     n = len(people)
     xs, ys, headings, speeds = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
     table = np.empty((n, poses.ROW_LENGTH))
     on_gait: dict[str, tuple[list[int], list[float]]] = {"walk": ([], []), "run": ([], [])}
-    for i, person in enumerate(people):
+    for i, (person, t_s) in enumerate(zip(people, times)):
+        if not math.isfinite(t_s):
+            raise ValueError(f"t_s: must be finite, got {t_s!r}")
         x, y, heading, speed, phase, run = person.path.sample(t_s)
         xs[i], ys[i], headings[i], speeds[i] = x, y, heading, speed
         s = min(1.0, speed / STAND_BELOW_M_S)
@@ -504,15 +504,20 @@ def _pose_rows(people: list[Person], t_s: float):
     return xs, ys, headings, speeds, table
 
 
-def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
+def poses_at(people: list[Person], t_s) -> list[PersonPose]:
     """Every person's pose at ``t_s``, computed together (one stacked transform for all).
 
-    :meth:`Person.pose` is this for one person: the same arithmetic whatever the batch.
+    ``t_s`` is one time for all, or one time per person (a list as long as ``people``: a person
+    may appear more than once, at several times). :meth:`Person.pose` is this for one person:
+    the same arithmetic whatever the batch.
     """
     if not people:
         return []
     n = len(people)
-    xs, ys, headings, speeds, table = _pose_rows(people, t_s)
+    times = [t_s] * n if isinstance(t_s, (int, float)) else list(t_s)
+    if len(times) != n:
+        raise ValueError(f"t_s: one time or one per person ({n}), got {len(times)}")
+    xs, ys, headings, speeds, table = _pose_rows(people, times)
     k = [p._scale for p in people]
     c = [math.cos(h) for h in headings]
     sn = [math.sin(h) for h in headings]
@@ -539,7 +544,7 @@ def poses_at(people: list[Person], t_s: float) -> list[PersonPose]:
     positions[:, :, 1] += np.array(ys)[:, None]
     rot = table[:, poses.ROT].reshape(n, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
     orientations = rot / np.sqrt(np.einsum("pij,pij->pi", rot, rot))[:, :, None]
-    return [PersonPose(t_s, positions[i], orientations[i], velocity[i], k[i]) for i in range(n)]
+    return [PersonPose(times[i], positions[i], orientations[i], velocity[i], k[i]) for i in range(n)]
 
 
 def fill_aabbs(pose_list: list[PersonPose]) -> None:
