@@ -208,21 +208,22 @@ class SensingWorld:
         dt = t1_s - t0_s
         n = len(self.people)
         masks = np.zeros((n, k), dtype=bool)  # ray may meet person j
-        if n:
-            lo = np.empty((n, 3))
-            hi = np.empty((n, 3))
-            margins = np.empty(n)
-            for j, (p0, p1) in enumerate(zip(poses0, poses1)):
-                v = max(math.hypot(*p0.velocity.tolist()), math.hypot(*p1.velocity.tolist()))
-                margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
-                (lo0, hi0), (lo1, hi1) = p0.aabb, p1.aabb
-                lo[j] = np.minimum(lo0, lo1) - margin
-                hi[j] = np.maximum(hi0, hi1) + margin
-                if bullet_people:
-                    lo2, hi2 = self._applied[j].aabb
-                    lo[j] = np.minimum(lo[j], lo2)
-                    hi[j] = np.maximum(hi[j], hi2)
-                margins[j] = self._angular_margin(lo[j].tolist(), hi[j].tolist())
+        if n:  # every person's box over the step, all people at once
+            v = np.maximum(np.hypot(*np.array([p.velocity[:2] for p in poses0]).T),
+                           np.hypot(*np.array([p.velocity[:2] for p in poses1]).T))
+            margin = (_MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0)[:, None]
+            boxes0 = np.array([p.aabb for p in poses0])  # (n, 2, 3): lo, hi
+            boxes1 = np.array([p.aabb for p in poses1])
+            lo = np.minimum(boxes0[:, 0], boxes1[:, 0]) - margin
+            hi = np.maximum(boxes0[:, 1], boxes1[:, 1]) + margin
+            if bullet_people:
+                boxes2 = np.array([p.aabb for p in self._applied])
+                lo = np.minimum(lo, boxes2[:, 0])
+                hi = np.maximum(hi, boxes2[:, 1])
+            if self._lever_m == 0.0:
+                margins = np.full(n, 0.01)
+            else:
+                margins = np.array([self._angular_margin(a.tolist(), b.tolist()) for a, b in zip(lo, hi)])
             boxes_masks(az, el, lo, hi, self.pivot_m, margins, masks)
         person_rays = masks.any(axis=0) if len(self.people) else np.zeros(k, dtype=bool)
         if not cull:

@@ -224,3 +224,23 @@ def test_culling_stays_exact_with_a_lever_arm(ray_model):
         env.step(np.array([-1.0, 1.0, 0.3], dtype=np.float32))
     env.close()
     assert checked["person"] > 1000
+
+
+def test_poses_at_one_time_per_person_equals_one_call_per_time():
+    from lidar_pitch_env.people.person import poses_at
+    from lidar_pitch_env.scenarios import crowd
+
+    people = [Person(c, np.random.default_rng(i)) for i, c in enumerate(crowd(10).people)]
+    who = [people[j] for j in (0, 3, 3, 7, 9, 1)]  # a person may come twice, at two times
+    times = [0.0125, 0.0125, 0.0175, 0.0175, 3.4025, -0.2]
+    together = poses_at(who, times)
+    for person, t, pose in zip(who, times, together):
+        alone = poses_at([person], t)[0]
+        assert pose.time_s == t
+        assert np.array_equal(pose.positions, alone.positions)
+        assert np.array_equal(pose.orientations, alone.orientations)
+        assert np.array_equal(pose.velocity, alone.velocity)
+    with pytest.raises(ValueError, match="one time or one per person"):
+        poses_at(who, times[:-1])
+    with pytest.raises(ValueError, match="finite"):
+        poses_at(who[:1], [math.nan])

@@ -1,12 +1,13 @@
-"""Rays against people's bodies, answered exactly without PyBullet (``EnvConfig.ray_model``).
+"""Rays against bodies in closed form, without PyBullet (``EnvConfig(ray_model="analytic")``).
 
 A person's body is 16 rigid segments, each one primitive (:mod:`~lidar_pitch_env.people.body`):
 a capsule (axis z), a box or a convex hull. In PyBullet each segment is a static body that must be
 moved (16 ``resetBasePositionAndOrientation`` calls a person) before every ray batch that may
-meet it, and Bullet answers a ray at a hull by a GJK convex cast, 12-26 us a ray against 2 us for
-a triangle mesh (``benchmarks/bench_ray_model.py``). Here the same primitives are intersected
-in closed form, in one compiled loop over the rays and the people each ray may meet, at the
-poses the segments would have been moved to:
+meet it, and Bullet answers a ray at a hull by a GJK convex cast, 12-26 us a ray (a capsule about
+2 us; measured in ``docs/performance.md``). Here the same primitives are intersected in closed
+form, in one compiled loop over the rays and the people each ray may meet, at the poses the
+segments would have been moved to (the world passes the scenery's boxes, capsules and spheres
+through the same loop, as one body of many primitives):
 
 * capsule: the first entry into the union of the side cylinder (between the caps) and the two
   cap spheres, each a quadratic;
@@ -17,9 +18,10 @@ poses the segments would have been moved to:
 
 Bullet grows a hull by its 1 mm collision margin (a rounded 1 mm skin); here the hull's planes
 are moved out by the same 1 mm (a sharp skin: the two differ only within about a millimetre of
-an edge). What else differs is the tolerance of Bullet's convex cast (GJK), which stops within a
-fraction of a millimetre of the surface, and grazing rays that one method counts as a hit and
-the other as a miss. ``tests/test_ray_model.py`` measures the difference on rays at every segment;
+an edge). What else differs is the tolerance of Bullet's convex cast (GJK), which stops up to a
+millimetre short of the surface (0.15 mm at the median for capsules; 1 mm for a ray half a radius
+off a sphere's centre), and grazing rays that one method counts as a hit and the other as a
+miss. ``tests/test_people_rays.py`` measures the difference on rays at every segment;
 ``docs/performance.md`` gives its size on whole episodes.
 
 Shapes are in skeleton units about each segment's frame; a person's PyBullet shapes are the
