@@ -302,12 +302,12 @@ class SensingWorld:
         return 0.01 + math.asin(lever / d) / max(cos_el, 1e-3)
 
     def _cast_analytic(self, times_s, origins, directions, t0_s, t1_s, need_static, masks, person_rays) -> RayHits:
-        """:meth:`cast` with people met in closed form (:mod:`lidar_pitch_env.people.rays`).
+        """:meth:`cast` with every body met in closed form (:mod:`lidar_pitch_env.people.rays`).
 
-        Bullet (in which people are invisible to rays) answers the rays that may meet an obstacle,
-        the plane ``z = 0`` the others; then each pose slot's rays that may meet a person are
-        intersected with those people's primitives at the slot's centre pose, and a person nearer
-        than the scenery's hit wins.
+        Every ray meets the plane ``z = 0`` (the ground's top face); the rays the static mask
+        passes meet the scenery's primitives, which win where nearer; then each pose slot's rays
+        that may meet a person are intersected with those people's primitives at the slot's
+        centre pose, and a person nearer than the scenery wins. PyBullet is not called.
         """
         k = len(times_s)
         caster = self.caster
