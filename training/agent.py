@@ -26,8 +26,9 @@ The run folder ``runs/LidarPitch-v0__<algo>__<seed>/`` holds:
   read only when you ask to resume this run).
 
 Evaluations run one deterministic episode on each ``--eval-scenarios`` scenario, from the same
-seeds every time (``seed + 10000 + i``, apart from the report's), so the curve is not noise of
-the draw.
+seeds every time (``--eval-seed + i``: tuning seeds 100-199, never the report's 1000+, and the
+same for every training seed, so the runs of several seeds and a search's trials are scored on
+the same episodes), so the curve is not noise of the draw.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from experiments.io import write_json
@@ -59,8 +61,10 @@ PAPER_SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random")
 SCORE_KEYS = ("tap", "integrity", "density", "useful_ratio", "deformation", "scan_quality")
 ALGOS = ("ppo", "sac", "recurrent-ppo")
 FEATURES = ("scan", "oracle", "mtrs")
-EVAL_SEED_OFFSET = 10_000
-CURVE_COLUMNS = ("timesteps", "wall_s", "episode_s", "mean_reward", "std_reward", "mean_length", *SCORE_KEYS)
+#: the tuning seeds: a training's evaluation episodes (and so a search's objective) come from these only
+TUNING_SEEDS = range(100, 200)
+CURVE_COLUMNS = ("timesteps", "wall_s", "episode_s", "mean_reward", "std_reward", "mean_length", *SCORE_KEYS,
+                 "eval_seed_min", "eval_seed_max")
 
 
 @dataclass
@@ -133,6 +137,9 @@ class AgentArgs:
     """gradient steps per phase (sac)"""
     eval_freq: int = 20_000
     """env steps between evaluations (all envs together)"""
+    eval_seed: int = 100
+    """seed of the first evaluation episode (the i-th scenario's is --eval-seed + i); all of them
+    tuning seeds, 100-199"""
     checkpoint_freq: int = 50_000
     """env steps between checkpoints (all envs together)"""
     max_minutes: float = 0.0
@@ -169,6 +176,10 @@ class AgentArgs:
         v.non_negative(self.target_kl, "target_kl")
         v.positive(self.episode_seconds, "episode_seconds")
         v.non_negative(self.max_minutes, "max_minutes")
+        seeds = self.eval_seeds
+        v.require(bool(seeds) and seeds[0] in TUNING_SEEDS and seeds[-1] in TUNING_SEEDS, "eval_seed",
+                  f"the evaluation seeds must be tuning seeds {TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}, "
+                  f"got {seeds[0]}-{seeds[-1]}" if seeds else "needs at least one evaluation scenario")
         v.require(bool(self.scenario_list), "scenarios", "needs at least one scenario")
         v.require(bool(self.eval_scenario_list), "eval_scenarios", "needs at least one scenario")
         v.require(all(n > 0 for n in self.hidden), "net_arch", f"sizes must be > 0, got {self.net_arch!r}")
@@ -203,6 +214,11 @@ class AgentArgs:
     @property
     def eval_scenario_list(self) -> list[str]:
         return [s.strip() for s in self.eval_scenarios.split(",") if s.strip()]
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        """The evaluation episodes' seeds, one per ``--eval-scenarios`` scenario."""
+        return [self.eval_seed + i for i in range(len(self.eval_scenario_list))]
 
     @property
     def hidden(self) -> list[int]:
@@ -256,6 +272,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tune", type=int, default=0, metavar="N",
                         help="run N trials of the hyperparameter search on Ray Tune (Optuna, ASHA early stopping on "
                              "the evaluation reward), each a run folder; pip install -e '.[ray]'")
+    parser.add_argument("--tune-cpus", type=int, default=0, metavar="N",
+                        help="with --tune on a local Ray instance: the CPUs it may use, so at most N / --n-envs "
+                             "trials at once (default: all of this machine's)")
     parser.add_argument("--address", default=None,
                         help="with --tune: 'auto' or HOST:PORT runs the trials on a Ray cluster (default: a local "
                              "Ray instance)")
@@ -300,7 +319,21 @@ def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, mon
         from policies.features import PerceptionFeatures, make_extractor
 
         env = PerceptionFeatures(env, make_extractor(features, noise=feature_noise if features == "oracle" else None))
-    return Monitor(env, filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
+    return Monitor(EpisodeSeed(env), filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
+
+
+class EpisodeSeed(gym.Wrapper):
+    """Puts the seed the episode was reset with into every step's ``info["episode_seed"]`` (-1: an
+    unseeded reset, which goes on from the previous episode's generator), so the learning curve
+    records which seeds its evaluation episodes were drawn from."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
+        self._episode_seed = -1 if seed is None else int(seed)
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "episode_seed": getattr(self, "_episode_seed", -1)}
 
 
 def _norm_keys(camera: bool, features: str = "scan") -> list[str]:
@@ -548,18 +581,20 @@ def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, 
         def __init__(self, *a: Any, **kw: Any) -> None:
             super().__init__(*a, **kw)
             self._scores: list[dict[str, Any]] = []
+            self._seeds: list[int] = []
 
         def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
             super()._log_success_callback(locals_, globals_)
             if locals_["done"]:
                 info = locals_["info"]
                 self._scores.append({k: info.get(k) for k in SCORE_KEYS})
+                self._seeds.append(int(info.get("episode_seed", -1)))
 
         def _on_step(self) -> bool:
             due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
             if due:
-                self._scores = []
-                self.eval_env.seed(args.seed + EVAL_SEED_OFFSET)
+                self._scores, self._seeds = [], []
+                self.eval_env.seed(args.eval_seed)  # DummyVecEnv: env i gets eval_seed + i
             keep_going = super()._on_step()
             if due:
                 row = {"timesteps": float(self.num_timesteps),
@@ -571,6 +606,8 @@ def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, 
                 for key in SCORE_KEYS:
                     row[key] = _nanmean([s[key] for s in self._scores])
                     self.logger.record(f"eval/{key}", row[key])
+                row["eval_seed_min"] = float(min(self._seeds, default=-1))  # the episodes' own seeds, as reset
+                row["eval_seed_max"] = float(max(self._seeds, default=-1))
                 curve.append(row)
                 write_curve(run / "learning_curve.csv", curve)
                 if on_evaluation is not None:
@@ -699,7 +736,9 @@ def run(ns: argparse.Namespace) -> Path:
     if getattr(ns, "tune", 0):
         from training.tune import search
 
-        return search(args, ns.tune, address=ns.address)
+        return search(args, ns.tune, address=ns.address, cpus=getattr(ns, "tune_cpus", 0) or None)
     if getattr(ns, "address", None) is not None:
         raise SystemExit("--address: only with --tune")
+    if getattr(ns, "tune_cpus", 0):
+        raise SystemExit("--tune-cpus: only with --tune")
     return train(args)

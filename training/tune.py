@@ -6,10 +6,13 @@ command line. The trials' suggestions come from Optuna (``OptunaSearch``, a TPE 
 ``--seed``); each evaluation of a trial (every ``--eval-freq`` steps) is reported to Tune as
 ``eval_reward`` (the learning curve's ``mean_reward``), and ASHA (``ASHAScheduler``,
 ``grace_period`` 1 evaluation, reduction factor 2) stops the trials whose evaluation reward falls
-behind. Each trial asks for ``--n-envs`` CPUs; locally (a Ray instance on this machine) or on a
-cluster with ``--address``.
+behind. Each trial asks for ``--n-envs`` CPUs; locally (a Ray instance on this machine, with
+``--tune-cpus`` CPUs: ``--tune-cpus 1 --n-envs 1`` runs one trial at a time on one core) or on a
+cluster with ``--address``. The objective is the training evaluation's reward, on the tuning seeds
+``--eval-seed + i`` (100-199; never the report's seeds).
 
     python train.py agent --tune 8 --timesteps 50000                 # PPO's search, 8 trials
+    python train.py agent --tune 30 --features oracle --n-envs 1 --tune-cpus 1 --timesteps 20000 --eval-freq 5000
     python train.py agent --tune 16 --algo sac --address auto         # SAC's, on a running cluster
     python train.py agent --config runs/<search>/best_config.json     # replay the best configuration
 
@@ -46,12 +49,14 @@ SEARCH_SPACES: dict[str, dict[str, tuple]] = {
     "ppo": {
         "learning_rate": ("loguniform", 1e-5, 1e-3),
         "gamma": ("uniform", 0.95, 0.999),
-        "gae_lambda": ("uniform", 0.9, 0.99),
+        "gae_lambda": ("uniform", 0.9, 0.995),
         "n_steps": ("choice", [256, 512, 1024, 2048]),
         "batch_size": ("choice", [64, 128, 256]),
         "n_epochs": ("choice", [5, 10, 20]),
         "ent_coef": ("loguniform", 1e-5, 1e-2),
         "clip_range": ("choice", [0.1, 0.2, 0.3]),
+        "log_std_init": ("uniform", -2.5, -0.5),
+        "target_kl": ("choice", [0.0, 0.02, 0.05]),
     },
     "sac": {
         "learning_rate": ("loguniform", 1e-5, 1e-3),
@@ -134,7 +139,8 @@ def trial(config: dict[str, Any], *, base: dict[str, Any], args_cls: str, train_
 # --- the search ---------------------------------------------------------------------------------
 
 
-def search(args: Any, trials: int, *, address: str | None = None, space: dict[str, tuple] | None = None,
+def search(args: Any, trials: int, *, address: str | None = None, cpus: int | None = None,
+           space: dict[str, tuple] | None = None,
            args_cls: str = "training.agent:AgentArgs", train_fn: str = "training.agent:train",
            progress: bool = True) -> Path:
     """Run ``trials`` trials of ``args``' search on Ray Tune; write ``best_config.json``; return the search folder.
@@ -143,12 +149,20 @@ def search(args: Any, trials: int, *, address: str | None = None, space: dict[st
         ``n_envs``, ``timesteps``, ``eval_freq``, ``runs_dir``, ``run_name``).
     :param trials: how many (``--tune N``).
     :param address: a Ray cluster to join (``auto`` or ``HOST:PORT``); default a local instance.
+    :param cpus: the local instance's CPUs (``--tune-cpus``; default all of this machine's): at most
+        ``cpus // n_envs`` trials run at once. Not with ``address`` (the cluster has its own).
     :param space: the search space (default ``SEARCH_SPACES[args.algo]``).
     """
     if not (isinstance(trials, int) and trials >= 1):
         raise ValueError(f"tune: the number of trials must be >= 1, got {trials!r}")
     if getattr(args, "resume", False):
         raise ValueError("resume: not with --tune (each trial is a new run)")
+    per_trial = max(1, int(getattr(args, "n_envs", 1)))
+    if cpus is not None:
+        if not (isinstance(cpus, int) and cpus >= per_trial):
+            raise ValueError(f"tune_cpus: at least --n-envs ({per_trial}) CPUs, an integer, got {cpus!r}")
+        if address is not None:
+            raise ValueError("tune_cpus: only with a local Ray instance, not with --address")
     if hasattr(args, "validate"):
         args.validate()
     if space is None:
@@ -174,11 +188,11 @@ def search(args: Any, trials: int, *, address: str | None = None, space: dict[st
     os.environ["RAY_CHDIR_TO_TRIAL_DIR"] = "0"  # trials keep the driver's working directory
     base = {k: x for k, x in asdict(args).items() if k not in space}
     evaluations = max(1, args.timesteps // args.eval_freq)
-    owned = connect(address, os.cpu_count() or 1)
+    owned = connect(address, cpus or os.cpu_count() or 1)
     try:
         trainable = tune.with_resources(
             tune.with_parameters(trial, base=base, args_cls=args_cls, train_fn=train_fn, folder=str(folder)),
-            {"cpu": max(1, int(getattr(args, "n_envs", 1)))})
+            {"cpu": per_trial})
         tuner = tune.Tuner(
             trainable,
             param_space=tune_space(space),
