@@ -2,10 +2,18 @@
 
     python -m experiments.learned_planner curves --runs "runs/oracle__*" --label sb3-oracle --out docs/figures/x.png
     python -m experiments.learned_planner traces --seed 1000 --out docs/figures/traces.png
+    python -m experiments.learned_planner search-table --search runs/<search> --out docs/x.md
+    python -m experiments.learned_planner paired --rows a.csv --rows b.csv --against cascade-oracle
 
 ``curves``: each run's ``learning_curve.csv`` (``train.py agent``), the mean over runs and the
 min-max band of the evaluation reward (and TAP x density) against timesteps; prints per run
 the last and best evaluation and the slope of the last three (is the curve still rising?).
+
+``search-table``: a ``train.py agent --tune`` search's ``trials.json`` as a markdown table (trial,
+the searched options, best and last evaluation reward, evaluations, status), best first.
+
+``paired``: per scenario, each policy's mean Q with its 95 % CI and its paired difference from
+``--against`` on the seeds both have (rows of ``score --out`` or of ``evaluate.py``'s results.csv).
 
 ``traces``: for one seed per paper scenario, ``sb3-oracle`` against ``cascade-oracle``: the
 commanded range (both ends) and pitch speed over time (decoded from each policy's sweep
@@ -20,6 +28,7 @@ import glob
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -194,6 +203,85 @@ def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: 
     return rows
 
 
+def _fmt(x: Any) -> str:
+    if isinstance(x, float):
+        return f"{x:.3g}" if abs(x) < 1e-2 and x != 0 else f"{x:.4g}"
+    return str(x)
+
+
+def search_table(folder: Path) -> str:
+    """``trials.json`` of the search in ``folder`` as a markdown table, the best trial first. Status:
+    ``error``, ``ran to the end`` (all of ``timesteps // eval_freq`` evaluations, from
+    ``best_config.json``) or ``stopped by ASHA``."""
+    import json
+
+    trials = json.loads((folder / "trials.json").read_text())["trials"]
+    best = folder / "best_config.json"
+    args = json.loads(best.read_text())["args"] if best.is_file() else {}
+    full = max(1, int(args["timesteps"]) // int(args["eval_freq"])) if args else None
+    names = sorted({k for t in trials for k in (t.get("config") or {})})
+    head = ["rank", "trial", *names, "best eval reward", "last eval reward", "evaluations", "status"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    order = sorted(trials, key=lambda t: -math.inf if t.get("best_eval_reward") is None else t["best_eval_reward"],
+                   reverse=True)
+    for rank, t in enumerate(order, 1):
+        if t.get("error"):
+            status = "error"
+        elif full is not None and t["evaluations"] >= full:
+            status = "ran to the end"
+        else:
+            status = "stopped by ASHA"
+        cfg = t.get("config") or {}
+        cells = [rank, t.get("trial"), *(cfg.get(k, "") for k in names),
+                 t.get("best_eval_reward"), t.get("last_eval_reward"), t.get("evaluations"), status]
+        lines.append("| " + " | ".join("–" if c is None else _fmt(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _rows(paths: list[Path]) -> list[dict[str, Any]]:
+    """Episode rows from ``score --out`` CSVs (``label``) or results.csv files (``policy``)."""
+    rows = []
+    for path in paths:
+        with path.open(newline="") as fh:
+            for r in csv.DictReader(fh):
+                name = r.get("label") or r.get("policy")
+                if name is None:
+                    raise ValueError(f"rows: {path} has neither a label nor a policy column")
+                rows.append({"policy": name, "scenario": r["scenario"], "seed": int(r["seed"]),
+                             "q": float(r["scan_quality"]) if r["scan_quality"] not in ("", None) else math.nan})
+    return rows
+
+
+def paired_table(paths: list[Path], against: str) -> str:
+    """Per scenario and policy: mean Q [95 % CI] and the paired difference from ``against`` [95 % CI]
+    (wins / pairs), on the seeds both have, as a markdown table."""
+    from experiments.stats import mean_ci, paired
+
+    rows = _rows(paths)
+    q = {(r["policy"], r["scenario"], r["seed"]): r["q"] for r in rows}
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    if against not in policies:
+        raise ValueError(f"against: no rows of {against!r} (have {', '.join(policies)})")
+    lines = ["| policy | scenario | seeds | mean Q [95 % CI] | minus " + against + " [95 % CI] (wins/pairs) |",
+             "|---|---|---|---|---|"]
+    for name in policies:
+        for sc in scenarios:
+            seeds = sorted(s for (p, c, s) in q if p == name and c == sc)
+            if not seeds:
+                continue
+            m = mean_ci([q[name, sc, s] for s in seeds])
+            cell = f"{m['mean']:.3g} [{m['ci95_low']:.3g}, {m['ci95_high']:.3g}]"
+            both = [s for s in seeds if (against, sc, s) in q]
+            diff = "–"
+            if name != against and both:
+                d = paired([q[name, sc, s] for s in both], [q[against, sc, s] for s in both])
+                diff = (f"{d['mean_diff']:+.3g} [{d['diff_ci95_low']:+.3g}, {d['diff_ci95_high']:+.3g}] "
+                        f"({d['wins']}/{d['n_pairs']})")
+            lines.append(f"| {name} | {sc} | {seeds[0]}-{seeds[-1]} ({len(seeds)}) | {cell} | {diff} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -209,6 +297,14 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=1000)
     t.add_argument("--episode-seconds", type=float, default=20.0)
     t.add_argument("--out", type=Path, required=True)
+    st = sub.add_parser("search-table", help="a --tune search's trials.json as a markdown table")
+    st.add_argument("--search", type=Path, required=True, help="the search folder (trials.json)")
+    st.add_argument("--out", type=Path, default=None, help="write the table here (default: print it)")
+    pa = sub.add_parser("paired", help="mean Q and paired differences from one policy, per scenario")
+    pa.add_argument("--rows", type=Path, action="append", required=True,
+                    help="a score --out CSV or an evaluate.py results.csv (repeat)")
+    pa.add_argument("--against", default="cascade-oracle")
+    pa.add_argument("--out", type=Path, default=None)
     e = sub.add_parser("score", help="policies (name[:path][:noise]) on scenarios x seeds")
     e.add_argument("--policy", action="append", required=True,
                    help="label=name[,path=...][,feature_noise=...][,features=...] (repeat)")
@@ -217,6 +313,14 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episode-seconds", type=float, default=20.0)
     e.add_argument("--out", type=Path, default=None)
     a = p.parse_args(argv)
+    if a.cmd in ("search-table", "paired"):
+        text = search_table(a.search) if a.cmd == "search-table" else paired_table(a.rows, a.against)
+        if a.out is None:
+            print(text, end="")
+        else:
+            a.out.parent.mkdir(parents=True, exist_ok=True)
+            a.out.write_text(text)
+        return 0
     import torch
 
     torch.set_num_threads(1)

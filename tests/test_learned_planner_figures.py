@@ -59,3 +59,42 @@ def test_curves_cli_reads_reference_lines(tmp_path: Path) -> None:
                  "--out", str(tmp_path / "c.png")]) == 0
     with pytest.raises(SystemExit, match="--ref"):
         main(["curves", "--runs", str(run), "--label", "x", "--ref", "fixed-24=4.8", "--out", str(tmp_path / "d.png")])
+
+
+def test_search_table_ranks_the_trials_and_says_which_asha_stopped(tmp_path: Path) -> None:
+    import json
+
+    from experiments.learned_planner import search_table
+
+    trials = [{"trial": "trial_a", "config": {"learning_rate": 1e-4, "n_steps": 512}, "best_eval_reward": 5.0,
+               "last_eval_reward": 4.0, "evaluations": 4, "error": None},
+              {"trial": "trial_b", "config": {"learning_rate": 3e-4, "n_steps": 256}, "best_eval_reward": 7.5,
+               "last_eval_reward": 7.5, "evaluations": 1, "error": None},
+              {"trial": "trial_c", "config": {"learning_rate": 1e-3, "n_steps": 256}, "best_eval_reward": None,
+               "last_eval_reward": None, "evaluations": 0, "error": "boom"}]
+    (tmp_path / "trials.json").write_text(json.dumps({"trials": trials}))
+    (tmp_path / "best_config.json").write_text(json.dumps({"args": {"timesteps": 20000, "eval_freq": 5000}}))
+    lines = search_table(tmp_path).splitlines()
+    assert lines[0].startswith("| rank | trial | learning_rate | n_steps | best eval reward")
+    assert lines[2] == "| 1 | trial_b | 0.0003 | 256 | 7.5 | 7.5 | 1 | stopped by ASHA |"
+    assert lines[3] == "| 2 | trial_a | 0.0001 | 512 | 5 | 4 | 4 | ran to the end |"
+    assert lines[4] == "| 3 | trial_c | 0.001 | 256 | – | – | 0 | error |"
+
+
+def test_paired_table_pairs_on_the_common_seeds(tmp_path: Path) -> None:
+    from experiments.learned_planner import paired_table
+
+    a = tmp_path / "score.csv"  # score --out's format
+    a.write_text("label,scenario,seed,reward,scan_quality\n" + "".join(
+        f"agent,paper-1ms,{s},0,{10 + s % 3}\n" for s in (1000, 1001, 1002, 1003)))
+    b = tmp_path / "results.csv"  # evaluate.py's (one seed the agent lacks)
+    b.write_text("policy,scenario,seed,scan_quality\n" + "".join(
+        f"cascade-oracle,paper-1ms,{s},10\n" for s in (1000, 1001, 1002, 1003, 1004)))
+    lines = paired_table([a, b], "cascade-oracle").splitlines()
+    agent = next(ln for ln in lines if ln.startswith("| agent"))
+    # Q 11, 12, 10, 11 against 10: mean +1, wins on 3 of 4 pairs
+    assert "| 1000-1003 (4) | 11 [" in agent and "| +1 [" in agent and "(3/4) |" in agent
+    ref = next(ln for ln in lines if ln.startswith("| cascade-oracle"))
+    assert "1000-1004 (5)" in ref and ref.endswith("| – |")
+    with pytest.raises(ValueError, match="no rows of 'fixed-12'"):
+        paired_table([a, b], "fixed-12")
