@@ -18,7 +18,8 @@ The run folder ``runs/LidarPitch-v0__<algo>__<seed>/`` holds:
   weights + configuration + normalisation, loadable with ``torch.load(weights_only=True)``
   (see :mod:`policies.sb3_agent`; ``load_policy("sb3", path=...)``);
 * ``learning_curve.csv``: per evaluation, the timesteps, wall time, mean reward and the
-  evaluation episodes' scores (TAP, integrity, density, useful ratio, deformation);
+  evaluation episodes' scores (TAP, integrity, density, useful ratio, deformation) and the
+  lowest and highest seed they were reset with (``eval_seed_min``, ``eval_seed_max``);
   ``evaluations.npz`` (``EvalCallback``'s);
 * ``monitor/``: the training episodes (``Monitor`` CSVs, with their final scores);
 * ``tb/``: TensorBoard logs;
