@@ -169,6 +169,13 @@ def boxes_masks(az, el, lo, hi, origin, margins, out):
             out[j, i] = inside
 
 
+def hit_points(origins: np.ndarray, directions: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Where each ray ends: ``origin + dist * direction`` (the origin where nothing is hit)."""
+    position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
+    position += origins
+    return position
+
+
 class RayCaster:
     """Casts rays in a PyBullet client, answering ground-only rays analytically.
 
@@ -225,5 +232,4 @@ class RayCaster:
         body[idx], link[idx], dist[idx] = b, lk, f * self.max_range_m
         self.ground_into(~need_bullet, origins, directions, body, dist)
         self.rays_total += k
-        position = origins + directions * np.where(np.isfinite(dist), dist, 0.0)[:, None]
-        return dist, body, link, position
+        return dist, body, link, hit_points(origins, directions, dist)

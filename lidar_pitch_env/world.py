@@ -21,12 +21,12 @@ import pybullet as pb
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
-from lidar_pitch_env.config import ScenarioConfig
+from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
 from lidar_pitch_env.people import rays as people_rays_module
 from lidar_pitch_env.people.person import fill_aabbs, poses_at
-from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, boxes_masks, direction_angles
+from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, boxes_masks, direction_angles, hit_points
 from lidar_pitch_env.scene import build_scene
 
 GROUND = -2  # owner code of ground returns
@@ -37,6 +37,7 @@ STATIC = -1  # owner code of other static returns
 _LIMB_SPEED_FACTOR = 1.5
 _LIMB_SPEED_M_S = 2.0
 _MARGIN_SLACK_M = 0.05
+_BOUNDS_SLACK_RAD = 0.01  # widens every person's angular bounds
 
 
 _UNIT_SCALE = np.ones(1)
@@ -78,6 +79,11 @@ def _static_table(client, bodies: list[int]):
     return np.array(positions, dtype=float)[None], np.stack(matrices)[None], table
 
 
+def _to_local(points: np.ndarray, origins: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``Person.to_local`` of many points at once: ``R_s^T (p - x_s)``, ``frames`` the ``R_s``."""
+    return ((points - origins)[:, None, :] @ frames)[:, 0, :]
+
+
 @dataclass
 class RayHits:
     """Result of casting a step's rays (one entry per ray)."""
@@ -100,8 +106,8 @@ class SensingWorld:
 
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
                  ray_model: str = "bullet") -> None:
-        if ray_model not in ("analytic", "bullet"):
-            raise ValueError(f"ray_model: 'analytic' or 'bullet', got {ray_model!r}")
+        if ray_model not in RAY_MODELS:
+            raise ValueError(f"ray_model: one of {', '.join(RAY_MODELS)}, got {ray_model!r}")
         self.device = device
         self.pose_period_s = pose_period_s
         self.ray_model = ray_model
@@ -154,7 +160,7 @@ class SensingWorld:
         self._segment_of_body = segment  # body id -> the person's segment (Person.segment_of)
         self._shape_scales = np.array([p.shape_scale for p in self.people])
         # the static mask: every obstacle's angular bounds, widened for the lidar's lever arm
-        lever = float(np.linalg.norm(self.device.head.lidar_offset_m))
+        lever = self._lever_m
         mask = AngularMask(self.pivot_m, margin_rad=math.asin(min(1.0, lever / 1.0)) if lever > 0 else 0.0)
         for body in scenery.obstacle_ids:
             lo, hi = c.getAABB(body)
@@ -221,11 +227,11 @@ class SensingWorld:
                 lo = np.minimum(lo, boxes2[:, 0])
                 hi = np.maximum(hi, boxes2[:, 1])
             if self._lever_m == 0.0:
-                margins = np.full(n, 0.01)
+                margins = np.full(n, _BOUNDS_SLACK_RAD)
             else:
                 margins = np.array([self._angular_margin(a.tolist(), b.tolist()) for a, b in zip(lo, hi)])
             boxes_masks(az, el, lo, hi, self.pivot_m, margins, masks)
-        person_rays = masks.any(axis=0) if len(self.people) else np.zeros(k, dtype=bool)
+        person_rays = masks.any(axis=0)
         if not cull:
             person_rays[:] = True
             masks[:] = True
@@ -259,8 +265,7 @@ class SensingWorld:
         dist = frac * self.caster.max_range_m
         self.caster.ground_into(~(need_static | person_rays), origins, directions, body, dist)
         self.caster.rays_total += k
-        position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
-        position += origins
+        position = hit_points(origins, directions, dist)
         hit = body >= 0
         owner = np.full(k, STATIC, dtype=np.int64)
         owner[hit] = self._owner_of_body[body[hit]]
@@ -280,18 +285,15 @@ class SensingWorld:
                 origin = np.stack([posed[j].positions for j in met])[r, seg]
                 frame = np.stack([posed[j].matrices for j in met])[r, seg]
                 segment[hit_idx] = seg
-                # Person.to_local, all people at once: p_local = R_s^T (p - x_s)
-                local[hit_idx] = ((position[hit_idx] - origin)[:, None, :] @ frame)[:, 0, :]
+                local[hit_idx] = _to_local(position[hit_idx], origin, frame)
         return RayHits(dist, position, owner, segment, local)
 
     def _angular_margin(self, lo: list, hi: list) -> float:
         """How far (rad) a ray's direction may lie outside a box's bounds seen from the pivot and
-        still meet it: 0.01 rad, plus the lever arm's parallax (rays start up to ``lever`` from
+        still meet it, for a lever arm > 0: 0.01 rad, plus the lever arm's parallax (rays start up to ``lever`` from
         the pivot: ``asin(lever / d)`` for a box ``d`` away, over ``cos`` of its steepest
         elevation for the azimuth)."""
         lever = self._lever_m
-        if lever == 0.0:
-            return 0.01
         p = self.pivot_m
         gap = [max(lo[i] - p[i], 0.0, p[i] - hi[i]) for i in range(3)]
         d = math.sqrt(gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2)
@@ -299,7 +301,7 @@ class SensingWorld:
             return math.pi  # the ray's origin may be inside the box's reach: every ray
         steep = max(abs(lo[2] - p[2]), abs(hi[2] - p[2]))
         cos_el = math.cos(min(math.atan2(steep, max(math.hypot(gap[0], gap[1]), 1e-9)) + math.asin(lever / d), 1.5))
-        return 0.01 + math.asin(lever / d) / max(cos_el, 1e-3)
+        return _BOUNDS_SLACK_RAD + math.asin(lever / d) / max(cos_el, 1e-3)
 
     def _cast_analytic(self, times_s, origins, directions, t0_s, t1_s, need_static, masks, person_rays) -> RayHits:
         """:meth:`cast` with every body met in closed form (:mod:`lidar_pitch_env.people.rays`).
@@ -356,12 +358,11 @@ class SensingWorld:
                     row = np.zeros(len(self.people), dtype=np.int64)
                     row[who] = np.arange(len(who))
                     batches.append((hit_rays, row[owner[hit_rays]], positions, matrices))
-        position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
-        position += origins
+        position = hit_points(origins, directions, dist)
         local = np.zeros((k, 3))
-        for hit_rays, r, positions, matrices in batches:  # Person.to_local, all people at once
+        for hit_rays, r, positions, matrices in batches:
             seg = segment[hit_rays]
-            local[hit_rays] = ((position[hit_rays] - positions[r, seg])[:, None, :] @ matrices[r, seg])[:, 0, :]
+            local[hit_rays] = _to_local(position[hit_rays], positions[r, seg], matrices[r, seg])
         return RayHits(dist, position, owner, segment, local)
 
     def _bullet_into(self, idx, origins, directions, body, link, frac) -> None:

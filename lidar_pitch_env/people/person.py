@@ -335,22 +335,7 @@ class Person:
         if not math.isfinite(t_s):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         x, y, heading, speed, phase, run = self.path.sample(t_s)
-        s = min(1.0, speed / STAND_BELOW_M_S)
-        moving = s * s * (3.0 - 2.0 * s)  # smoothstep: 0 standing, 1 on the gait
-        if moving <= 0.0:
-            row = poses.stand().rows[0]
-        elif moving >= 1.0 and run in (0.0, 1.0):
-            row = poses.gait("run" if run else "walk").row(phase)
-        else:  # a blend: standing (1 - moving), walk moving (1 - run), run moving run
-            rows, weights = (
-                [poses.gait("walk").row(phase), poses.gait("run").row(phase)],
-                [moving * (1.0 - run), moving * run],
-            )
-            if moving < 1.0:
-                rows.append(poses.stand().rows[0])
-                weights.append(1.0 - moving)
-            row = poses.blend_rows(rows, weights)
-        return x, y, heading, speed, row
+        return x, y, heading, speed, _row_at(speed, phase, run)
 
     @staticmethod
     def _points(segments: np.ndarray, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -473,6 +458,35 @@ class Person:
                 return  # the client is gone
 
 
+def _moving(speed: float) -> float:
+    """How far the pose is on the gait: smoothstep of the speed, 0 standing, 1 on the gait."""
+    s = min(1.0, speed / STAND_BELOW_M_S)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def _pure_gait(speed: float, run: float) -> str | None:
+    """``walk`` or ``run`` where the pose is that gait's row alone, ``None`` (standing or a blend) else."""
+    if _moving(speed) >= 1.0 and run in (0.0, 1.0):
+        return "run" if run else "walk"
+    return None
+
+
+def _row_at(speed: float, phase: float, run: float) -> np.ndarray:
+    """The packed person-frame row of a path sample (speed, gait phase, run fraction)."""
+    gait = _pure_gait(speed, run)
+    if gait is not None:
+        return poses.gait(gait).row(phase)
+    moving = _moving(speed)
+    if moving <= 0.0:
+        return poses.stand().rows[0]
+    # a blend: standing (1 - moving), walk moving (1 - run), run moving run
+    rows, weights = [poses.gait("walk").row(phase), poses.gait("run").row(phase)], [moving * (1.0 - run), moving * run]
+    if moving < 1.0:
+        rows.append(poses.stand().rows[0])
+        weights.append(1.0 - moving)
+    return poses.blend_rows(rows, weights)
+
+
 def _pose_rows(people: list[Person], times: list[float]):
     """``(xs, ys, headings, speeds, table (n, ROW_LENGTH))``: :meth:`Person._pose_row` of many
     people, each at its time, the rows of those on a pure gait interpolated together (the same
@@ -486,13 +500,12 @@ def _pose_rows(people: list[Person], times: list[float]):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         x, y, heading, speed, phase, run = person.path.sample(t_s)
         xs[i], ys[i], headings[i], speeds[i] = x, y, heading, speed
-        s = min(1.0, speed / STAND_BELOW_M_S)
-        if s * s * (3.0 - 2.0 * s) >= 1.0 and run in (0.0, 1.0):
-            which = on_gait["run" if run else "walk"]
-            which[0].append(i)
-            which[1].append(phase)
+        gait = _pure_gait(speed, run)
+        if gait is not None:  # interpolated below, with the others on this gait
+            on_gait[gait][0].append(i)
+            on_gait[gait][1].append(phase)
         else:
-            table[i] = person._pose_row(t_s)[4]
+            table[i] = _row_at(speed, phase, run)
     for name, (rows, phases) in on_gait.items():
         if rows:  # PoseSource.row for each phase, together
             source = poses.gait(name)
