@@ -126,6 +126,15 @@ class AgentArgs:
     init_action: str = ""
     """the initial policy's mean command, LOW,HIGH,SPEED in deg and deg/s (ppo, recurrent-ppo; e.g.
     -20,30,12: the full-range search sweep); empty: the zero action (a 0.5 deg band at +5 deg, 31 deg/s)"""
+    bc_teacher: str = ""
+    """behaviour cloning first: a registered sweep policy whose demonstrations the new agent is fitted
+    to before PPO (e.g. cascade-oracle; training.imitation); empty: none"""
+    bc_episodes: int = 120
+    """with --bc-teacher: demonstration episodes (the training mix in turn; seeds 100000 + 1000 * seed + i)"""
+    bc_epochs: int = 30
+    """with --bc-teacher: passes over the demonstrations"""
+    bc_lr: float = 1e-3
+    """with --bc-teacher: Adam learning rate of the fit"""
     target_kl: float = 0.0
     """stop a PPO update's epochs early past this KL divergence (0: no limit)"""
     buffer_size: int = 30_000
@@ -187,6 +196,11 @@ class AgentArgs:
         v.require(not self.use_sde or self.algo != "sac", "use_sde", "only with ppo or recurrent-ppo")
         v.require(self.sde_sample_freq >= -1, "sde_sample_freq", f"must be >= -1, got {self.sde_sample_freq!r}")
         v.require(not self.init_action or self.algo != "sac", "init_action", "only with ppo or recurrent-ppo")
+        v.require(not self.bc_teacher or self.algo == "ppo", "bc_teacher", "only with ppo")
+        v.require(not (self.bc_teacher and self.init_action), "bc_teacher", "the clone sets the start: not with --init-action")
+        for name in ("bc_episodes", "bc_epochs"):
+            v.require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)!r}")
+        v.positive(self.bc_lr, "bc_lr")
         self.initial_action()
 
     def initial_action(self) -> np.ndarray | None:
@@ -297,12 +311,11 @@ def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
 # --- envs -----------------------------------------------------------------------------------------
 
 
-def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, monitor_file: str | None,
-                       append: bool, features: str = "scan", feature_noise: str = "none") -> Any:
-    """One ``LidarPitch-v0`` (a mix when several scenarios) in a ``Monitor`` that logs its final scores;
-    with ``features`` other than ``scan``, under :class:`policies.features.PerceptionFeatures`."""
-    from stable_baselines3.common.monitor import Monitor
-
+def make_training_env(scenarios: list[str], episode_s: float, camera: bool, features: str = "scan",
+                      feature_noise: str = "none", inner: Callable[[gym.Env], gym.Env] | None = None) -> Any:
+    """One ``LidarPitch-v0`` (a mix when several scenarios), with ``features`` other than ``scan``
+    under :class:`policies.features.PerceptionFeatures`; ``inner`` wraps the env under the features
+    (behaviour cloning taps the raw observation there for its teacher)."""
     from experiments.episodes import make_env
 
     kwargs: dict[str, Any] = {}
@@ -316,10 +329,21 @@ def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, mon
         kwargs["device"] = replace(dev, camera=replace(CameraConfig(), frame_rate_hz=CascadeConfig().camera_frame_rate_hz))
     env = make_env(scenarios if len(scenarios) > 1 else scenarios[0], episode_s, camera=camera or features == "mtrs",
                    **kwargs)
+    if inner is not None:
+        env = inner(env)
     if features != "scan":
         from policies.features import PerceptionFeatures, make_extractor
 
         env = PerceptionFeatures(env, make_extractor(features, noise=feature_noise if features == "oracle" else None))
+    return env
+
+
+def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, monitor_file: str | None,
+                       append: bool, features: str = "scan", feature_noise: str = "none") -> Any:
+    """:func:`make_training_env` in a ``Monitor`` that logs its final scores."""
+    from stable_baselines3.common.monitor import Monitor
+
+    env = make_training_env(scenarios, episode_s, camera, features, feature_noise)
     return Monitor(EpisodeSeed(env), filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
 
 
@@ -457,6 +481,30 @@ def set_initial_action(policy: Any, action: np.ndarray | None) -> None:
         policy.action_net.bias.copy_(torch.as_tensor(action, dtype=policy.action_net.bias.dtype))
 
 
+def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space: Any) -> dict[str, Any]:
+    """``--bc-teacher``: fit the new model to the teacher's demonstrations (:mod:`training.imitation`),
+    write ``bc_agent.pt`` (the clone, before PPO), and return what the run's config records."""
+    from policies.sb3_agent import save_checkpoint
+    from training import imitation
+
+    demos = imitation.collect(args, args.bc_teacher, args.bc_episodes, progress=args.progress_bar)
+    rewards = imitation.prime_normalisation(norm, demos, args.gamma)
+    inputs = imitation.student_inputs(norm, demos, args.n_stack)
+    targets = imitation.discounted_returns(rewards, demos.starts, args.gamma)
+    t0 = time.time()
+    losses = imitation.fit(model.policy, inputs, demos.actions, targets, args.bc_epochs, batch_size=args.batch_size,
+                           lr=args.bc_lr, seed=args.seed, progress=args.progress_bar)
+    save_checkpoint(run / "bc_agent.pt", model.policy, agent_config(args, model, frame_space, 0), norm)
+    q = np.array(demos.teacher_q, dtype=float)
+    summary = {"teacher": args.bc_teacher, "episodes": demos.episodes, "steps": int(len(demos.actions)),
+               "seeds": [imitation.demo_seeds(args.seed, demos.episodes)[i] for i in (0, -1)],
+               "collect_s": demos.wall_s, "fit_s": time.time() - t0, "epochs": args.bc_epochs,
+               "teacher_mean_q": float(np.nanmean(q)) if np.isfinite(q).any() else None, **losses}
+    print(f"behaviour cloning: {summary['steps']} steps of {args.bc_teacher} in {summary['collect_s']:.0f} s; "
+          f"action MSE {losses['action_mse']:.4f} (predicting the mean: {losses['action_mse_of_mean']:.4f})")
+    return summary
+
+
 def load_model(args: AgentArgs, zip_path: Path, env: Any, tb_dir: Path) -> Any:
     """Resume: the SB3 model saved at ``zip_path`` (a pickle of this run, read because --resume asked)."""
     if args.algo == "sac":
@@ -560,9 +608,12 @@ def _nanmean(values: list[float]) -> float:
 
 def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, curve: list[dict[str, float]],
                    start_wall: float, wall_offset_s: float,
-                   on_evaluation: Callable[[dict[str, float]], None] | None = None) -> list[Any]:
+                   on_evaluation: Callable[[dict[str, float]], None] | None = None,
+                   evaluate_first: bool = False) -> list[Any]:
     """Evaluation (learning curve, best checkpoint), periodic checkpoints, and the wall-time limit;
-    ``on_evaluation(row)`` after each evaluation is written (a search reports it to Ray Tune)."""
+    ``on_evaluation(row)`` after each evaluation is written (a search reports it to Ray Tune);
+    ``evaluate_first``: also evaluate at the first step (the behaviour-cloned start, before any
+    update: it becomes ``best_agent.pt`` unless PPO does better)."""
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
     from policies.sb3_agent import save_checkpoint
@@ -592,11 +643,18 @@ def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, 
                 self._seeds.append(int(info.get("episode_seed", -1)))
 
         def _on_step(self) -> bool:
-            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            first = evaluate_first and self.n_calls == 1
+            due = self.eval_freq > 0 and (first or self.n_calls % self.eval_freq == 0)
             if due:
                 self._scores, self._seeds = [], []
                 self.eval_env.seed(args.eval_seed)  # DummyVecEnv: env i gets eval_seed + i
-            keep_going = super()._on_step()
+            freq = self.eval_freq
+            if first:
+                self.eval_freq = 1  # EvalCallback's own test, for this call
+            try:
+                keep_going = super()._on_step()
+            finally:
+                self.eval_freq = freq
             if due:
                 row = {"timesteps": float(self.num_timesteps),
                        "wall_s": wall_offset_s + time.time() - start_wall,
@@ -697,7 +755,10 @@ def train(args: AgentArgs, argv: list[str] | None = None,
     try:
         model = load_model(args, resume_from[0], train_env, tb_dir) if resume_from else make_model(args, train_env,
                                                                                                    tb_dir)
-        callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s, on_evaluation)
+        if args.bc_teacher and not resume_from:
+            config["behaviour_cloning"] = clone_teacher(args, model, train_norm, run, frame_space)
+        callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s, on_evaluation,
+                                   evaluate_first=bool(args.bc_teacher) and not resume_from)
         write_json(config_path, config)
         if resume_from:
             _preload_evaluations(callbacks[0], run, done_steps)

@@ -1,0 +1,181 @@
+"""Behaviour cloning (``train.py agent --bc-teacher``, :mod:`training.imitation`): the student's
+inputs are the training chain's, the fit reproduces its teacher, and a cloned run ships an agent
+that starts where its teacher is."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from lidar_pitch_device.actions import decode_sweep
+from lidar_pitch_env.config import EnvConfig
+from training import imitation
+from training.agent import AgentArgs
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+class _Counter(gym.Env):
+    """Dict observations that count steps (episode lengths 3, 5, 2, ... by seed), to check stacking."""
+
+    observation_space = gym.spaces.Dict({"a": gym.spaces.Box(-1e3, 1e3, (2,), np.float32),
+                                         "b": gym.spaces.Box(-1e3, 1e3, (1,), np.float32)})
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self) -> None:
+        self.episode = 0
+
+    def _obs(self):
+        return {"a": np.array([self.t + 1, 100 * self.episode], np.float32), "b": np.array([-self.t - 1], np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode += 1
+        self.t = 0
+        self.length = (3, 5, 2, 4)[self.episode % 4]
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= self.length, {}
+
+
+def test_stacked_demonstrations_are_what_vec_frame_stack_gives() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    venv = VecFrameStack(DummyVecEnv([_Counter]), 4)
+    raw_env = venv.venv.envs[0]
+    stacked, frames, starts = [], {"a": [], "b": []}, []
+    obs = venv.reset()
+    first = True
+    for _ in range(20):
+        stacked.append({k: x[0].copy() for k, x in obs.items()})
+        raw = raw_env._obs()  # the frame under the stack (DummyVecEnv has reset it after an episode's end)
+        for k in frames:
+            frames[k].append(np.asarray(raw[k]).copy())
+        starts.append(first)
+        obs, _, dones, _ = venv.step(np.zeros((1, 1), np.float32))
+        first = bool(dones[0])
+    ours = imitation.stack_frames({k: np.stack(x) for k, x in frames.items()}, np.array(starts), 4)
+    for i, row in enumerate(stacked):
+        for k in row:
+            np.testing.assert_array_equal(ours[k][i], row[k], err_msg=f"step {i}, key {k}")
+    assert sum(starts) >= 4  # several episodes, so the zero padding after a reset was checked
+
+
+def test_discounted_returns_stop_at_episode_ends() -> None:
+    rewards = np.array([1.0, 0.0, 2.0, 1.0, 1.0])
+    starts = np.array([True, False, False, True, False])
+    got = imitation.discounted_returns(rewards, starts, 0.5)
+    np.testing.assert_allclose(got, [1.0 + 0.5 * 0.0 + 0.25 * 2.0, 0.0 + 0.5 * 2.0, 2.0, 1.5, 1.0])
+
+
+def test_demonstration_seeds_are_neither_tuning_nor_evaluation_seeds() -> None:
+    for train_seed in (0, 1, 3, 99):
+        seeds = imitation.demo_seeds(train_seed, 900)
+        assert min(seeds) >= 100_000 and len(set(seeds)) == 900
+
+
+def test_fit_clones_a_teacher_that_depends_on_the_observation() -> None:
+    """A teacher whose command is a function of one input: the fitted mean follows it (far better
+    than its mean action), and the exploration noise (log std) is left as it was."""
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    obs_space = gym.spaces.Dict({"x": gym.spaces.Box(-1.0, 1.0, (4,), np.float32)})
+    policy = MultiInputActorCriticPolicy(obs_space, gym.spaces.Box(-1.0, 1.0, (3,), np.float32), lambda _: 3e-4,
+                                         net_arch={"pi": [32, 32], "vf": [32, 32]}, log_std_init=-2.0)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (2000, 4)).astype(np.float32)
+    actions = np.stack([0.8 * x[:, 0], -0.5 * np.ones(2000), np.tanh(2 * x[:, 1])], axis=1).astype(np.float32)
+    values = x[:, 2] * 3.0
+    log_std = policy.log_std.detach().clone()
+    out = imitation.fit(policy, {"x": x}, actions, values, epochs=40, batch_size=128, lr=3e-3, progress=False)
+    assert out["action_mse"] < 0.05 * out["action_mse_of_mean"]
+    assert out["value_mse"] < 0.1 * out["value_var"]
+    assert torch.equal(policy.log_std, log_std)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"bc_teacher": "cascade-oracle", "algo": "sac"}, "bc_teacher"),
+    ({"bc_teacher": "cascade-oracle", "init_action": "-20,30,12"}, "bc_teacher"),
+    ({"bc_teacher": "cascade-oracle", "bc_episodes": 0}, "bc_episodes"),
+    ({"bc_teacher": "cascade-oracle", "bc_lr": 0.0}, "bc_lr"),
+])
+def test_bad_cloning_options(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        AgentArgs(**kwargs).validate()
+
+
+def test_priming_gives_the_student_the_chain_s_normalised_inputs() -> None:
+    """Scan observations: VecNormalize's statistics are set from the demonstrations, the student's
+    inputs are ``VecNormalize.normalize_obs`` of them (then stacked), and the rewards are scaled as
+    VecNormalize scales them."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    class Scans(_Counter):
+        observation_space = gym.spaces.Dict({"scan": gym.spaces.Box(0.0, 1.0, (5,), np.float32),
+                                             "pitch": gym.spaces.Box(-1.0, 1.0, (2,), np.float32)})
+
+    norm = VecNormalize(DummyVecEnv([Scans]), norm_obs_keys=["scan"], gamma=0.9)
+    rng = np.random.default_rng(1)
+    n = 50
+    frames = {"scan": rng.uniform(0, 1, (n, 5)).astype(np.float32), "pitch": rng.uniform(-1, 1, (n, 2)).astype(np.float32)}
+    starts = np.zeros(n, dtype=bool)
+    starts[[0, 20, 35]] = True
+    demos = imitation.Demonstrations(frames, np.zeros((n, 3), np.float32), rng.uniform(0, 2, n), starts, 3, 0.0, [])
+    rewards = imitation.prime_normalisation(norm, demos, 0.9)
+    np.testing.assert_allclose(norm.obs_rms["scan"].mean, frames["scan"].mean(axis=0), rtol=1e-3)
+    assert "pitch" not in norm.obs_rms  # not a normalised key: no statistics, passed through
+    np.testing.assert_allclose(rewards, norm.normalize_reward(demos.rewards), rtol=1e-6)
+    inputs = imitation.student_inputs(norm, demos, 2)
+    expected = norm.normalize_obs({k: x.copy() for k, x in frames.items()})
+    np.testing.assert_allclose(inputs["scan"][:, -5:], expected["scan"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(inputs["pitch"][:, -2:], frames["pitch"])
+    np.testing.assert_array_equal(inputs["scan"][20, :5], 0.0)  # an episode start: zeros before it
+
+
+@pytest.mark.slow
+def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
+    """``--bc-teacher fixed-24`` on the oracle features: the run writes bc_agent.pt and its
+    record, evaluates the clone first, and the clone commands fixed-24's sweep on a fresh episode."""
+    from experiments.episodes import make_env
+    from policies import load_policy
+
+    cmd = [sys.executable, "train.py", "agent", "--features", "oracle", "--bc-teacher", "fixed-24",
+           "--bc-episodes", "4", "--bc-epochs", "60", "--timesteps", "64", "--runs-dir", str(tmp_path), "--n-envs", "1",
+           "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-freq", "64", "--checkpoint-freq", "64",
+           "--episode-seconds", "2", "--scenarios", "paper-1ms,paper-3ms", "--eval-scenarios", "paper-3ms",
+           "--net-arch", "32,32", "--no-progress-bar", "--log-std-init", "-2"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = tmp_path / "LidarPitch-v0__ppo__1"
+    record = json.loads((run / "config.json").read_text())["behaviour_cloning"]
+    assert record["teacher"] == "fixed-24" and record["episodes"] == 4 and record["steps"] == 160
+    assert record["seeds"] == [101_000, 101_003]
+    curve = (run / "learning_curve.csv").read_text().splitlines()
+    assert len(curve) >= 3 and curve[1].startswith("1.0,")  # the clone's evaluation, then PPO's
+    payload = torch.load(run / "bc_agent.pt", weights_only=True)
+    assert payload["config"]["timesteps"] == 0
+    clone = load_policy("sb3-oracle", path=run / "bc_agent.pt")
+    env = make_env("paper-1ms", 1.0)
+    obs, info = env.reset(seed=150)
+    clone.reset()
+    clone.observe_info(info)
+    commands = []
+    for _ in range(20):
+        action = clone.act(obs)
+        commands.append(decode_sweep(np.clip(action, -1, 1), EnvConfig().sweep))
+        obs, _, _, _, info = env.step(action)
+        clone.observe_info(info)
+    env.close()
+    lo, hi, speed = np.degrees(np.median(np.array(commands), axis=0))
+    assert lo == pytest.approx(-20.0, abs=2.5)
+    assert hi == pytest.approx(30.0, abs=2.5)
+    assert speed == pytest.approx(24.0, abs=2.5)

@@ -1,0 +1,243 @@
+"""Behaviour cloning: start a PPO agent from a teacher policy's demonstrations (``--bc-teacher``).
+
+PPO started from a fixed command stays near it (the learned-planner notes, sessions 6-8): the
+reward of one 20 s episode is a handful of sweeps' scores, and the gradient cannot find the
+bionic range from a full-range start in an hour. A standard remedy (DQfD, AlphaStar, "learning
+by cheating") is to clone a teacher first and let reinforcement learning improve on it. Here:
+
+1. :func:`collect` runs the teacher (any registered sweep policy, e.g. ``cascade-oracle``, which
+   reads ``info["ground_truth"]``: training data, never a runtime input of the student) on the
+   training mix from demonstration seeds (``DEMO_SEED_BASE`` on, outside both the tuning seeds
+   100-199 and the report's 1000+), and records what the student sees at each step (the
+   training chain's observation: the features or the scan, normalised and frame-stacked exactly
+   as :func:`training.agent.wrap_chain` does it, with the student's feature noise), the
+   teacher's action and the reward;
+2. :func:`fit` regresses the policy's mean action on the teacher's action (mean squared error)
+   and the value head on the demonstrations' discounted, normalised returns, so PPO starts with
+   a critic that knows the teacher's returns rather than a random one (a random critic's
+   advantages would push the clone off its teacher in the first updates).
+
+The observation statistics of ``VecNormalize`` (scan observations) and its return statistics are
+set from the demonstrations before the fit, so the student is fitted on the inputs it will get.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Demonstration episode ``i`` of a training with ``--seed s`` is reset with seed
+#: ``DEMO_SEED_BASE + 1000 * s + i``: never a tuning (100-199) or an evaluation (1000-9999) seed.
+DEMO_SEED_BASE = 100_000
+
+
+@dataclass
+class Demonstrations:
+    """What the student saw (raw frames, before normalisation and stacking), what the teacher did."""
+
+    frames: dict[str, np.ndarray]  # key -> (N, ...) one row per step
+    actions: np.ndarray  # (N, 3) the teacher's sweep actions, in [-1, 1]
+    rewards: np.ndarray  # (N,)
+    starts: np.ndarray  # (N,) True at an episode's first step
+    episodes: int
+    wall_s: float
+    teacher_q: list[float]  # each episode's final Q
+
+
+def demo_seeds(train_seed: int, episodes: int) -> list[int]:
+    return [DEMO_SEED_BASE + 1000 * int(train_seed) + i for i in range(episodes)]
+
+
+class _RawTap:
+    """Holds the raw observation and info of the env under the feature wrapper (for the teacher)."""
+
+    def __init__(self) -> None:
+        self.obs: Any = None
+        self.info: dict[str, Any] = {}
+
+
+def _tapped_env(args: Any, scenario: str, tap: _RawTap) -> Any:
+    """The training env of one scenario with the raw observation tapped under the features."""
+    import gymnasium as gym
+
+    from training.agent import make_training_env
+
+    class Tap(gym.Wrapper):
+        def reset(self, **kw: Any) -> Any:
+            obs, info = self.env.reset(**kw)
+            tap.obs, tap.info = obs, info
+            return obs, info
+
+        def step(self, action: Any) -> Any:
+            out = self.env.step(action)
+            tap.obs, tap.info = out[0], out[4]
+            return out
+
+    return make_training_env([scenario], args.episode_seconds, args.camera, args.features, args.feature_noise,
+                             inner=Tap)
+
+
+def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True) -> Demonstrations:
+    """Run ``teacher_name`` for ``episodes`` episodes of the training mix (scenario ``i % len``)."""
+    from policies import load_policy
+
+    teacher = load_policy(teacher_name)
+    if teacher.action_type != "sweep":
+        raise ValueError(f"bc_teacher: {teacher_name!r} commands {teacher.action_type!r}, the agent sweeps")
+    if teacher.requires_camera and not (args.camera or args.features == "mtrs"):
+        raise ValueError(f"bc_teacher: {teacher_name!r} needs the camera, which this training's env does not render")
+    scenarios = args.scenario_list
+    frames: dict[str, list[np.ndarray]] = {}
+    actions, rewards, starts, qs = [], [], [], []
+    start = time.time()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, desc=f"demonstrations ({teacher_name})", unit="episode")
+    envs: dict[str, tuple[Any, _RawTap]] = {}
+    try:
+        for i, seed in enumerate(demo_seeds(args.seed, episodes)):
+            scenario = scenarios[i % len(scenarios)]
+            if scenario not in envs:
+                tap = _RawTap()
+                envs[scenario] = (_tapped_env(args, scenario, tap), tap)
+            env, tap = envs[scenario]
+            obs, _ = env.reset(seed=seed)
+            teacher.reset()
+            teacher.observe_info(tap.info)
+            done, first = False, True
+            while not done:
+                action, _ = teacher.predict(tap.obs, deterministic=True)
+                action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1.0, 1.0)
+                for key, x in obs.items():
+                    frames.setdefault(key, []).append(np.asarray(x).copy())
+                obs, reward, terminated, truncated, info = env.step(action)
+                teacher.observe_info(tap.info)
+                actions.append(action)
+                rewards.append(float(reward))
+                starts.append(first)
+                first = False
+                done = terminated or truncated
+            q = info.get("scan_quality")
+            qs.append(float("nan") if q is None else float(q))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        for env, _ in envs.values():
+            env.close()
+    return Demonstrations({k: np.stack(x) for k, x in frames.items()}, np.stack(actions), np.asarray(rewards),
+                          np.asarray(starts, dtype=bool), episodes, time.time() - start, qs)
+
+
+def stack_frames(frames: dict[str, np.ndarray], starts: np.ndarray, n_stack: int) -> dict[str, np.ndarray]:
+    """``VecFrameStack``'s observation for each row: the last ``n_stack`` frames of its episode on
+    the last axis, newest last, zeros before the episode's first frame."""
+    out = {}
+    episode = np.cumsum(starts)  # the episode each row belongs to
+    for key, x in frames.items():
+        n = len(x)
+        parts = []
+        for lag in range(n_stack - 1, -1, -1):  # oldest first
+            shifted = np.zeros_like(x)
+            if lag < n:
+                shifted[lag:] = x[:n - lag]
+                same = np.zeros(n, dtype=bool)
+                same[lag:] = episode[lag:] == episode[:n - lag]
+                shifted[~same] = 0
+            parts.append(shifted)
+        out[key] = np.concatenate(parts, axis=-1) if n_stack > 1 else x.copy()
+    return out
+
+
+def discounted_returns(rewards: np.ndarray, starts: np.ndarray, gamma: float) -> np.ndarray:
+    """Each step's discounted return to the end of its episode."""
+    out = np.zeros(len(rewards))
+    acc = 0.0
+    for i in range(len(rewards) - 1, -1, -1):
+        end = i == len(rewards) - 1 or starts[i + 1]
+        acc = rewards[i] + (0.0 if end else gamma * acc)
+        out[i] = acc
+    return out
+
+
+def prime_normalisation(norm: Any, demos: Demonstrations, gamma: float) -> np.ndarray:
+    """Set ``VecNormalize``'s observation statistics (its keys) and return statistics from the
+    demonstrations, as if it had watched them; return the normalised rewards."""
+    for key in norm.norm_obs_keys or []:
+        norm.obs_rms[key].update(demos.frames[key])
+    running = np.zeros(len(demos.rewards))  # VecNormalize's running return: returns * gamma + reward
+    acc = 0.0
+    for i, (r, s) in enumerate(zip(demos.rewards, demos.starts)):
+        acc = r + (0.0 if s else gamma * acc)
+        running[i] = acc
+    if norm.norm_reward:
+        norm.ret_rms.update(running)
+        return np.clip(demos.rewards / np.sqrt(norm.ret_rms.var + norm.epsilon), -norm.clip_reward, norm.clip_reward)
+    return demos.rewards.copy()
+
+
+def student_inputs(norm: Any, demos: Demonstrations, n_stack: int) -> dict[str, np.ndarray]:
+    """The observations the policy gets for the demonstrations (normalise, then stack: PPO's chain)."""
+    frames = dict(demos.frames)
+    keys = norm.norm_obs_keys or []
+    for key in keys:
+        frames[key] = np.clip((frames[key] - norm.obs_rms[key].mean) / np.sqrt(norm.obs_rms[key].var + norm.epsilon),
+                              -norm.clip_obs, norm.clip_obs).astype(np.float32)
+    return stack_frames(frames, demos.starts, n_stack)
+
+
+def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_targets: np.ndarray,
+        epochs: int, batch_size: int = 256, lr: float = 1e-3, value_weight: float = 0.5, seed: int = 0,
+        progress: bool = True) -> dict[str, float]:
+    """Fit the policy's mean action to ``actions`` and its value to ``value_targets`` (MSE);
+    returns the final losses on the whole set and, per action dimension, the mean squared error."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    n = len(actions)
+    params = [p for name, p in policy.named_parameters() if name != "log_std"]  # the exploration noise stays
+    opt = torch.optim.Adam(params, lr=lr)
+    obs_t = {k: torch.as_tensor(x, dtype=torch.float32) for k, x in inputs.items()}
+    act_t = torch.as_tensor(actions, dtype=torch.float32)
+    val_t = torch.as_tensor(value_targets, dtype=torch.float32)
+    policy.set_training_mode(True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=epochs, desc="behaviour cloning", unit="epoch")
+    for _ in range(epochs):
+        order = rng.permutation(n)
+        for a in range(0, n, batch_size):
+            idx = torch.as_tensor(order[a:a + batch_size])
+            batch = {k: x[idx] for k, x in obs_t.items()}
+            mean = policy.get_distribution(batch).distribution.mean
+            value = policy.predict_values(batch).reshape(-1)
+            loss = ((mean - act_t[idx]) ** 2).mean() + value_weight * ((value - val_t[idx]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        mean = policy.get_distribution(obs_t).distribution.mean
+        value = policy.predict_values(obs_t).reshape(-1)
+    per_dim = ((mean - act_t) ** 2).mean(dim=0).tolist()
+    return {"action_mse": float(np.mean(per_dim)), "action_mse_per_dim": [float(x) for x in per_dim],
+            "value_mse": float(((value - val_t) ** 2).mean()),
+            "action_mse_of_mean": float(((act_t - act_t.mean(dim=0)) ** 2).mean()),
+            "value_var": float(val_t.var()) if n > 1 else math.nan}
+
+
+__all__ = ["DEMO_SEED_BASE", "Demonstrations", "collect", "demo_seeds", "discounted_returns", "fit",
+           "prime_normalisation", "stack_frames", "student_inputs"]
