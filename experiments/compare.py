@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import math
 import sys
 import time
@@ -145,14 +146,15 @@ def _fixed_name(speed_deg_s: float) -> str:
     return f"fixed-{speed_deg_s:g}"
 
 
-def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dict[str, bool], list[str]]:
-    """Build each named policy once: (the buildable ones, {skipped: reason}, {name: needs the camera}, fixed sweeps).
+def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dict[str, bool], list[str], dict[str, str]]:
+    """Build each named policy once: (the buildable ones, {skipped: reason}, {name: needs the camera}, fixed
+    sweeps, {name: :func:`weights_digest`}).
 
     A policy that needs the camera says so with a true ``requires_camera`` (or ``uses_camera``).
     """
     from policies import FixedSweep, load_policy
 
-    ok, skipped, camera, fixed = [], {}, {}, []
+    ok, skipped, camera, fixed, weights = [], {}, {}, [], {}
     for name in names:
         try:
             policy = load_policy(name)
@@ -163,7 +165,20 @@ def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dic
         camera[name] = bool(getattr(policy, "requires_camera", False) or getattr(policy, "uses_camera", False))
         if isinstance(policy, FixedSweep):
             fixed.append(name)
-    return ok, skipped, camera, fixed
+        weights[name] = weights_digest(policy)
+    return ok, skipped, camera, fixed, weights
+
+
+def weights_digest(policy: Any) -> str:
+    """A short SHA-256 of the files of the policy's :meth:`~policies.base.Policy.weight_files`
+    (``""`` for a policy without any): part of its episodes' keys in the episode log."""
+    files = list(getattr(policy, "weight_files", lambda: [])())
+    if not files:
+        return ""
+    h = hashlib.sha256()
+    for path in files:
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -176,10 +191,12 @@ class Task:
     episode_s: float
     camera: bool
     cloud_path: str | None = None
+    weights: str = ""  # weights_digest of the policy: new weights make new episodes
 
 
 def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int], episode_s: float,
-         camera: dict[str, bool], cloud_dir: Path | None, cloud_scenario: str | None) -> list[Task]:
+         camera: dict[str, bool], cloud_dir: Path | None, cloud_scenario: str | None,
+         weights: dict[str, str] | None = None) -> list[Task]:
     """Every policy × scenario × seed; camera policies first (the slow ones start early, the bar stays honest)."""
     tasks = []
     for seed in seeds:
@@ -188,7 +205,8 @@ def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int]
                 cloud = None
                 if cloud_dir is not None and scenario == cloud_scenario and seed == seeds[0]:
                     cloud = str(cloud_dir / f"{policy}.png")
-                tasks.append(Task(policy, scenario, int(seed), episode_s, camera.get(policy, False), cloud))
+                tasks.append(Task(policy, scenario, int(seed), episode_s, camera.get(policy, False), cloud,
+                                  (weights or {}).get(policy, "")))
     return sorted(tasks, key=lambda t: not t.camera)
 
 
@@ -200,7 +218,7 @@ def grid_only(meta: dict[str, Any]) -> list[str]:
 def job_tasks(meta: dict[str, Any], cloud_dir: Path | None = None) -> list[Task]:
     """The job's episodes (``meta`` from :func:`resolve`): its policies, then :func:`grid_only`'s sweeps."""
     tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
-                 cloud_dir, meta["cloud_scenario"])
+                 cloud_dir, meta["cloud_scenario"], meta.get("weights"))
     return tasks + plan(grid_only(meta), meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
 
 
@@ -250,8 +268,10 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def task_key(task: Task) -> str:
-    """An episode's key in the episode log: everything that changes its row."""
-    return f"{task.policy}|{task.scenario}|{task.seed}|{task.episode_s!r}"
+    """An episode's key in the episode log: everything that changes its row (the policy's weights
+    too: after new weights are shipped, ``--resume`` runs that policy's episodes again)."""
+    key = f"{task.policy}|{task.scenario}|{task.seed}|{task.episode_s!r}"
+    return f"{key}|{task.weights}" if task.weights else key
 
 
 def run_tasks(tasks: Sequence[Task], workers: int, options: Any = None, log: Path | None = None,
@@ -742,15 +762,16 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     wanted = _names(args.policies)
     if wanted is None:
         wanted = list(QUICK["policies"]) if quick else report_order(policy_names())
-    policies, skipped, camera, fixed = check_policies(wanted)
+    policies, skipped, camera, fixed, weights = check_policies(wanted)
     if skipped and not getattr(args, "skip_missing", False):
         name, reason = next(iter(skipped.items()))
         raise ValueError(f"policy {name!r} cannot be built ({reason}); pass --skip-missing to leave it out")
     if quick and args.policies is None and len(policies) < 2:
         extra = [p for p in QUICK["fallback"] if p not in policies]
-        more, more_skipped, more_camera, more_fixed = check_policies(extra[: 2 - len(policies)])
+        more, more_skipped, more_camera, more_fixed, more_weights = check_policies(extra[: 2 - len(policies)])
         policies += more
         camera.update(more_camera)
+        weights.update(more_weights)
         skipped.update(more_skipped)
         fixed += more_fixed
     if not policies:
@@ -761,7 +782,8 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     default_grid = "none" if quick else ",".join(f"{v:g}" for v in DEFAULT_FIXED_GRID)
     grid_text = (getattr(args, "fixed_grid", None) or default_grid).strip().lower()
     grid = [] if grid_text == "none" else [_fixed_name(float(x)) for x in grid_text.split(",") if x.strip()]
-    return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "scenarios": scenarios,
+    return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "weights": weights,
+            "scenarios": scenarios,
             "seeds": seeds, "fixed_grid": grid,
             "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud}
 

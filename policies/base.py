@@ -8,6 +8,7 @@ only the observation (what the device measures); a policy that reads ground trut
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,12 @@ class Policy:
         if episode_start is not None and bool(np.any(episode_start)):
             self.reset()
         return self.act(observation), state
+
+    def weight_files(self) -> list[Path]:
+        """The files of trained weights (or measured data) this policy acts on: what changes its
+        episodes besides its code and options. The comparison keys its episode log on their digest,
+        so that ``--resume`` after new weights are shipped runs those policies' episodes again."""
+        return []
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, action_type={self.action_type!r})"

@@ -199,6 +199,10 @@ class CascadePolicy(_CascadeBase):
             self.name = "fixed-range-matched"
         self.camera_frame_rate_hz = self.config.camera_frame_rate_hz
 
+    def weight_files(self) -> list:
+        """The detector's and the SDSN's checkpoints (when they were loaded from files)."""
+        return [p for p in (getattr(self.detector, "source_path", None), getattr(self.sdsn, "source_path", None)) if p]
+
     def reset(self) -> None:
         super().reset()
         self._tracks: list[_Track] = []

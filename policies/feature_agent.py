@@ -69,6 +69,10 @@ class FeatureAgent(Policy):
     def observe_info(self, info: dict[str, Any]) -> None:
         self.extractor.observe_info(info)
 
+    def weight_files(self) -> list[Path]:
+        """The agent's checkpoint and what its features come from (the MTRS's weights, the noise)."""
+        return [*self.agent.weight_files(), *self.extractor.weight_files()]
+
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         if self._last is None:
             self.reset()

@@ -122,6 +122,10 @@ class FeatureExtractor:
     def observe_info(self, info: dict[str, Any]) -> None:
         """The oracle reads ``info["ground_truth"]`` here; the MTRS ignores it."""
 
+    def weight_files(self) -> list[Path]:
+        """The files the features depend on (weights, measured noise); see ``Policy.weight_files``."""
+        return []
+
     def targets(self, observation: dict[str, np.ndarray]) -> list[TargetView]:
         raise NotImplementedError
 
@@ -204,6 +208,9 @@ class MtrsFeatures(FeatureExtractor):
         self.camera_frame_rate_hz = self.cascade.camera_frame_rate_hz
         self.reset()
 
+    def weight_files(self) -> list[Path]:
+        return self.cascade.weight_files()
+
     def reset(self, seed: int | None = None) -> None:
         self.cascade.reset()
         self._steps = 0
@@ -258,7 +265,9 @@ class MtrsNoise:
         names = cls.__dataclass_fields__
         missing = [n for n in names if n not in data]
         v.require(not missing, "feature_noise", f"{p} lacks {missing}")
-        return cls(**{n: data[n] for n in names})
+        noise = cls(**{n: data[n] for n in names})
+        noise.source_path = p  # the file it came from (FeatureExtractor.weight_files)
+        return noise
 
     def rows(self, which: str) -> tuple[np.ndarray, np.ndarray]:
         """(row-normalised confusion P(pred | true), mean probabilities) of ``distance`` or ``speed``;
@@ -318,6 +327,10 @@ class OracleFeatures(FeatureExtractor):
         self._rng = np.random.default_rng(seed)
         self._truth: list[dict[str, Any]] = []
         self.reset()
+
+    def weight_files(self) -> list[Path]:
+        noise = getattr(self.noise, "source_path", None)
+        return [p for p in (getattr(self._sdsn, "source_path", None), noise) if p]
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:

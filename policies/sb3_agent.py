@@ -301,6 +301,9 @@ class Sb3Agent(Policy):
         actions = np.asarray(actions, dtype=np.float32)
         return (actions[0] if single else actions), state
 
+    def weight_files(self) -> list[Path]:
+        return [self.path]
+
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         return self.predict(observation)[0]
 

@@ -152,3 +152,31 @@ def test_the_cascade_is_paired_with_every_fixed_sweep_and_agent() -> None:
     # without the cascade, the oracle's pairs only
     assert comparison_pairs(["cascade-oracle", "sb3", "fixed-12"], {}, ["fixed-12"]) == [
         ("cascade-oracle", "sb3", "oracle cascade vs agent")]
+
+
+def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A learned policy's episodes are keyed on its weights' digest (new weights: new episodes on
+    --resume); a fixed sweep's key is the plain one, so old logs of fixed sweeps still resume."""
+    import shutil
+
+    from policies import load_policy, registry
+    from policies.sb3_agent import DEFAULT_PATH
+
+    assert [p.name for p in load_policy("cascade").weight_files()] == ["detector.pt", "sdsn.pt"]
+    assert [p.name for p in load_policy("sb3-mtrs").weight_files()] == ["agent_mtrs.pt", "detector.pt", "sdsn.pt"]
+    assert load_policy("fixed-12").weight_files() == [] and load_policy("cascade-oracle").weight_files() == []
+    copy = tmp_path / "agent.pt"
+    shutil.copy2(DEFAULT_PATH, copy)
+    monkeypatch.setitem(registry._USER, "sb3-copy", lambda **kw: load_policy("sb3", path=copy, **kw))  # this test only
+    ok, _, _, _, weights = compare.check_policies(["fixed-12", "sb3", "sb3-copy"])
+    assert ok == ["fixed-12", "sb3", "sb3-copy"]
+    assert weights["fixed-12"] == "" and len(weights["sb3"]) == 12 and weights["sb3-copy"] == weights["sb3"]
+    tasks = compare.plan(ok, ["paper-1ms"], [1000], 20.0, {}, None, None, weights)
+    keys = {t.policy: compare.task_key(t) for t in tasks}
+    assert keys["fixed-12"] == "fixed-12|paper-1ms|1000|20.0"
+    assert keys["sb3"] == f"sb3|paper-1ms|1000|20.0|{weights['sb3']}"
+    with copy.open("ab") as fh:  # other weights (the loader is not asked: the digest is of the bytes)
+        fh.write(b"\0")
+    assert compare.weights_digest(load_policy("sb3", path=DEFAULT_PATH)) == weights["sb3"]
+    changed = compare.weights_digest(type("P", (), {"weight_files": lambda self: [copy]})())
+    assert changed != weights["sb3"] and len(changed) == 12

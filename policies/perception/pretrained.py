@@ -66,8 +66,10 @@ def load_detector(path: str | Path | None = None, **detector_kwargs: Any) -> Det
         ``input_size_px``...); the input size defaults to the checkpoint's chosen
         ``inference_size_px`` (:mod:`training.detector_size`).
     """
-    ckpt = load_detector_checkpoint(_existing(path, DEFAULT_DETECTOR))
-    return detector_from_checkpoint(ckpt, **detector_kwargs)
+    source = _existing(path, DEFAULT_DETECTOR)
+    detector = detector_from_checkpoint(load_detector_checkpoint(source), **detector_kwargs)
+    detector.source_path = source  # the weights it came from (Policy.weight_files)
+    return detector
 
 
 @dataclass
@@ -127,5 +129,8 @@ def load_sdsn(path: str | Path | None = None) -> SdsnPredictor:
 
     :param path: a checkpoint of ``python train.py sdsn``; ``None``: ``models/sdsn.pt``.
     """
-    ckpt = load_sdsn_checkpoint(_existing(path, DEFAULT_SDSN))
-    return SdsnPredictor(model=ckpt.model, deflation_px=float(ckpt.meta.get("deflation_px", 0.0)), meta=ckpt.meta)
+    source = _existing(path, DEFAULT_SDSN)
+    ckpt = load_sdsn_checkpoint(source)
+    sdsn = SdsnPredictor(model=ckpt.model, deflation_px=float(ckpt.meta.get("deflation_px", 0.0)), meta=ckpt.meta)
+    sdsn.source_path = source  # the weights it came from (Policy.weight_files)
+    return sdsn
