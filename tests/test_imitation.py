@@ -162,7 +162,7 @@ def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
     curve = (run / "learning_curve.csv").read_text().splitlines()
     assert len(curve) >= 3 and curve[1].startswith("1.0,")  # the clone's evaluation, then PPO's
     payload = torch.load(run / "bc_agent.pt", weights_only=True)
-    assert payload["config"]["timesteps"] == 0
+    assert payload["config"]["timesteps"] == 0 and payload["config"]["bc_teacher"] == "fixed-24"
     clone = load_policy("sb3-oracle", path=run / "bc_agent.pt")
     env = make_env("paper-1ms", 1.0)
     obs, info = env.reset(seed=150)

@@ -569,6 +569,7 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
         "sweep": asdict(cfg.sweep),
         "reward": asdict(cfg.reward),
         "seed": args.seed,
+        "bc_teacher": args.bc_teacher or None,  # started as a clone of this policy (training.imitation)
         "timesteps": int(timesteps),
         "total_timesteps": args.timesteps,
         "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__},
