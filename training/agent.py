@@ -10,10 +10,12 @@ a mix of scenarios, each episode drawing one, in ``--n-envs`` processes (``Subpr
     python train.py agent                                  # PPO, seed 1, the default budget
     python train.py agent --algo recurrent-ppo --timesteps 200000
     python train.py agent --timesteps 500000 --resume      # go on from the latest checkpoint
+    python train.py agent --features oracle --bc-teacher cascade-oracle   # clone a teacher, then PPO
 
 The run folder ``runs/LidarPitch-v0__<algo>__<seed>/`` holds:
 
 * ``config.json``: the arguments, the command, versions, and every resume;
+* ``bc_agent.pt`` with ``--bc-teacher``: the behaviour clone before PPO (:mod:`training.imitation`);
 * ``agent.pt`` (final) and ``best_agent.pt`` (best evaluation): self-contained checkpoints,
   weights + configuration + normalisation, loadable with ``torch.load(weights_only=True)``
   (see :mod:`policies.sb3_agent`; ``load_policy("sb3", path=...)``);
