@@ -179,18 +179,12 @@ def prime_normalisation(norm: Any, demos: Demonstrations, gamma: float) -> np.nd
         running[i] = acc
     if norm.norm_reward:
         norm.ret_rms.update(running)
-        return np.clip(demos.rewards / np.sqrt(norm.ret_rms.var + norm.epsilon), -norm.clip_reward, norm.clip_reward)
-    return demos.rewards.copy()
+    return norm.normalize_reward(demos.rewards)  # unchanged (as float32) without reward normalisation
 
 
 def student_inputs(norm: Any, demos: Demonstrations, n_stack: int) -> dict[str, np.ndarray]:
     """The observations the policy gets for the demonstrations (normalise, then stack: PPO's chain)."""
-    frames = dict(demos.frames)
-    keys = norm.norm_obs_keys or []
-    for key in keys:
-        frames[key] = np.clip((frames[key] - norm.obs_rms[key].mean) / np.sqrt(norm.obs_rms[key].var + norm.epsilon),
-                              -norm.clip_obs, norm.clip_obs).astype(np.float32)
-    return stack_frames(frames, demos.starts, n_stack)
+    return stack_frames(norm.normalize_obs(demos.frames), demos.starts, n_stack)
 
 
 def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_targets: np.ndarray,
