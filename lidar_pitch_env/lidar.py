@@ -17,8 +17,36 @@ import math
 
 import numpy as np
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_device.calibration import beam_angles_rad, fire_offsets_s
 from lidar_pitch_device.config import HeadConfig, LidarConfig
+
+
+@jit
+def _rays_into(beams, pitch, cos_a, sin_a, lever, pivot_z, ranges, origins, directions):
+    """Eq. 1 for each ray, compiled: the optical centre and the unit direction (times ``ranges``
+    plus the origin when ``ranges`` is not empty: the assembled point). Returns False if a beam
+    index is out of range (nothing is written after it)."""
+    rx, ry, rz = lever[0], lever[1], lever[2]
+    n = len(cos_a)
+    scale = len(ranges) > 0
+    for i in range(len(beams)):
+        b = beams[i]
+        if b < 0 or b >= n:
+            return False
+        ct, st = math.cos(pitch[i]), math.sin(pitch[i])
+        ox, oy, oz = rx * ct - rz * st, ry, rx * st + rz * ct + pivot_z
+        ca = cos_a[b]
+        dx, dy, dz = ca * ct, sin_a[b], ca * st
+        if scale:
+            r = ranges[i]
+            dx, dy, dz = dx * r + ox, dy * r + oy, dz * r + oz
+        origins[i, 0], origins[i, 1], origins[i, 2] = ox, oy, oz
+        directions[i, 0], directions[i, 1], directions[i, 2] = dx, dy, dz
+    return True
+
+
+_NO_RANGES = np.empty(0)
 
 
 class LidarModel:
@@ -90,18 +118,23 @@ class LidarModel:
     def rays(self, beams: np.ndarray, pitch_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(origins, directions)``, both (K, 3), of beams fired at pitches ``pitch_rad``: the
         optical centre (pivot plus the rotated lever arm) and the unit direction (Eq. 1)."""
-        ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
-        origins = self._origins(ct, st)
-        directions = np.empty((len(ct), 3))
-        ca = self._cos_a[beams]
-        np.multiply(ca, ct, out=directions[:, 0])
-        directions[:, 1] = self._sin_a[beams]
-        np.multiply(ca, st, out=directions[:, 2])
+        return self._rays(beams, pitch_rad, _NO_RANGES)
+
+    def _rays(self, beams, pitch_rad, ranges) -> tuple[np.ndarray, np.ndarray]:
+        beams = np.ascontiguousarray(beams, dtype=np.int64).reshape(-1)
+        pitch = np.ascontiguousarray(pitch_rad, dtype=np.float64).reshape(-1)
+        if len(pitch) != len(beams) or (len(ranges) and len(ranges) != len(beams)):
+            raise ValueError(f"beams, pitch_rad, ranges_m: one each per ray, got {len(beams)}, {len(pitch)}, "
+                             f"{len(ranges)}")
+        origins, directions = np.empty((len(beams), 3)), np.empty((len(beams), 3))
+        if not _rays_into(beams, pitch, self._cos_a, self._sin_a, self.lever_arm_m, self.pivot_m[2], ranges,
+                          origins, directions):
+            raise IndexError(f"beams: indices must lie in [0, {self.num_beams}), got {beams.min()}..{beams.max()}")
         return origins, directions
 
     def assemble(self, beams: np.ndarray, ranges_m: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
         """Points (K, 3) as an assembler places them from ranges and (measured) pitches: Eq. 1."""
-        origins, directions = self.rays(beams, pitch_rad)
-        directions *= ranges_m[:, None]
-        directions += origins
-        return directions
+        ranges = np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1)
+        if not len(ranges):
+            return np.empty((0, 3))
+        return self._rays(beams, pitch_rad, ranges)[1]

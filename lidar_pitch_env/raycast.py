@@ -60,9 +60,27 @@ def angular_bounds(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray) -> tuple[
 
 def direction_angles(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth and elevation (radians) of unit direction vectors (K, 3)."""
-    az = np.arctan2(directions[:, 1], directions[:, 0])
-    el = np.arcsin(np.clip(directions[:, 2], -1.0, 1.0))
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    az, el = np.empty(len(d)), np.empty(len(d))
+    _angles_into(d, az, el)
     return az, el
+
+
+@jit
+def _angles_into(d, az, el):
+    for i in range(d.shape[0]):
+        az[i] = math.atan2(d[i, 1], d[i, 0])
+        el[i] = math.asin(min(max(d[i, 2], -1.0), 1.0))
+
+
+@jit
+def _cells_at(cells, az, el, out):
+    # az in [-pi, pi], el in [-pi/2, pi/2]: only the top edge needs folding back, and folding
+    # az = pi into the last cell instead of the first is safe (boxes mark a cell either side)
+    for i in range(len(az)):
+        ai = min(int((az[i] + math.pi) * (_AZ_BINS / (2.0 * math.pi))), _AZ_BINS - 1)
+        ei = min(int((el[i] + math.pi / 2) * (_EL_BINS / math.pi)), _EL_BINS - 1)
+        out[i] = cells[ai, ei]
 
 
 class AngularMask:
@@ -94,15 +112,11 @@ class AngularMask:
         self.cells[cols, e0:e1] = True
 
     def contains(self, az: np.ndarray, el: np.ndarray) -> np.ndarray:
-        # az in [-pi, pi], el in [-pi/2, pi/2]: only the top edge needs folding back, and folding
-        # az = pi into the last cell instead of the first is safe (boxes mark a cell either side)
-        ai = ((az + math.pi) * (_AZ_BINS / (2.0 * math.pi))).astype(np.int64)
-        np.minimum(ai, _AZ_BINS - 1, out=ai)
-        ei = ((el + math.pi / 2) * (_EL_BINS / math.pi)).astype(np.int64)
-        np.minimum(ei, _EL_BINS - 1, out=ei)
-        ai *= _EL_BINS
-        ai += ei
-        return self.cells.ravel()[ai]
+        """Whether each direction falls in a marked cell."""
+        az, el = np.ascontiguousarray(az, dtype=np.float64), np.ascontiguousarray(el, dtype=np.float64)
+        out = np.empty(len(az), dtype=bool)
+        _cells_at(self.cells, az, el, out)
+        return out
 
 
 def inside_bounds(az: np.ndarray, el: np.ndarray, bounds, margin_rad: float = 0.0) -> np.ndarray:
@@ -171,9 +185,28 @@ def boxes_masks(az, el, lo, hi, origin, margins, out):
 
 def hit_points(origins: np.ndarray, directions: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Where each ray ends: ``origin + dist * direction`` (the origin where nothing is hit)."""
-    position = directions * np.where(dist < np.inf, dist, 0.0)[:, None]
-    position += origins
+    position = np.empty((len(dist), 3))
+    _hit_points_into(origins, directions, dist, position)
     return position
+
+
+@jit
+def _hit_points_into(origins, directions, dist, out):
+    for i in range(len(dist)):
+        t = dist[i] if dist[i] < np.inf else 0.0
+        for c in range(3):
+            out[i, c] = directions[i, c] * t + origins[i, c]
+
+
+@jit
+def _ground_into(rays, origins, directions, max_range, ground_id, body, dist):
+    for i in range(len(rays)):
+        dz = directions[i, 2]
+        if rays[i] and dz < 0.0:
+            t = origins[i, 2] / -dz
+            if t <= max_range:
+                dist[i] = t
+                body[i] = ground_id
 
 
 class RayCaster:
@@ -209,13 +242,7 @@ class RayCaster:
     def ground_into(self, rays: np.ndarray, origins: np.ndarray, directions: np.ndarray, body: np.ndarray,
                     dist: np.ndarray) -> None:
         """Answer the masked ``rays`` analytically: the ground plane z = 0 if within range."""
-        dz = directions[:, 2]
-        down = np.flatnonzero(rays & (dz < 0.0))
-        t_ground = origins[down, 2] / -dz[down]
-        within = t_ground <= self.max_range_m
-        ground = down[within]
-        dist[ground] = t_ground[within]
-        body[ground] = self.ground_id
+        _ground_into(rays, origins, directions, self.max_range_m, self.ground_id, body, dist)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, need_bullet: np.ndarray):
         """Cast rays; ``need_bullet`` marks those that may meet something besides the ground.

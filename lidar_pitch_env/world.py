@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
@@ -79,6 +80,12 @@ def _static_table(client, bodies: list[int]):
     return np.array(positions, dtype=float)[None], np.stack(matrices)[None], table
 
 
+# no scenery: _cast_scenery's arrays, empty
+_NO_SCENERY = (np.zeros((1, 0, 3)), np.zeros((1, 0, 3, 3)),
+               (np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(1, dtype=np.int64),
+                np.zeros((0, 3)), np.zeros(0)))
+
+
 def _to_local(points: np.ndarray, origins: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """``Person.to_local`` of many points at once: ``R_s^T (p - x_s)``, ``frames`` the ``R_s``."""
     return ((points - origins)[:, None, :] @ frames)[:, 0, :]
@@ -93,6 +100,45 @@ class RayHits:
     owner: np.ndarray  # person index, STATIC or GROUND; meaningless where distance is inf
     segment: np.ndarray  # the person's body segment hit, -1 otherwise
     local_m: np.ndarray  # the hit point in that segment's frame (zeros for non-person hits)
+
+
+@jit
+def _cast_scenery(origins, directions, max_range, ground, need_static, positions, matrices, kind, frame, size, bound,
+                  plane_start, normals, offsets, dist, owner, segment):
+    """The analytic cast's start (compiled): every ray against the plane ``z = 0`` (owner
+    ``GROUND`` if ``ground``), then the rays ``need_static`` marks against the scenery's
+    primitives (one body, ``positions``: ``(1, B, 3)``; none if ``B = 0``), nearer wins (owner
+    ``STATIC``); ``segment`` is set to -1 (no person)."""
+    k = len(dist)
+    n_static = 0
+    for i in range(k):
+        dist[i] = np.inf
+        owner[i] = STATIC
+        segment[i] = -1
+        dz = directions[i, 2]
+        if dz < 0.0:
+            t = origins[i, 2] / -dz
+            if t <= max_range:
+                dist[i] = t
+                if ground:
+                    owner[i] = GROUND
+        if need_static[i]:
+            n_static += 1
+    if n_static == 0 or positions.shape[1] == 0:
+        return
+    rays = np.empty(n_static, dtype=np.int64)
+    m = 0
+    for i in range(k):
+        if need_static[i]:
+            rays[m] = i
+            m += 1
+    primitive = np.full(k, -1, dtype=np.int64)
+    people_rays_module.cast_people(origins, directions, max_range, rays, np.ones((1, n_static), dtype=np.bool_),
+                                   positions, matrices, _UNIT_SCALE, kind, frame, size, bound, plane_start, normals,
+                                   offsets, dist, np.full(k, -1, dtype=np.int64), primitive, _ONE)
+    for i in rays:
+        if primitive[i] >= 0:
+            owner[i] = STATIC
 
 
 class SensingWorld:
@@ -313,21 +359,11 @@ class SensingWorld:
         """
         k = len(times_s)
         caster = self.caster
-        body = np.full(k, NO_HIT, dtype=np.int64)
-        dist = np.full(k, np.inf)
-        caster.ground_into(np.ones(k, dtype=bool), origins, directions, body, dist)
+        dist, owner, segment = np.empty(k), np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64)
+        positions, matrices, table = self._static if self._static is not None else _NO_SCENERY
+        _cast_scenery(origins, directions, caster.max_range_m, caster.ground_id >= 0, need_static, positions, matrices,
+                      *table, dist, owner, segment)
         caster.rays_total += k
-        owner = np.full(k, STATIC, dtype=np.int64)
-        owner[body >= 0] = GROUND
-        segment = np.full(k, -1, dtype=np.int64)
-        static_rays = np.flatnonzero(need_static)
-        if len(static_rays) and self._static is not None:  # the scenery: one "body" of B primitives
-            positions, matrices, table = self._static
-            hit_body = np.full(k, -1, dtype=np.int64)
-            people_rays_module.cast_people(
-                origins, directions, caster.max_range_m, static_rays, np.ones((1, len(static_rays)), dtype=bool),
-                positions, matrices, _UNIT_SCALE, *table, dist, np.full(k, -1, dtype=np.int64), hit_body, _ONE)
-            owner[hit_body >= 0] = STATIC
         batches = []  # (rays hit in the batch, their rows in the batch's pose arrays, positions, matrices)
         candidates = np.flatnonzero(person_rays)
         if len(candidates):
@@ -342,8 +378,8 @@ class SensingWorld:
             t_poses = [min(max((int(slot[a]) + 0.5) * self.pose_period_s, t0_s), t1_s) for a, _ in runs]
             posed = poses_at([self.people[j] for who in whos for j in who.tolist()],
                              [t for who, t in zip(whos, t_poses) for _ in range(len(who))])
-            all_positions = np.stack([p.positions for p in posed])
-            all_matrices = quat.matrices(np.stack([p.orientations for p in posed]))
+            all_positions = np.array([p.positions for p in posed])
+            all_matrices = quat.matrices(np.array([p.orientations for p in posed]))
             start = 0
             for (a, b), who in zip(runs, whos):
                 positions = all_positions[start:start + len(who)]

@@ -179,8 +179,10 @@ def test_batched_poses_equal_one_by_one():
             centres = quat.matrices(orientations) @ (person._scale * _bound_columns())
             centres += positions[:, :, None]
             r = person._scale * _bound_radii() + 0.03
-            np.testing.assert_array_equal(pose.aabb[0], (centres - r).min(axis=(0, 2)))
-            np.testing.assert_array_equal(pose.aabb[1], (centres + r).max(axis=(0, 2)))
+            # the box's rotations are written out, not BLAS products: last bits only (it decides
+            # which rays are tested, with a 3 cm margin, so no hit can feel them)
+            np.testing.assert_allclose(pose.aabb[0], (centres - r).min(axis=(0, 2)), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(pose.aabb[1], (centres + r).max(axis=(0, 2)), rtol=0, atol=1e-12)
 
 
 def _bound_columns():

@@ -15,6 +15,7 @@ import weakref
 import numpy as np
 import pybullet as pb
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_env.config import PersonConfig
 from lidar_pitch_env.people import _quat as quat
 from lidar_pitch_env.people import poses
@@ -173,11 +174,7 @@ class PersonPose:
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lo (3,), hi (3,))``: bounds of all collision shapes plus ``AABB_MARGIN_M`` (m)."""
         if self._aabb is None:
-            k = self._scale
-            centres = self.matrices @ (k * _BOUND_COLUMNS)  # (S, 3, P): every bound point
-            centres += self.positions[:, :, None]
-            r = k * _BOUND_RADII + AABB_MARGIN_M
-            self._aabb = ((centres - r).min(axis=(0, 2)), (centres + r).max(axis=(0, 2)))
+            fill_aabbs([self])
         return self._aabb
 
     @property
@@ -509,11 +506,7 @@ def _pose_rows(people: list[Person], times: list[float]):
     for name, (rows, phases) in on_gait.items():
         if rows:  # PoseSource.row for each phase, together
             source = poses.gait(name)
-            m = source.samples
-            sample = np.mod(np.array(phases), 1.0) * m
-            k = np.minimum(sample.astype(np.int64), m - 1)
-            a = source.rows[k]
-            table[rows] = a + (sample - k)[:, None] * (source.rows[k + 1] - a)
+            _gait_rows_into(source.rows, source.samples, np.array(rows), np.array(phases), table)
     return xs, ys, headings, speeds, table
 
 
@@ -532,46 +525,95 @@ def poses_at(people: list[Person], t_s) -> list[PersonPose]:
         raise ValueError(f"t_s: one time or one per person ({n}), got {len(times)}")
     xs, ys, headings, speeds, table = _pose_rows(people, times)
     k = [p._scale for p in people]
-    c = [math.cos(h) for h in headings]
-    sn = [math.sin(h) for h in headings]
-    ch = [math.cos(0.5 * h) for h in headings]  # quat.left_matrix(quat.yaw(heading)), written out
-    sh = [math.sin(0.5 * h) for h in headings]
-    kc = np.array([a * b for a, b in zip(k, c)])
-    ksn = np.array([a * b for a, b in zip(k, sn)])
-    to_world = np.zeros((n, 3, 3))  # [[k c, -k sn, 0], [k sn, k c, 0], [0, 0, k]]
-    to_world[:, 0, 0] = kc
-    to_world[:, 0, 1] = -ksn
-    to_world[:, 1, 0] = ksn
-    to_world[:, 1, 1] = kc
-    to_world[:, 2, 2] = k
-    ch_a, sh_a = np.array(ch), np.array(sh)
-    yaw_left = np.zeros((n, 4, 4))  # [[ch, -sh, 0, 0], [sh, ch, 0, 0], [0, 0, ch, sh], [0, 0, -sh, ch]]
-    yaw_left[:, 0, 0] = yaw_left[:, 1, 1] = yaw_left[:, 2, 2] = yaw_left[:, 3, 3] = ch_a
-    yaw_left[:, 0, 1] = yaw_left[:, 3, 2] = -sh_a
-    yaw_left[:, 1, 0] = yaw_left[:, 2, 3] = sh_a
-    velocity = np.zeros((n, 3))
-    velocity[:, 0] = [v * a for v, a in zip(speeds, c)]
-    velocity[:, 1] = [v * b for v, b in zip(speeds, sn)]
+    to_world, yaw_left, velocity = np.empty((n, 3, 3)), np.empty((n, 4, 4)), np.empty((n, 3))
+    _frames_into(np.array(headings), np.array(speeds), np.array(k), to_world, yaw_left, velocity)
     positions = table[:, poses.POS].reshape(n, NUM_SEGMENTS, 3) @ to_world.transpose(0, 2, 1)
-    positions[:, :, 0] += np.array(xs)[:, None]
-    positions[:, :, 1] += np.array(ys)[:, None]
     rot = table[:, poses.ROT].reshape(n, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
-    orientations = rot / np.sqrt(np.einsum("pij,pij->pi", rot, rot))[:, :, None]
+    orientations = np.empty_like(rot)
+    _place_into(positions, np.array(xs), np.array(ys), rot, np.einsum("pij,pij->pi", rot, rot), orientations)
     return [PersonPose(times[i], positions[i], orientations[i], velocity[i], k[i]) for i in range(n)]
 
 
+@jit
+def _gait_rows_into(rows, samples, index, phases, table):
+    """``table[index[i]] = PoseSource.row(phases[i])`` for a gait's ``rows`` (compiled, the same
+    arithmetic)."""
+    for i in range(len(index)):
+        s = (phases[i] % 1.0) * samples
+        k = min(int(s), samples - 1)
+        f = s - k
+        r = index[i]
+        for c in range(rows.shape[1]):
+            a = rows[k, c]
+            table[r, c] = a + f * (rows[k + 1, c] - a)
+
+
+@jit
+def _frames_into(headings, speeds, scales, to_world, yaw_left, velocity):
+    """Each person's person-to-world rotation and scale, ``quat.left_matrix(quat.yaw(heading))``
+    and path velocity, written out (compiled)."""
+    for i in range(len(headings)):
+        h, k = headings[i], scales[i]
+        c, sn = math.cos(h), math.sin(h)
+        ch, sh = math.cos(0.5 * h), math.sin(0.5 * h)
+        kc, ksn = k * c, k * sn
+        to_world[i] = 0.0  # [[k c, -k sn, 0], [k sn, k c, 0], [0, 0, k]]
+        to_world[i, 0, 0], to_world[i, 0, 1], to_world[i, 1, 0], to_world[i, 1, 1] = kc, -ksn, ksn, kc
+        to_world[i, 2, 2] = k
+        yaw_left[i] = 0.0  # [[ch, -sh, 0, 0], [sh, ch, 0, 0], [0, 0, ch, sh], [0, 0, -sh, ch]]
+        for d in range(4):
+            yaw_left[i, d, d] = ch
+        yaw_left[i, 0, 1], yaw_left[i, 3, 2], yaw_left[i, 1, 0], yaw_left[i, 2, 3] = -sh, -sh, sh, sh
+        velocity[i, 0], velocity[i, 1], velocity[i, 2] = speeds[i] * c, speeds[i] * sn, 0.0
+
+
+@jit
+def _place_into(positions, xs, ys, rot, norm2, orientations):
+    """Shift the rotated segment origins to the person's place; renormalise the rotations."""
+    for i in range(positions.shape[0]):
+        for j in range(positions.shape[1]):
+            positions[i, j, 0] += xs[i]
+            positions[i, j, 1] += ys[i]
+            r = math.sqrt(norm2[i, j])
+            for c in range(4):
+                orientations[i, j, c] = rot[i, j, c] / r
+
+
 def fill_aabbs(pose_list: list[PersonPose]) -> None:
-    """Compute the :attr:`PersonPose.aabb` of many poses together (each as it would alone)."""
+    """Compute the :attr:`PersonPose.aabb` of many poses together (compiled).
+
+    The segment rotations are written out here, not taken from :attr:`PersonPose.matrices`
+    (a BLAS product): the two may differ in the last bit, which the box cannot feel (it only
+    decides which rays are tested against the person, with a 3 cm margin; the hits themselves
+    use :attr:`PersonPose.matrices`).
+    """
     todo = [p for p in pose_list if p._aabb is None]
     if not todo:
         return
-    orientations = np.stack([p.orientations for p in todo])
-    matrices = quat.matrices(orientations)
-    scale = np.array([p._scale for p in todo])[:, None, None, None]
-    centres = matrices @ (scale * _BOUND_COLUMNS)
-    centres += np.stack([p.positions for p in todo])[:, :, :, None]
-    r = scale * _BOUND_RADII + AABB_MARGIN_M
-    lo, hi = (centres - r).min(axis=(1, 3)), (centres + r).max(axis=(1, 3))
+    lo, hi = np.empty((len(todo), 3)), np.empty((len(todo), 3))
+    _aabbs_into(np.array([p.orientations for p in todo]), np.array([p.positions for p in todo]),
+                np.array([p._scale for p in todo]), _BOUND_COLUMNS, _BOUND_RADII, AABB_MARGIN_M, lo, hi)
     for i, p in enumerate(todo):
-        p._matrices = matrices[i]
         p._aabb = (lo[i], hi[i])
+
+
+@jit
+def _aabbs_into(orientations, positions, scales, columns, radii, margin, lo, hi):
+    """Per pose: the min and max over every bound point ``x_s + R_s (k p) +- (k r + margin)``."""
+    for i in range(orientations.shape[0]):
+        k = scales[i]
+        lo[i, :] = np.inf
+        hi[i, :] = -np.inf
+        for j in range(orientations.shape[1]):
+            x, y, z, w = orientations[i, j, 0], orientations[i, j, 1], orientations[i, j, 2], orientations[i, j, 3]
+            m = np.empty((3, 3))  # quat.matrices, written out
+            m[0, 0], m[0, 1], m[0, 2] = x * x - y * y - z * z + w * w, 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
+            m[1, 0], m[1, 1], m[1, 2] = 2.0 * (x * y + z * w), -x * x + y * y - z * z + w * w, 2.0 * (y * z - x * w)
+            m[2, 0], m[2, 1], m[2, 2] = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), -x * x - y * y + z * z + w * w
+            for q in range(columns.shape[2]):
+                r = k * radii[j, 0, q] + margin
+                px, py, pz = k * columns[j, 0, q], k * columns[j, 1, q], k * columns[j, 2, q]
+                for c in range(3):
+                    v = positions[i, j, c] + (m[c, 0] * px + m[c, 1] * py + m[c, 2] * pz)
+                    lo[i, c] = min(lo[i, c], v - r)
+                    hi[i, c] = max(hi[i, c], v + r)
