@@ -10,10 +10,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_device.actions import decode_sweep
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_device.control import ControlConfig, OnboardController
-from lidar_pitch_device.observation import encode_counts, encode_pitch, encode_scan
+from lidar_pitch_device.observation import encode_counts, encode_pitch
 from lidar_pitch_env.cloud import PointCloud
 from lidar_pitch_env.config import EnvConfig, ScenarioConfig
 from lidar_pitch_env.device import PitchDevice
@@ -24,6 +25,27 @@ from lidar_pitch_env.scores import ScanScorer
 from lidar_pitch_env.world import GROUND, SensingWorld
 
 _REVERSAL_COUNTS = 3  # encoder counts of retreat that make a reversal (scores)
+
+
+@jit
+def _fill_scans_into(scans, beams, ranges, range_max, partial, partial_index, last_beam, done_scan):
+    """Write each ray's range, encoded as ``encode_scan`` does, into the scan being assembled
+    (``partial``, scan number ``partial_index``; reset to 1.0 when a new scan starts). A scan is
+    complete at its last beam: the last one completed is copied into ``done_scan``. Returns the
+    new ``partial_index`` and the completed scan's number (-1 for none). Rays come sorted by
+    (scan, beam)."""
+    done = -1
+    for i in range(len(scans)):
+        k = scans[i]
+        if k != partial_index:
+            partial[:] = 1.0
+            partial_index = k
+        v = ranges[i] / range_max
+        partial[beams[i]] = np.float32(v) if np.isfinite(v) else np.float32(1.0)
+        if beams[i] == last_beam:
+            done_scan[:] = partial
+            done = k
+    return partial_index, done
 
 
 class LidarPitchEnv(gym.Env):
@@ -292,22 +314,14 @@ class LidarPitchEnv(gym.Env):
         """
         if not len(scans):
             return
-        values = encode_scan(ranges, self.device_config.lidar.range_max_m)
-        last = self.lidar.num_beams - 1
-        first_scan, last_scan = int(scans[0]), int(scans[-1])
-        # scans are consecutive integers, sorted: each one's first ray by a search, not a diff
-        cuts = [0] if first_scan == last_scan else [0, *np.searchsorted(scans, np.arange(first_scan + 1, last_scan + 1)).tolist()]
-        cuts.append(len(scans))
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            k = int(scans[a])
-            if k != self._partial_index:
-                self._partial_scan[:] = 1.0
-                self._partial_index = k
-            self._partial_scan[beams[a:b]] = values[a:b]
-            if beams[b - 1] == last:
-                self._scan = self._partial_scan.copy()
-                mid = k * self.lidar.scan_period_s + 0.5 * self.lidar.fire_offsets_s[-1]
-                self._scan_pitch = float(np.interp(mid - t0, self._sub_times, self._enc_hist))
+        done_scan = np.empty_like(self._partial_scan)
+        self._partial_index, done = _fill_scans_into(
+            scans, beams, ranges, self.device_config.lidar.range_max_m, self._partial_scan, self._partial_index,
+            self.lidar.num_beams - 1, done_scan)
+        if done >= 0:  # the last scan completed in the window is the one the observation shows
+            self._scan = done_scan
+            mid = done * self.lidar.scan_period_s + 0.5 * self.lidar.fire_offsets_s[-1]
+            self._scan_pitch = float(np.interp(mid - t0, self._sub_times, self._enc_hist))
 
     def _reward(self, returns_on_people: int, finished) -> float:
         """``sum T_sj q_sj / quality_norm`` over the pairs of the sweeps scored this step, plus the

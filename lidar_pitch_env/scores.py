@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people.person import AABB_MARGIN_M
 
@@ -92,6 +93,20 @@ class _Buffer:
         for name, arr in cat.items():
             setattr(self, name, [arr[~before]])
         return {name: arr[before] for name, arr in cat.items()}
+
+
+@jit
+def _extreme_before_reversal(values, d, best, h):
+    """The index of the new extreme (``d * value`` above ``best``) among ``values``, -1 if none,
+    or -2 if the values reverse (fall more than ``h`` behind the extreme so far)."""
+    k_best = -1
+    for k in range(len(values)):
+        a = d * values[k]
+        if a > best:
+            best, k_best = a, k
+        elif best - a > h:
+            return -2
+    return k_best
 
 
 class ScanScorer:
@@ -178,19 +193,12 @@ class ScanScorer:
             self._start_angle = float(measured_rad[0])
             self._extreme = self._start_angle
         if self._fast and self._dir != 0 and float(times_s[-1]) - self._start_s < self.max_sweep_s:
-            # fast path (most steps): no reversal and no time-out within these samples; a plain
-            # loop over a step's 50 samples beats numpy's per-call overhead
-            d = self._dir
-            values = measured_rad.tolist()
-            best, k_best = d * self._extreme, -1
-            for k, a in enumerate(values):
-                if d * a > best:
-                    best, k_best = d * a, k
-                elif best - d * a > h:
-                    break  # a reversal: the general path below
-            else:
+            # fast path (most steps): no reversal and no time-out within these samples, found in
+            # one compiled pass over the step's samples
+            k_best = _extreme_before_reversal(measured_rad, self._dir, self._dir * self._extreme, h)
+            if k_best > -2:
                 if k_best >= 0:
-                    self._extreme, self._extreme_s = values[k_best], float(times_s[k_best])
+                    self._extreme, self._extreme_s = float(measured_rad[k_best]), float(times_s[k_best])
                 self.elapsed_s = float(times_s[-1])
                 return finished
         for t, a in zip(times_s.tolist(), measured_rad.tolist()):

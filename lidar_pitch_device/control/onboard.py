@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from lidar_pitch_device import validate as v
+from lidar_pitch_device._jit import jit
 from lidar_pitch_device.control.config import ControlConfig
 from lidar_pitch_device.control.eso import ExtendedStateObserver
 from lidar_pitch_device.control.learned import LearnedModel, LearnedSpeedController, load_model, next_reference
@@ -49,6 +50,31 @@ def make_observer(config: ControlConfig, kind: str) -> SpeedObserver:
             config.kalman_process_noise_psd, config.kalman_model, counts_per_turn=config.encoder_counts_per_turn
         )
     return FiniteDifferenceObserver()
+
+
+@jit
+def _steps_before_tick(times, t0, rate, tol, k_done):
+    """How many leading ``times`` fall before tick ``k_done + 1`` of a clock at ``rate`` from ``t0``."""
+    for i in range(len(times)):
+        if math.floor((times[i] - t0) * rate + tol) > k_done:
+            return i
+    return len(times)
+
+
+@jit
+def _observer_ticks(times, t0, rate, tol, k_done):
+    """The samples at which the observer ticks (its count at ``floor((t - t0) rate + tol)`` passes
+    the highest so far, ``k_done`` before the first): their indices, each tick's step (counts
+    passed / rate), and the last count."""
+    ticks, dts = np.empty(len(times), dtype=np.int64), np.empty(len(times))
+    m = 0
+    for i in range(len(times)):
+        k = int(math.floor((times[i] - t0) * rate + tol))
+        if k > k_done:
+            ticks[m], dts[m] = i, (k - k_done) / rate
+            m += 1
+            k_done = k
+    return ticks[:m], dts[:m], k_done
 
 
 class OnboardController:
@@ -227,10 +253,7 @@ class OnboardController:
         samples the encoder, which :meth:`observe` does for a batch. The physics uses this to run
         the steps between PID ticks in one compiled loop.
         """
-        if not len(times_s):
-            return 0
-        due = np.floor((times_s - self._t0) * self._pid_rate + _TICK_TOL) > self._k_pid
-        return int(np.argmax(due)) if due.any() else len(times_s)
+        return _steps_before_tick(np.asarray(times_s, dtype=np.float64), self._t0, self._pid_rate, _TICK_TOL, self._k_pid)
 
     def observe(self, encoder_angle_rad: np.ndarray, times_s: np.ndarray) -> None:
         """:meth:`update` at each sample, for samples before the next PID tick (see :meth:`hold_steps`).
@@ -250,20 +273,18 @@ class OnboardController:
                 for _ in range(k - self._k_sample):
                     self.learned.add_sample(y)
                 self._k_sample = max(k, self._k_sample)
-        ks = np.floor((times_s - self._t0) * self._observer_rate + _TICK_TOL).astype(np.int64)
-        previous = np.maximum.accumulate(np.concatenate([[self._k_observer], ks]))
-        ticks = np.flatnonzero(ks > previous[:-1])
+        ticks, dts, k_last = _observer_ticks(np.asarray(times_s, dtype=np.float64), self._t0, self._observer_rate,
+                                             _TICK_TOL, self._k_observer)
         self._t_last = float(times_s[-1])
         if not len(ticks):
             return
-        dts = (ks[ticks] - previous[ticks]) / self._observer_rate
         many = getattr(self.observer, "update_many", None)
         if many is not None:
             many(encoder_angle_rad[ticks], dts, self._voltage)
         else:
             for y, dt in zip(encoder_angle_rad[ticks].tolist(), dts.tolist()):
                 self.observer.update(y, dt, self._voltage)
-        self._k_observer = int(ks[ticks[-1]])
+        self._k_observer = int(k_last)
 
     def update(self, encoder_angle_rad: float, t_s: float) -> float:
         """The encoder angle (rad) at time ``t_s`` (s); return the motor voltage (V)."""
