@@ -51,7 +51,7 @@ from lidar_pitch_env.world import SensingWorld
 from policies import load_policy
 
 PEOPLE = (0, 1, 3, 8, 16, 32)
-STAGES = ("physics", "poses", "rays: Bullet", "rays: people, closed form", "rays: culling, attribution", "camera",
+STAGES = ("physics", "poses", "rays: Bullet", "rays: closed form", "rays: culling, attribution", "camera",
           "scoring", "bookkeeping")
 
 
@@ -124,11 +124,14 @@ class StageTimer:
             (LidarPitchEnv, "step", "bookkeeping"),
             (LidarPitchEnv, "_run_motor", "physics"),
             (world_module, "poses_at", "poses"),
+            (world_module, "pose_arrays", "poses"),
             (world_module, "fill_aabbs", "poses"),
             (Person, "apply", "poses"),
             (SensingWorld, "cast", "rays: culling, attribution"),
             (RayCaster, "bullet", "rays: Bullet"),
-            (people_rays_module, "cast_people", "rays: people, closed form"),
+            (people_rays_module, "cast_people", "rays: closed form"),
+            (world_module, "_cast_scenery", "rays: closed form"),
+            (people_rays_module, "cast_slots", "rays: closed form"),
             (SensingWorld, "render_camera", "camera"),
             (ScanScorer, "add_returns", "scoring"),
             (ScanScorer, "add_pitch", "scoring"),

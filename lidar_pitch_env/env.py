@@ -349,15 +349,15 @@ class LidarPitchEnv(gym.Env):
         info["sweeps_finished"] = len(finished)
         info["people_in_reach"] = self.scorer.in_reach_now
         truth = []
-        for k, (person, pose) in enumerate(zip(self.world.people, self.world.poses(self._time_s))):
-            item = {
-                "position_m": pose.root_position.copy(),
-                "velocity_m_s": pose.velocity.copy(),
-                "height_m": float(person.height_m),
-            }
-            if self.camera_enabled:
-                item["bbox_px"] = self._last_boxes[k] if self._last_boxes is not None else None
-            truth.append(item)
+        poses = self.world.poses(self._time_s)
+        if poses:  # each person's rows of two fresh arrays (nothing the simulator holds)
+            positions = np.array([pose.root_position for pose in poses])
+            velocities = np.array([pose.velocity for pose in poses])
+            for k, person in enumerate(self.world.people):
+                item = {"position_m": positions[k], "velocity_m_s": velocities[k], "height_m": person.height_m}
+                if self.camera_enabled:
+                    item["bbox_px"] = self._last_boxes[k] if self._last_boxes is not None else None
+                truth.append(item)
         info["ground_truth"] = truth
         return info
 

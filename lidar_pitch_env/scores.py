@@ -95,6 +95,16 @@ class _Buffer:
         return {name: arr[before] for name, arr in cat.items()}
 
 
+def _mean(values: list[float], cache: dict, name: str) -> float:
+    """``np.mean(values)`` (NaN for none), recomputed only when the list (append-only) has grown."""
+    if not values:
+        return float("nan")
+    hit = cache.get(name)
+    if hit is None or hit[0] != len(values):
+        hit = cache[name] = (len(values), float(np.mean(values)))
+    return hit[1]
+
+
 @jit
 def _extreme_before_reversal(values, d, best, h):
     """The index of the new extreme (``d * value`` above ``best``) among ``values``, -1 if none,
@@ -134,6 +144,7 @@ class ScanScorer:
                  fast_path: bool = True) -> None:
         self.people = people
         self.pivot_m = np.asarray(pivot_m, dtype=float)
+        self._pivot = tuple(self.pivot_m.tolist())
         self.range_m = range_m
         self.half_field_rad = half_field_rad
         self.pitch_limits_rad = pitch_limits_rad
@@ -161,6 +172,7 @@ class ScanScorer:
         self.complete_pairs = 0
         self._densities: list[float] = []  # rho_sj of acquired pairs
         self._deformations: list[float] = []  # delta_sj of complete pairs
+        self._mean_cache: dict[str, tuple[int, float]] = {}  # name -> (list length, its mean)
         self.target_returns = 0
         self.all_returns = 0
         self.elapsed_s = 0.0
@@ -228,13 +240,13 @@ class ScanScorer:
         Judged on the person's position on the ground (its path), not its swaying pelvis.
         """
         x, y = person.ground_position(t_s)
-        rx, ry = x - self.pivot_m[0], y - self.pivot_m[1]
+        px, py, h_p = self._pivot  # Python floats: numpy scalars' arithmetic is slower, not different
+        rx, ry = x - px, y - py
         d = math.hypot(rx, ry)
         if not (self.range_m[0] <= d <= self.range_m[1]):
             return False
         if abs(math.atan2(ry, rx)) > self.half_field_rad:
             return False
-        h_p = self.pivot_m[2]
         band_lo = math.atan2(-h_p, d)
         band_hi = math.atan2(person.height_m - h_p, d)
         return band_hi >= self.pitch_limits_rad[0] and band_lo <= self.pitch_limits_rad[1]
@@ -329,10 +341,10 @@ class ScanScorer:
             "tap": self._acquired_s / t if t > 0 else nan,
             "integrity": self._complete_s / t if t > 0 else nan,
             "usable_frames_per_s": self.complete_pairs / t if t > 0 else nan,
-            "density": float(np.mean(self._densities)) if self._densities else nan,
+            "density": _mean(self._densities, self._mean_cache, "density"),
             "density_per_s": self.target_returns / self.elapsed_s if self.elapsed_s > 0 else nan,
             "useful_ratio": self.target_returns / self.all_returns if self.all_returns else nan,
-            "deformation": float(np.mean(self._deformations)) if self._deformations else nan,
+            "deformation": _mean(self._deformations, self._mean_cache, "deformation"),
             "sweeps": float(len(self.sweeps)),
             "in_reach": float(self.pairs),
             "in_reach_s": t,

@@ -26,7 +26,7 @@ from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
 from lidar_pitch_env.people import rays as people_rays_module
-from lidar_pitch_env.people.person import fill_aabbs, poses_at
+from lidar_pitch_env.people.person import fill_aabbs, pose_arrays, poses_at
 from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, boxes_masks, direction_angles, hit_points
 from lidar_pitch_env.scene import build_scene
 
@@ -100,6 +100,57 @@ class RayHits:
     owner: np.ndarray  # person index, STATIC or GROUND; meaningless where distance is inf
     segment: np.ndarray  # the person's body segment hit, -1 otherwise
     local_m: np.ndarray  # the hit point in that segment's frame (zeros for non-person hits)
+
+
+@jit
+def _step_boxes(vel0, vel1, boxes0, boxes1, boxes2, dt, lo, hi):
+    """Each person's box over a step (compiled): the boxes of its two end poses (``(n, 2, 3)``:
+    lo, hi), widened by what the limbs may bulge out of them (see ``_LIMB_SPEED_FACTOR``) and
+    joined with ``boxes2`` (Bullet: the pose its bodies stand in now) unless that is empty."""
+    for j in range(lo.shape[0]):
+        v = max(math.hypot(vel0[j, 0], vel0[j, 1]), math.hypot(vel1[j, 0], vel1[j, 1]))
+        margin = _MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0
+        for c in range(3):
+            lo[j, c] = min(boxes0[j, 0, c], boxes1[j, 0, c]) - margin
+            hi[j, c] = max(boxes0[j, 1, c], boxes1[j, 1, c]) + margin
+            if boxes2.shape[0]:
+                lo[j, c] = min(lo[j, c], boxes2[j, 0, c])
+                hi[j, c] = max(hi[j, c], boxes2[j, 1, c])
+
+
+_NO_BOXES = np.zeros((0, 2, 3))
+
+
+@jit
+def _plan_slots(times, candidates, period, may):
+    """The pose slots of a step's candidate rays (in firing order): ``run_start`` (R + 1: run r
+    is candidates ``run_start[r]:run_start[r + 1]``), ``run_slot`` (R: the slot's number,
+    ``floor(t / period)``), and each run's people, those its rays may meet (``may``: people x
+    candidates), as ``entry_start`` (R + 1) and ``entry_person`` (ascending within a run)."""
+    n_people, m = may.shape
+    run_start = np.empty(m + 1, dtype=np.int64)
+    run_slot = np.empty(m, dtype=np.int64)
+    r = 0
+    for ii in range(m):
+        slot = np.int64(math.floor(times[candidates[ii]] / period))
+        if ii == 0 or slot != run_slot[r - 1]:
+            run_start[r] = ii
+            run_slot[r] = slot
+            r += 1
+    run_start[r] = m
+    entry_start = np.empty(r + 1, dtype=np.int64)
+    entry_person = np.empty(r * n_people, dtype=np.int64)
+    e = 0
+    for q in range(r):
+        entry_start[q] = e
+        for n in range(n_people):
+            for ii in range(run_start[q], run_start[q + 1]):
+                if may[n, ii]:
+                    entry_person[e] = n
+                    e += 1
+                    break
+    entry_start[r] = e
+    return run_start[:r + 1], run_slot[:r], entry_start, entry_person[:e]
 
 
 @jit
@@ -261,17 +312,10 @@ class SensingWorld:
         n = len(self.people)
         masks = np.zeros((n, k), dtype=bool)  # ray may meet person j
         if n:  # every person's box over the step, all people at once
-            v = np.maximum(np.hypot(*np.array([p.velocity[:2] for p in poses0]).T),
-                           np.hypot(*np.array([p.velocity[:2] for p in poses1]).T))
-            margin = (_MARGIN_SLACK_M + (_LIMB_SPEED_FACTOR * v + _LIMB_SPEED_M_S) * dt / 4.0)[:, None]
-            boxes0 = np.array([p.aabb for p in poses0])  # (n, 2, 3): lo, hi
-            boxes1 = np.array([p.aabb for p in poses1])
-            lo = np.minimum(boxes0[:, 0], boxes1[:, 0]) - margin
-            hi = np.maximum(boxes0[:, 1], boxes1[:, 1]) + margin
-            if bullet_people:
-                boxes2 = np.array([p.aabb for p in self._applied])
-                lo = np.minimum(lo, boxes2[:, 0])
-                hi = np.maximum(hi, boxes2[:, 1])
+            lo, hi = np.empty((n, 3)), np.empty((n, 3))
+            boxes2 = np.array([p.aabb for p in self._applied]) if bullet_people else _NO_BOXES
+            _step_boxes(np.array([p.velocity for p in poses0]), np.array([p.velocity for p in poses1]),
+                        np.array([p.aabb for p in poses0]), np.array([p.aabb for p in poses1]), boxes2, dt, lo, hi)
             if self._lever_m == 0.0:
                 margins = np.full(n, _BOUNDS_SLACK_RAD)
             else:
@@ -364,41 +408,30 @@ class SensingWorld:
         _cast_scenery(origins, directions, caster.max_range_m, caster.ground_id >= 0, need_static, positions, matrices,
                       *table, dist, owner, segment)
         caster.rays_total += k
-        batches = []  # (rays hit in the batch, their rows in the batch's pose arrays, positions, matrices)
         candidates = np.flatnonzero(person_rays)
+        entry = np.full(k, -1, dtype=np.int64)  # the pose entry (below) a ray's hit met
         if len(candidates):
-            table = people_rays_module.shape_table()
-            # rays come in firing order, so each pose slot's candidates are one contiguous run
-            slot = np.floor(times_s[candidates] / self.pose_period_s).astype(np.int64)
-            cuts = np.flatnonzero(slot[1:] != slot[:-1]) + 1
-            may = masks[:, candidates]
-            runs = list(zip([0, *cuts.tolist()], [*cuts.tolist(), len(candidates)]))
-            whos = [np.flatnonzero(may[:, a:b].any(axis=1)) for a, b in runs]
-            # every slot's people posed in one batch, each slot at its centre
-            t_poses = [min(max((int(slot[a]) + 0.5) * self.pose_period_s, t0_s), t1_s) for a, _ in runs]
-            posed = poses_at([self.people[j] for who in whos for j in who.tolist()],
-                             [t for who, t in zip(whos, t_poses) for _ in range(len(who))])
-            all_positions = np.array([p.positions for p in posed])
-            all_matrices = quat.matrices(np.array([p.orientations for p in posed]))
-            start = 0
-            for (a, b), who in zip(runs, whos):
-                positions = all_positions[start:start + len(who)]
-                matrices = all_matrices[start:start + len(who)]
-                start += len(who)
-                rays = candidates[a:b]
-                people_rays_module.cast_people(
-                    origins, directions, caster.max_range_m, rays, np.ascontiguousarray(may[who, a:b]), positions,
-                    matrices, self._shape_scales[who], *table, dist, owner, segment, who)
-                hit_rays = rays[segment[rays] >= 0]
-                if len(hit_rays):
-                    row = np.zeros(len(self.people), dtype=np.int64)
-                    row[who] = np.arange(len(who))
-                    batches.append((hit_rays, row[owner[hit_rays]], positions, matrices))
+            # rays come in firing order, so each pose slot's candidates are one contiguous run;
+            # each run's people (those its rays may meet) are posed at the slot's centre, all
+            # slots' poses in one batch ("entries"), all runs cast in one compiled loop
+            may = np.ascontiguousarray(masks[:, candidates])
+            run_start, run_slot, entry_start, entry_person = _plan_slots(times_s, candidates, self.pose_period_s, may)
+            t_runs = [min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s) for s in run_slot.tolist()]
+            counts = np.diff(entry_start).tolist()
+            people = self.people
+            all_positions, orientations = pose_arrays([people[j] for j in entry_person.tolist()],
+                                                      [t for t, c in zip(t_runs, counts) for _ in range(c)])
+            all_matrices = quat.matrices(orientations)
+            people_rays_module.cast_slots(
+                origins, directions, caster.max_range_m, candidates, run_start, entry_start, entry_person, may,
+                all_positions, all_matrices, self._shape_scales, *people_rays_module.shape_table(), dist, owner,
+                segment, entry)
         position = hit_points(origins, directions, dist)
         local = np.zeros((k, 3))
-        for hit_rays, r, positions, matrices in batches:
-            seg = segment[hit_rays]
-            local[hit_rays] = _to_local(position[hit_rays], positions[r, seg], matrices[r, seg])
+        hit = np.flatnonzero(entry >= 0)
+        if len(hit):  # each hit into its segment's frame, at the pose it met
+            e, seg = entry[hit], segment[hit]
+            local[hit] = _to_local(position[hit], all_positions[e, seg], all_matrices[e, seg])
         return RayHits(dist, position, owner, segment, local)
 
     def _bullet_into(self, idx, origins, directions, body, link, frac) -> None:

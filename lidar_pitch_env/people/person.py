@@ -491,18 +491,23 @@ def _pose_rows(people: list[Person], times: list[float]):
     n = len(people)
     xs, ys, headings, speeds = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
     table = np.empty((n, poses.ROW_LENGTH))
-    on_gait: dict[str, tuple[list[int], list[float]]] = {"walk": ([], []), "run": ([], [])}
+    walk_rows, walk_phases, run_rows, run_phases = [], [], [], []
     for i, (person, t_s) in enumerate(zip(people, times)):
         if not math.isfinite(t_s):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         x, y, heading, speed, phase, run = person.path.sample(t_s)
         xs[i], ys[i], headings[i], speeds[i] = x, y, heading, speed
-        gait = _pure_gait(speed, run)
-        if gait is not None:  # interpolated below, with the others on this gait
-            on_gait[gait][0].append(i)
-            on_gait[gait][1].append(phase)
+        # _pure_gait, written out (the speed test first: on the gait, _moving is 1 exactly)
+        if (run == 0.0 or run == 1.0) and (speed >= STAND_BELOW_M_S or _moving(speed) >= 1.0):
+            if run:  # interpolated below, with the others on this gait
+                run_rows.append(i)
+                run_phases.append(phase)
+            else:
+                walk_rows.append(i)
+                walk_phases.append(phase)
         else:
             table[i] = _row_at(speed, phase, run)
+    on_gait = {"walk": (walk_rows, walk_phases), "run": (run_rows, run_phases)}
     for name, (rows, phases) in on_gait.items():
         if rows:  # PoseSource.row for each phase, together
             source = poses.gait(name)
@@ -519,6 +524,17 @@ def poses_at(people: list[Person], t_s) -> list[PersonPose]:
     """
     if not people:
         return []
+    times, positions, orientations, velocity, k = _pose_arrays(people, t_s)
+    return [PersonPose(times[i], positions[i], orientations[i], velocity[i], k[i]) for i in range(len(people))]
+
+
+def pose_arrays(people: list[Person], t_s) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`poses_at` as arrays, without the pose objects: ``(positions (n, S, 3),
+    orientations (n, S, 4))``, the same numbers."""
+    return _pose_arrays(people, t_s)[1:3]
+
+
+def _pose_arrays(people: list[Person], t_s):
     n = len(people)
     times = [t_s] * n if isinstance(t_s, (int, float)) else list(t_s)
     if len(times) != n:
@@ -531,7 +547,7 @@ def poses_at(people: list[Person], t_s) -> list[PersonPose]:
     rot = table[:, poses.ROT].reshape(n, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
     orientations = np.empty_like(rot)
     _place_into(positions, np.array(xs), np.array(ys), rot, np.einsum("pij,pij->pi", rot, rot), orientations)
-    return [PersonPose(times[i], positions[i], orientations[i], velocity[i], k[i]) for i in range(n)]
+    return times, positions, orientations, velocity, k
 
 
 @jit

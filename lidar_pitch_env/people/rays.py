@@ -176,46 +176,85 @@ def cast_people(origins, directions, max_range, rays, may_meet, positions, matri
     :param dist: ``(K,)`` the nearest hit so far (m, ``inf`` for none), lowered in place where a
         person is nearer; ``owner`` and ``segment`` are set there to ``people[n]`` and the segment.
     """
-    n_people, n_seg = positions.shape[0], positions.shape[1]
     for ii in range(len(rays)):
         i = rays[ii]
-        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
-        ux, uy, uz = directions[i, 0], directions[i, 1], directions[i, 2]
         best = dist[i]
         if best > max_range:
             best = max_range
         hit_n, hit_s = -1, -1
-        for n in range(n_people):
-            if not may_meet[n, ii]:
-                continue
-            k = scales[n]
-            for s in range(n_seg):
-                m = matrices[n, s]
-                # the segment frame: ray origin and direction, in skeleton units about the shape
-                rx, ry, rz = ox - positions[n, s, 0], oy - positions[n, s, 1], oz - positions[n, s, 2]
-                lx = (m[0, 0] * rx + m[1, 0] * ry + m[2, 0] * rz) / k - frame[s, 0]
-                ly = (m[0, 1] * rx + m[1, 1] * ry + m[2, 1] * rz) / k - frame[s, 1]
-                lz = (m[0, 2] * rx + m[1, 2] * ry + m[2, 2] * rz) / k - frame[s, 2]
-                ex = (m[0, 0] * ux + m[1, 0] * uy + m[2, 0] * uz) / k
-                ey = (m[0, 1] * ux + m[1, 1] * uy + m[2, 1] * uz) / k
-                ez = (m[0, 2] * ux + m[1, 2] * uy + m[2, 2] * uz) / k
-                # cheap rejection: the bounding sphere (skeleton units; t stays in metres)
-                if _sphere_entry(lx, ly, lz, ex, ey, ez, bound[s]) >= best:
-                    inside = lx * lx + ly * ly + lz * lz <= bound[s] * bound[s]
-                    if not inside:
-                        continue
-                c = kind[s]
-                if c == 0:
-                    t = _capsule_entry(lx, ly, lz, ex, ey, ez, size[s, 0], size[s, 1])
-                elif c == 1:
-                    t = _box_entry(lx, ly, lz, ex, ey, ez, size[s, 0], size[s, 1], size[s, 2])
-                else:
-                    t = _hull_entry(lx, ly, lz, ex, ey, ez, normals, offsets, HULL_MARGIN_M / k, plane_start[s],
-                                    plane_start[s + 1])
-                if t < best:
-                    best = t
+        for n in range(positions.shape[0]):
+            if may_meet[n, ii]:
+                best, s = _nearest_segment(origins, directions, i, positions[n], matrices[n], scales[n], kind, frame,
+                                           size, bound, plane_start, normals, offsets, best)
+                if s >= 0:
                     hit_n, hit_s = n, s
         if hit_n >= 0:
             dist[i] = best
             owner[i] = people[hit_n]
             segment[i] = hit_s
+
+
+@jit
+def cast_slots(origins, directions, max_range, rays, run_start, entry_start, entry_person, may_meet, positions,
+               matrices, scales, kind, frame, size, bound, plane_start, normals, offsets, dist, owner, segment, entry):
+    """:func:`cast_people` for a step's pose slots at once: run ``r`` is rays ``rays[run_start[r]:
+    run_start[r + 1]]``, met by the pose entries ``entry_start[r]:entry_start[r + 1]`` (rows of
+    ``positions`` and ``matrices``), entry ``e`` being person ``entry_person[e]`` (``scales`` and
+    the rows of ``may_meet``, ``(people, len(rays))``, are by person). Also sets ``entry[i]``,
+    the pose entry a hit met (-1 for none)."""
+    for r in range(len(run_start) - 1):
+        for ii in range(run_start[r], run_start[r + 1]):
+            i = rays[ii]
+            best = dist[i]
+            if best > max_range:
+                best = max_range
+            hit_e, hit_s = -1, -1
+            for e in range(entry_start[r], entry_start[r + 1]):
+                n = entry_person[e]
+                if may_meet[n, ii]:
+                    best, s = _nearest_segment(origins, directions, i, positions[e], matrices[e], scales[n], kind,
+                                               frame, size, bound, plane_start, normals, offsets, best)
+                    if s >= 0:
+                        hit_e, hit_s = e, s
+            if hit_e >= 0:
+                dist[i] = best
+                owner[i] = entry_person[hit_e]
+                segment[i] = hit_s
+                entry[i] = hit_e
+
+
+@jit
+def _nearest_segment(origins, directions, i, positions, matrices, k, kind, frame, size, bound, plane_start, normals,
+                     offsets, best):
+    """Ray ``i`` against one body's segments (``positions (S, 3)``, ``matrices (S, 3, 3)``, scale
+    ``k``): ``(t, segment)`` of the nearest hit before ``best``, else ``(best, -1)``."""
+    ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
+    ux, uy, uz = directions[i, 0], directions[i, 1], directions[i, 2]
+    hit_s = -1
+    for s in range(positions.shape[0]):
+        m = matrices[s]
+        # the segment frame: ray origin and direction, in skeleton units about the shape
+        rx, ry, rz = ox - positions[s, 0], oy - positions[s, 1], oz - positions[s, 2]
+        lx = (m[0, 0] * rx + m[1, 0] * ry + m[2, 0] * rz) / k - frame[s, 0]
+        ly = (m[0, 1] * rx + m[1, 1] * ry + m[2, 1] * rz) / k - frame[s, 1]
+        lz = (m[0, 2] * rx + m[1, 2] * ry + m[2, 2] * rz) / k - frame[s, 2]
+        ex = (m[0, 0] * ux + m[1, 0] * uy + m[2, 0] * uz) / k
+        ey = (m[0, 1] * ux + m[1, 1] * uy + m[2, 1] * uz) / k
+        ez = (m[0, 2] * ux + m[1, 2] * uy + m[2, 2] * uz) / k
+        # cheap rejection: the bounding sphere (skeleton units; t stays in metres)
+        if _sphere_entry(lx, ly, lz, ex, ey, ez, bound[s]) >= best:
+            inside = lx * lx + ly * ly + lz * lz <= bound[s] * bound[s]
+            if not inside:
+                continue
+        c = kind[s]
+        if c == 0:
+            t = _capsule_entry(lx, ly, lz, ex, ey, ez, size[s, 0], size[s, 1])
+        elif c == 1:
+            t = _box_entry(lx, ly, lz, ex, ey, ez, size[s, 0], size[s, 1], size[s, 2])
+        else:
+            t = _hull_entry(lx, ly, lz, ex, ey, ez, normals, offsets, HULL_MARGIN_M / k, plane_start[s],
+                            plane_start[s + 1])
+        if t < best:
+            best = t
+            hit_s = s
+    return best, hit_s
