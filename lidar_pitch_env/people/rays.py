@@ -176,22 +176,14 @@ def cast_people(origins, directions, max_range, rays, may_meet, positions, matri
     :param dist: ``(K,)`` the nearest hit so far (m, ``inf`` for none), lowered in place where a
         person is nearer; ``owner`` and ``segment`` are set there to ``people[n]`` and the segment.
     """
-    for ii in range(len(rays)):
-        i = rays[ii]
-        best = dist[i]
-        if best > max_range:
-            best = max_range
-        hit_n, hit_s = -1, -1
-        for n in range(positions.shape[0]):
-            if may_meet[n, ii]:
-                best, s = _nearest_segment(origins, directions, i, positions[n], matrices[n], scales[n], kind, frame,
-                                           size, bound, plane_start, normals, offsets, best)
-                if s >= 0:
-                    hit_n, hit_s = n, s
-        if hit_n >= 0:
-            dist[i] = best
-            owner[i] = people[hit_n]
-            segment[i] = hit_s
+    n = positions.shape[0]
+    entry = np.full(len(dist), -1, dtype=np.int64)
+    cast_slots(origins, directions, max_range, rays, np.array([0, len(rays)]), np.array([0, n]), np.arange(n),
+               may_meet, positions, matrices, scales, kind, frame, size, bound, plane_start, normals, offsets, dist,
+               owner, segment, entry)
+    for i in rays:  # cast_slots set the row met; the owner is that row's person
+        if entry[i] >= 0:
+            owner[i] = people[entry[i]]
 
 
 @jit
