@@ -32,6 +32,7 @@ these.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -193,7 +194,13 @@ def cast_slots(origins, directions, max_range, rays, run_start, entry_start, ent
     run_start[r + 1]]``, met by the pose entries ``entry_start[r]:entry_start[r + 1]`` (rows of
     ``positions`` and ``matrices``), entry ``e`` being person ``entry_person[e]`` (``scales`` and
     the rows of ``may_meet``, ``(people, len(rays))``, are by person). Also sets ``entry[i]``,
-    the pose entry a hit met (-1 for none)."""
+    the pose entry a hit met (-1 for none).
+
+    A ray is tried on an entry's segments only if it enters the entry's body sphere (one that
+    holds every segment's bounding sphere, 1 um to spare) before the nearest hit so far: a ray
+    that does not cannot enter any segment's sphere sooner, so the hits are the same.
+    """
+    centres, radii = _body_spheres(positions, matrices, scales, entry_person, frame, bound)
     for r in range(len(run_start) - 1):
         for ii in range(run_start[r], run_start[r + 1]):
             i = rays[ii]
@@ -204,6 +211,12 @@ def cast_slots(origins, directions, max_range, rays, run_start, entry_start, ent
             for e in range(entry_start[r], entry_start[r + 1]):
                 n = entry_person[e]
                 if may_meet[n, ii]:
+                    cx = origins[i, 0] - centres[e, 0]
+                    cy = origins[i, 1] - centres[e, 1]
+                    cz = origins[i, 2] - centres[e, 2]
+                    if (_sphere_entry(cx, cy, cz, directions[i, 0], directions[i, 1], directions[i, 2], radii[e]) >= best
+                            and cx * cx + cy * cy + cz * cz > radii[e] * radii[e]):
+                        continue
                     best, s = _nearest_segment(origins, directions, i, positions[e], matrices[e], scales[n], kind,
                                                frame, size, bound, plane_start, normals, offsets, best)
                     if s >= 0:
@@ -213,6 +226,30 @@ def cast_slots(origins, directions, max_range, rays, run_start, entry_start, ent
                 owner[i] = entry_person[hit_e]
                 segment[i] = hit_s
                 entry[i] = hit_e
+
+
+@jit
+def _body_spheres(positions, matrices, scales, entry_person, frame, bound):
+    """Per pose entry: a sphere (centre, radius, m) holding every segment's bounding sphere
+    (centre ``x_s + R_s k frame_s``, radius ``k bound_s``), padded by 1 um."""
+    n_entries, n_seg = positions.shape[0], positions.shape[1]
+    centres, radii = np.zeros((n_entries, 3)), np.zeros(n_entries)
+    seg = np.empty((n_seg, 3))
+    for e in range(n_entries):
+        k = scales[entry_person[e]]
+        for s in range(n_seg):
+            for c in range(3):
+                seg[s, c] = positions[e, s, c] + k * (matrices[e, s, c, 0] * frame[s, 0] + matrices[e, s, c, 1] * frame[s, 1]
+                                                      + matrices[e, s, c, 2] * frame[s, 2])
+        for c in range(3):
+            centres[e, c] = seg[:, c].mean()
+        r = 0.0
+        for s in range(n_seg):
+            d = math.sqrt((seg[s, 0] - centres[e, 0]) ** 2 + (seg[s, 1] - centres[e, 1]) ** 2
+                          + (seg[s, 2] - centres[e, 2]) ** 2)
+            r = max(r, d + k * bound[s])
+        radii[e] = r + 1e-6
+    return centres, radii
 
 
 @jit
