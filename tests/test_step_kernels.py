@@ -284,8 +284,9 @@ def test_mcu_observe_refuses_a_tick_and_keeps_its_count():
 
 # -- people's pose slots in one compiled loop ----------------------------------------------------
 def slots_reference(world, times_s, origins, directions, t0_s, t1_s, masks, person_rays, dist, owner, segment):
-    """The loop over pose slots that ``cast_slots`` replaced: one ``cast_people`` call per slot,
-    its people posed as PersonPose objects; returns the rays' local hit coordinates."""
+    """The loop over pose slots that ``cast_slots`` replaced, its people posed as PersonPose objects,
+    every (ray, person) pair tried on every segment (no body-sphere shortcut); returns the rays'
+    local hit coordinates."""
     from lidar_pitch_env.people import _quat as quat
     from lidar_pitch_env.people.person import poses_at
 
@@ -304,9 +305,16 @@ def slots_reference(world, times_s, origins, directions, t0_s, t1_s, masks, pers
         positions = np.array([p.positions for p in posed])
         matrices = quat.matrices(np.array([p.orientations for p in posed]))
         rays = candidates[a:b]
-        people_rays_module.cast_people(origins, directions, world.caster.max_range_m, rays,
-                                       np.ascontiguousarray(may[who, a:b]), positions, matrices,
-                                       world._shape_scales[who], *table, dist, owner, segment, who)
+        for col, i in enumerate(rays.tolist()):  # every pair, no body-sphere shortcut
+            best, hit_n, hit_s = min(dist[i], world.caster.max_range_m), -1, -1
+            for row_n, n in enumerate(who.tolist()):
+                if may[n, a + col]:
+                    best, s = people_rays_module._nearest_segment(origins, directions, i, positions[row_n],
+                                                                  matrices[row_n], world._shape_scales[n], *table, best)
+                    if s >= 0:
+                        hit_n, hit_s = n, s
+            if hit_n >= 0:
+                dist[i], owner[i], segment[i] = best, hit_n, hit_s
         hit = rays[segment[rays] >= 0]
         row = np.zeros(len(world.people), dtype=np.int64)
         row[who] = np.arange(len(who))
@@ -365,3 +373,21 @@ def test_slot_plan_groups_runs_and_their_people():
         np.testing.assert_array_equal(run_slot, [0, 1, 2])
         np.testing.assert_array_equal(entry_start, [0, 2, 4, 6])
         np.testing.assert_array_equal(entry_person, [0, 2, 1, 2, 0, 2])
+
+
+def test_body_spheres_hold_every_segment_sphere():
+    from lidar_pitch_env.people import _quat as quat
+    from lidar_pitch_env.people.person import Person, pose_arrays
+    from lidar_pitch_env.scenarios import crowd
+
+    people = [Person(c, np.random.default_rng(i)) for i, c in enumerate(crowd(12).people)]
+    positions, orientations = pose_arrays(people * 3, [0.3] * 12 + [2.1] * 12 + [5.7] * 12)
+    matrices = quat.matrices(orientations)
+    scales = np.array([p.shape_scale for p in people])
+    kind, frame, size, bound, *_ = people_rays_module.shape_table()
+    centres, radii = people_rays_module._body_spheres(positions, matrices, scales, np.arange(36) % 12, frame, bound)
+    k = scales[np.arange(36) % 12][:, None]
+    seg_centres = positions + k[:, :, None] * np.einsum("esij,sj->esi", matrices, frame)
+    reach = np.linalg.norm(seg_centres - centres[:, None, :], axis=2) + k * bound[None, :]
+    assert (reach <= radii[:, None] - 0.9e-6).all()
+    assert (reach.max(axis=1) >= radii - 1.1e-6).all()  # tight: the farthest segment sphere touches it
