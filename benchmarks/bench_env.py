@@ -5,7 +5,8 @@ Prints:
   with the camera;
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
-* the same with ``EnvConfig(ray_model="analytic")`` (every body met in closed form);
+* on both ray models: ``bullet`` (the default and the reference, rays in ``rayTestBatch``) and
+  ``analytic`` (opt-in: every body met in closed form); the camera on the default;
 * panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed (``pip install
   panda-gym``), measured in rounds interleaved with ours;
 * what the default pose period costs in accuracy: the RMS difference of the true ranges of rays
@@ -34,9 +35,9 @@ def make(scenario: str, camera: bool = False, config: EnvConfig | None = None):
                     disable_env_checker=True)
 
 
-def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str = "bullet"):
+def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str | None = None):
     """Wall time per step of a fixed 12 deg/s sweep; optionally record each step's rays."""
-    env = make(scenario, camera, config=EnvConfig(ray_model=ray_model))
+    env = make(scenario, camera, config=EnvConfig() if ray_model is None else EnvConfig(ray_model=ray_model))
     world = env.unwrapped.world
     rays: list[tuple[np.ndarray, np.ndarray]] = []
     if record:
@@ -135,7 +136,7 @@ def main() -> None:
     # the load changes from minute to minute, and the best round is the least disturbed.
     step_s, panda, bare_s, analytic_s = float("inf"), None, float("inf"), float("inf")
     for _ in range(args.rounds):
-        env, s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True)
+        env, s, dt, rays = time_env(args.scenario, args.steps, camera=False, record=True, ray_model="bullet")
         step_s = min(step_s, s)
         bare_s = min(bare_s, bare_ray_time(env, rays))
         env.close()
@@ -153,15 +154,15 @@ def main() -> None:
     print(f"scene: {args.scenario}, policy fixed-12, {args.steps} steps ({n_rays:.0f} rays a step), "
           f"best of {args.rounds} interleaved rounds, pybullet API {pb.getAPIVersion()}")
     print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
-    print(f"{'LidarPitch-v0, no camera':34s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
-    print(f"{'  the same, ray_model=analytic':34s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
-    print(f"{'LidarPitch-v0, camera 320x240':34s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
+    print(f"{'LidarPitch-v0, no camera (bullet)':38s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
+    print(f"{'  the same, ray_model=analytic':38s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
+    print(f"{'LidarPitch-v0, camera 320x240':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
     if panda is not None:
-        print(f"{'panda-gym PandaReach-v3':34s}{'':10s}{panda:14.1f}")
+        print(f"{'panda-gym PandaReach-v3':38s}{'':10s}{panda:14.1f}")
         print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f} "
-              f"(ray_model=analytic: {dt / analytic_s / panda:.2f})")
-    print(f"bare rayTestBatch of the same rays: {bare_s * 1e6:.0f} us a step; "
-          f"our step / bare ray casting: {step_s / bare_s:.2f}")
+              f"(the default ray_model=bullet), {dt / analytic_s / panda:.2f} (ray_model=analytic)")
+    print(f"bare rayTestBatch of the same rays: {bare_s * 1e6:.0f} us a step; our step / bare ray casting: "
+          f"{step_s / bare_s:.2f} (bullet), {analytic_s / bare_s:.2f} (analytic)")
     print(f"pose period {EnvConfig().pose_period_s * 1e3:g} ms vs 0.5 ms: person-ray range difference "
           f"RMS {rms * 1e3:.1f} mm, max {worst * 1e3:.1f} mm over {n} rays")
 

@@ -10,10 +10,10 @@ sweep, where few rays meet people, which made crowds look 2x cheaper than they a
 
 * step time against the number of people (``crowd`` scenarios of 0, 1, 3, 8, 16, 32 people, a
   fifth standing, the others walking 0.8-2 m/s in front of the scanner), as a ratio to the
-  one-person step;
+  one-person step, on both ray models (``bullet``, the default and the reference, and ``analytic``);
 * step time at 541 and 1081 beams (0.5 deg at 50 Hz, 0.25 deg at 25 Hz: the same rays a second,
-  so the same rays a step, in scans of twice the beams), one person;
-* step time with and without the camera (320 x 240 at 20 Hz), one person;
+  so the same rays a step, in scans of twice the beams), one person (analytic);
+* step time with and without the camera (320 x 240 at 20 Hz), one person (analytic);
 * ``gym.make_vec(..., vectorization_mode="async")`` steps per second with 1 and 2 envs (best of
   3 rounds, after the step rounds);
 * our step against the bare ``rayTestBatch`` of the same rays (every ray of a step in one batch);
@@ -55,10 +55,12 @@ STAGES = ("physics", "poses", "rays: Bullet", "rays: closed form", "rays: cullin
           "scoring", "bookkeeping")
 
 
-def make(people: int = 1, camera: bool = False, beams: int = 541, ray_model: str = "bullet") -> gym.Env:
+def make(people: int = 1, camera: bool = False, beams: int = 541, ray_model: str | None = None) -> gym.Env:
+    """A crowd of ``people``; ``ray_model`` None: the env's default."""
     device = DeviceConfig(lidar=LidarConfig(resolution_deg=0.5 if beams == 541 else 0.25))
-    return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device,
-                    config=EnvConfig(ray_model=ray_model), disable_env_checker=True)
+    config = EnvConfig() if ray_model is None else EnvConfig(ray_model=ray_model)
+    return gym.make("LidarPitch-v0", scenario=crowd(people), camera=camera, device=device, config=config,
+                    disable_env_checker=True)
 
 
 class Runner:
@@ -161,9 +163,9 @@ def stage_shares(people: int, camera: bool, steps: int, ray_model: str = "bullet
     return timer.shares(), step_s
 
 
-def bare_ray_ratio(people: int, steps: int, rounds: int) -> tuple[float, float, float]:
+def bare_ray_ratio(people: int, steps: int, rounds: int, ray_model: str) -> tuple[float, float, float]:
     """(our step s, bare rayTestBatch s of the same rays, rays a step), best of rounds each."""
-    env = make(people)
+    env = make(people, ray_model=ray_model)
     world = env.unwrapped.world
     rays: list[tuple[np.ndarray, np.ndarray]] = []
     inner = world.cast
@@ -182,7 +184,7 @@ def bare_ray_ratio(people: int, steps: int, rounds: int) -> tuple[float, float, 
     client = world.client
     best_step, best_bare = float("inf"), float("inf")
     for _ in range(rounds):
-        runner2 = Runner(make(people))
+        runner2 = Runner(make(people, ray_model=ray_model))
         best_step = min(best_step, runner2.replay(steps))
         runner2.env.close()
         start = time.perf_counter()
@@ -219,26 +221,24 @@ def plot(results: dict, path: str) -> None:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
     people = [n for n in PEOPLE if n > 0]
     ms = [results["people_ms"][str(n)] for n in people]
-    ax.loglog(people, ms, "o-", label="ray_model=bullet (default)")
-    if "people_ms_analytic" in results:
-        ms_a = [results["people_ms_analytic"][str(n)] for n in people]
-        ax.loglog(people, ms_a, "s-", color="C4", label="ray_model=analytic (closed form)")
-        ax.axhline(3 * ms_a[0], color="C4", ls="-.", lw=1, label="3x its one-person step")
-    ax.loglog(people, [ms[0] * n for n in people], ":", color="grey", label="linear in people")
-    ax.axhline(results["people_ms"]["0"], color="C2", ls="--", lw=1, label="no people (bullet)")
-    ax.axhline(3 * ms[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person (bullet)")
+    ms_a = [results["people_ms_analytic"][str(n)] for n in people]
+    ax.loglog(people, ms_a, "s-", color="C4", label="ray_model=analytic")
+    ax.loglog(people, ms, "o-", label="ray_model=bullet (default, reference)")
+    ax.loglog(people, [ms_a[0] * n for n in people], ":", color="grey", label="linear in people")
+    ax.axhline(results["people_ms_analytic"]["0"], color="C2", ls="--", lw=1, label="no people (analytic)")
+    ax.axhline(3 * ms_a[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person")
     ax.set_xlabel("people in the scene")
     ax.set_ylabel("ms a step")
     ax.set_title("step time against people")
     ax.legend(fontsize=7)
     labels = ["no people", "1 person\n541 beams", "1 person\n1081 beams", "1 person\ncamera 20 Hz"]
-    values = [results["people_ms"]["0"], results["beams"]["541"]["ms"], results["beams"]["1081"]["ms"],
+    values = [results["people_ms_analytic"]["0"], results["beams"]["541"]["ms"], results["beams"]["1081"]["ms"],
               results["camera_ms"]]
     bx.bar(range(len(values)), values, color=["C2", "C0", "C0", "C1"])
     bx.set_yscale("log")
     bx.set_xticks(range(len(values)), labels, fontsize=7)
     bx.set_ylabel("ms a step")
-    bx.set_title(f"same rays a step ({results['beams']['541']['rays']:.0f}), other work")
+    bx.set_title(f"same rays a step ({results['beams']['541']['rays']:.0f}), other work (analytic)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -258,10 +258,10 @@ def main() -> None:
             plot(json.load(f), args.plot)
         return
 
-    settings = {f"people {n}": (lambda n=n: make(n)) for n in PEOPLE}
+    settings = {f"people {n}": (lambda n=n: make(n, ray_model="bullet")) for n in PEOPLE}
     settings.update({f"people {n} analytic": (lambda n=n: make(n, ray_model="analytic")) for n in PEOPLE})
-    settings["beams 1081"] = lambda: make(1, beams=1081)
-    settings["camera 20 Hz"] = lambda: make(1, camera=True)
+    settings["beams 1081 analytic"] = lambda: make(1, beams=1081, ray_model="analytic")
+    settings["camera 20 Hz analytic"] = lambda: make(1, camera=True, ray_model="analytic")
     runners = {name: Runner(build()) for name, build in settings.items()}
     for r in runners.values():
         r.run(5)  # warm: compiled kernels, first path chunks
@@ -277,7 +277,7 @@ def main() -> None:
     dt = runners["people 1"].env.unwrapped.dt
     rays_541 = float(np.mean([len(runners["people 1"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
                               for k in range(50)]))
-    rays_1081 = float(np.mean([len(runners["beams 1081"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
+    rays_1081 = float(np.mean([len(runners["beams 1081 analytic"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
                                for k in range(50)]))
     for r in runners.values():
         r.env.close()
@@ -290,20 +290,22 @@ def main() -> None:
     for name, s in best.items():
         ref = one_analytic if name.endswith("analytic") else one
         print(f"{name:26s}{s * 1e3:11.2f}{s / ref:14.2f}{dt / s:13.1f}")
-    print("(x one person: against the one-person step of the same ray_model; analytic: people met in closed "
-          f"form; one person analytic / bullet = {one_analytic / one:.2f})")
+    print("(people N: ray_model=bullet, the default and the reference; analytic: every body met in closed form; "
+          f"x one person: against the one-person step of the same ray_model; one person analytic / bullet = "
+          f"{one_analytic / one:.2f})")
     print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")
 
     ray_rows = {}
-    for people in (1, 32):
-        step_s, bare_s, n_rays = bare_ray_ratio(people, args.steps, 3)
-        ray_rows[people] = (step_s, bare_s, n_rays)
-        print(f"people {people}: step {step_s * 1e3:.2f} ms, bare rayTestBatch of its {n_rays:.0f} rays "
-              f"{bare_s * 1e3:.2f} ms: step / bare = {step_s / bare_s:.2f}")
+    for rays in ("bullet", "analytic"):
+        for people in (1, 32):
+            step_s, bare_s, n_rays = bare_ray_ratio(people, args.steps, 3, rays)
+            ray_rows[f"{people} {rays}"] = (step_s, bare_s, n_rays)
+            print(f"people {people}, {rays}: step {step_s * 1e3:.2f} ms, bare rayTestBatch of its {n_rays:.0f} rays "
+                  f"{bare_s * 1e3:.2f} ms: step / bare = {step_s / bare_s:.2f}")
 
     shares = {}
     for label, people, camera, rays in (("1 person", 1, False, "bullet"), ("32 people", 32, False, "bullet"),
-                                        ("1 person, camera", 1, True, "bullet"),
+                                        ("1 person, camera, analytic", 1, True, "analytic"),
                                         ("1 person, analytic people", 1, False, "analytic"),
                                         ("32 people, analytic people", 32, False, "analytic")):
         share, step_s = stage_shares(people, camera, args.steps, rays)
@@ -314,8 +316,9 @@ def main() -> None:
     results = {
         "people_ms": {str(n): best[f"people {n}"] * 1e3 for n in PEOPLE},
         "people_ms_analytic": {str(n): best[f"people {n} analytic"] * 1e3 for n in PEOPLE},
-        "beams": {"541": {"ms": one * 1e3, "rays": rays_541}, "1081": {"ms": best["beams 1081"] * 1e3, "rays": rays_1081}},
-        "camera_ms": best["camera 20 Hz"] * 1e3,
+        "beams": {"541": {"ms": one_analytic * 1e3, "rays": rays_541},
+                  "1081": {"ms": best["beams 1081 analytic"] * 1e3, "rays": rays_1081}},
+        "camera_ms": best["camera 20 Hz analytic"] * 1e3,
         "vec_steps_s": {str(k): v for k, v in vec.items()},
         "bare_rays": {str(k): {"step_ms": v[0] * 1e3, "bare_ms": v[1] * 1e3, "rays": v[2]} for k, v in ray_rows.items()},
         "shares": shares,

@@ -36,7 +36,7 @@ import math
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -181,6 +181,12 @@ def weights_digest(policy: Any) -> str:
     return h.hexdigest()[:12]
 
 
+def _default_ray_model() -> str:
+    from lidar_pitch_env.config import EnvConfig
+
+    return EnvConfig().ray_model
+
+
 @dataclass(frozen=True)
 class Task:
     """One episode: a policy on a scenario from a seed (and, for one episode per policy, its cloud picture)."""
@@ -192,6 +198,7 @@ class Task:
     camera: bool
     cloud_path: str | None = None
     weights: str = ""  # weights_digest of the policy: new weights make new episodes
+    ray_model: str = field(default_factory=lambda: _default_ray_model())  # EnvConfig.ray_model
 
 
 def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int], episode_s: float,
@@ -230,6 +237,7 @@ _POLICIES: dict[str, Any] = {}
 def run_task(task: Task) -> dict[str, Any]:
     """Run one episode; return its results.csv row (and draw its cloud when asked)."""
     from experiments.episodes import run_episode
+    from lidar_pitch_env.config import EnvConfig
     from policies import load_policy
 
     if task.policy not in _POLICIES:
@@ -239,7 +247,7 @@ def run_task(task: Task) -> dict[str, Any]:
     policy = _POLICIES[task.policy]
     start = time.perf_counter()
     result = run_episode(policy, task.scenario, task.seed, task.episode_s, camera=task.camera,
-                         keep_env=task.cloud_path is not None)
+                         keep_env=task.cloud_path is not None, config=EnvConfig(ray_model=task.ray_model))
     wall = time.perf_counter() - start
     if result.env is not None:
         try:
@@ -269,8 +277,11 @@ def run_task(task: Task) -> dict[str, Any]:
 
 def task_key(task: Task) -> str:
     """An episode's key in the episode log: everything that changes its row (the policy's weights
-    too: after new weights are shipped, ``--resume`` runs that policy's episodes again)."""
+    too: after new weights are shipped, ``--resume`` runs that policy's episodes again; and the
+    ray model, so that a log of one model is not resumed on the other)."""
     key = f"{task.policy}|{task.scenario}|{task.seed}|{task.episode_s!r}"
+    if task.ray_model != "bullet":  # keys without it are Bullet episodes (every log so far)
+        key += f"|rays={task.ray_model}"
     return f"{key}|{task.weights}" if task.weights else key
 
 
@@ -591,7 +602,8 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
         else ", ".join(map(str, seeds))
     md = [f"# Learned against analytic: {', '.join(policies)}", "",
           f"{n_ep} episodes: {len(policies)} policies × {len(scenarios)} scenarios × {len(seeds)} seeds "
-          f"(the same seeds {seed_text} for every policy: paired), {meta['episode_s']:g} s each; "
+          f"(the same seeds {seed_text} for every policy: paired), {meta['episode_s']:g} s each, rays met by "
+          f"`ray_model={meta.get('ray_model', 'bullet')}`; "
           f"{meta['wall_s']:.0f} s wall {'in this resumed run ' if meta.get('resumed') else ''}with "
           f"{meta['workers']} worker(s); the episodes' own times sum to {meta.get('episode_wall_s', math.nan):.0f} s."
           + (" **Quick smoke run: too few episodes to conclude anything.**" if meta["quick"] else ""), "",
@@ -785,7 +797,8 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     return {"policies": policies, "skipped": skipped, "camera": camera, "fixed": fixed, "weights": weights,
             "scenarios": scenarios,
             "seeds": seeds, "fixed_grid": grid,
-            "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud}
+            "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud,
+            "ray_model": _default_ray_model()}
 
 
 def _write_html(out: Path, summary: dict[str, Any], meta: dict[str, Any]) -> None:

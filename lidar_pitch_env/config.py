@@ -169,9 +169,10 @@ class EnvConfig:
     :param ray_model: how rays meet bodies: ``bullet`` (PyBullet's ``rayTestBatch``, people's
         bodies moved to their poses before each batch: the default and the reference model) or
         ``analytic`` (every body a primitive intersected in closed form in one compiled loop,
-        :mod:`lidar_pitch_env.people.rays`: no PyBullet calls and no body moves for rays, 2x
-        faster with crowds; hits within Bullet's convex-cast tolerance, a fraction of a
-        millimetre, except grazing rays: ``docs/performance.md``).
+        :mod:`lidar_pitch_env.people.rays`: no PyBullet calls and no body moves for rays, about
+        1.5x faster than ``bullet`` for one person and 4x for 32; hits within Bullet's
+        convex-cast tolerance, a fraction of a millimetre, except grazing rays:
+        ``tests/test_people_rays.py``, ``docs/performance.md``).
     """
 
     control_period_s: float = 0.05

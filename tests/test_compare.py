@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import subprocess
@@ -173,8 +174,12 @@ def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch
     assert weights["fixed-12"] == "" and len(weights["sb3"]) == 12 and weights["sb3-copy"] == weights["sb3"]
     tasks = compare.plan(ok, ["paper-1ms"], [1000], 20.0, {}, None, None, weights)
     keys = {t.policy: compare.task_key(t) for t in tasks}
-    assert keys["fixed-12"] == "fixed-12|paper-1ms|1000|20.0"
+    assert all(t.ray_model == "bullet" for t in tasks)  # the env's default
+    assert keys["fixed-12"] == "fixed-12|paper-1ms|1000|20.0"  # the keys of every log so far
     assert keys["sb3"] == f"sb3|paper-1ms|1000|20.0|{weights['sb3']}"
+    # the other ray model's episodes are other episodes: a log of one is not resumed on the other
+    analytic = {t.policy: compare.task_key(dataclasses.replace(t, ray_model="analytic")) for t in tasks}
+    assert analytic["sb3"] == f"sb3|paper-1ms|1000|20.0|rays=analytic|{weights['sb3']}"
     with copy.open("ab") as fh:  # other weights (the loader is not asked: the digest is of the bytes)
         fh.write(b"\0")
     assert compare.weights_digest(load_policy("sb3", path=DEFAULT_PATH)) == weights["sb3"]
