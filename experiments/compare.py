@@ -94,6 +94,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--quick)")
     parser.add_argument("--skip-missing", action="store_true",
                         help="leave out a policy that cannot be built (missing weights...) instead of stopping")
+    parser.add_argument("--ray-model", choices=("bullet", "analytic"), default=None,
+                        help="how the lidar's rays meet bodies (EnvConfig.ray_model; default: the env's, bullet)")
     from experiments.runner import add_arguments as add_runner_arguments
 
     add_runner_arguments(parser)
@@ -203,7 +205,7 @@ class Task:
 
 def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int], episode_s: float,
          camera: dict[str, bool], cloud_dir: Path | None, cloud_scenario: str | None,
-         weights: dict[str, str] | None = None) -> list[Task]:
+         weights: dict[str, str] | None = None, ray_model: str | None = None) -> list[Task]:
     """Every policy × scenario × seed; camera policies first (the slow ones start early, the bar stays honest)."""
     tasks = []
     for seed in seeds:
@@ -213,7 +215,7 @@ def plan(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequence[int]
                 if cloud_dir is not None and scenario == cloud_scenario and seed == seeds[0]:
                     cloud = str(cloud_dir / f"{policy}.png")
                 tasks.append(Task(policy, scenario, int(seed), episode_s, camera.get(policy, False), cloud,
-                                  (weights or {}).get(policy, "")))
+                                  (weights or {}).get(policy, ""), ray_model or _default_ray_model()))
     return sorted(tasks, key=lambda t: not t.camera)
 
 
@@ -224,9 +226,11 @@ def grid_only(meta: dict[str, Any]) -> list[str]:
 
 def job_tasks(meta: dict[str, Any], cloud_dir: Path | None = None) -> list[Task]:
     """The job's episodes (``meta`` from :func:`resolve`): its policies, then :func:`grid_only`'s sweeps."""
+    rays = meta.get("ray_model")
     tasks = plan(meta["policies"], meta["scenarios"], meta["seeds"], meta["episode_s"], meta["camera"],
-                 cloud_dir, meta["cloud_scenario"], meta.get("weights"))
-    return tasks + plan(grid_only(meta), meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None)
+                 cloud_dir, meta["cloud_scenario"], meta.get("weights"), rays)
+    return tasks + plan(grid_only(meta), meta["scenarios"], meta["seeds"], meta["episode_s"], {}, None, None,
+                        ray_model=rays)
 
 
 # --- the episodes (run in worker processes) -------------------------------------------------------
@@ -798,7 +802,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
             "scenarios": scenarios,
             "seeds": seeds, "fixed_grid": grid,
             "episode_s": float(episode_s), "workers": int(args.workers), "quick": quick, "cloud_scenario": cloud,
-            "ray_model": _default_ray_model()}
+            "ray_model": getattr(args, "ray_model", None) or _default_ray_model()}
 
 
 def _write_html(out: Path, summary: dict[str, Any], meta: dict[str, Any]) -> None:

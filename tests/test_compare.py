@@ -185,3 +185,17 @@ def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch
     assert compare.weights_digest(load_policy("sb3", path=DEFAULT_PATH)) == weights["sb3"]
     changed = compare.weights_digest(type("P", (), {"weight_files": lambda self: [copy]})())
     assert changed != weights["sb3"] and len(changed) == 12
+
+
+def test_ray_model_option_reaches_every_episode_and_its_key() -> None:
+    parser = argparse.ArgumentParser()
+    compare.add_arguments(parser)
+    for argv, rays in (([], "bullet"), (["--ray-model", "analytic"], "analytic")):
+        meta = compare.resolve(parser.parse_args(["--policies", "fixed-12", "--scenarios", "paper-1ms", "--seeds",
+                                                  "1000-1001", "--fixed-grid", "5", *argv]))
+        assert meta["ray_model"] == rays
+        tasks = compare.job_tasks(meta)
+        assert {t.policy for t in tasks} == {"fixed-12", "fixed-5"} and {t.ray_model for t in tasks} == {rays}
+        assert all(compare.task_key(t).endswith("|rays=analytic") == (rays == "analytic") for t in tasks)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--ray-model", "exact"])
