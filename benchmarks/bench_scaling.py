@@ -9,8 +9,9 @@ consecutive windows of one long run, and the best window was kept: the cheapest 
 sweep, where few rays meet people, which made crowds look 2x cheaper than they are.)
 
 * step time against the number of people (``crowd`` scenarios of 0, 1, 3, 8, 16, 32 people, a
-  fifth standing, the others walking 0.8-2 m/s in front of the scanner), as a ratio to the
-  one-person step, on both ray models (``bullet``, the default and the reference, and ``analytic``);
+  fifth standing, the others walking 0.8-2 m/s in front of the scanner), and as a ratio to the
+  one-person step (the median over rounds of the two settings' ratio within a round: the machine's
+  speed drifts from round to round, which a ratio of the two best rounds would take in), on both ray models (``bullet``, the default and the reference, and ``analytic``);
 * step time at 541 and 1081 beams (0.5 deg at 50 Hz, 0.25 deg at 25 Hz: the same rays a second,
   so the same rays a step, in scans of twice the beams), one person (analytic);
 * step time with and without the camera (320 x 240 at 20 Hz), one person (analytic);
@@ -266,10 +267,12 @@ def main() -> None:
     for r in runners.values():
         r.run(5)  # warm: compiled kernels, first path chunks
     best = dict.fromkeys(runners, float("inf"))
+    rounds: dict[str, list[float]] = {name: [] for name in runners}
     # rounds interleaved over the settings: a load spike spoils one round of one setting
     for _ in tqdm(range(args.rounds), desc="rounds"):
         for name, runner in runners.items():
-            best[name] = min(best[name], runner.replay(args.steps))
+            rounds[name].append(runner.replay(args.steps))
+            best[name] = min(best[name], rounds[name][-1])
     vec = {1: 0.0, 2: 0.0}
     for _ in tqdm(range(3), desc="make_vec rounds"):
         for n in vec:
@@ -287,9 +290,12 @@ def main() -> None:
           "fixed 12 deg/s sweep")
     print("make_vec: best of 3 rounds")
     print(f"{'setting':26s}{'ms a step':>11s}{'x one person':>14s}{'real-time x':>13s}")
+    ratio = {}  # x one person: the median over rounds of the ratio within the round (the machine's
+    # speed drifts between rounds; the two settings of one round ran a few seconds apart)
     for name, s in best.items():
-        ref = one_analytic if name.endswith("analytic") else one
-        print(f"{name:26s}{s * 1e3:11.2f}{s / ref:14.2f}{dt / s:13.1f}")
+        ref = "people 1 analytic" if name.endswith("analytic") else "people 1"
+        ratio[name] = float(np.median(np.array(rounds[name]) / np.array(rounds[ref])))
+        print(f"{name:26s}{s * 1e3:11.2f}{ratio[name]:14.2f}{dt / s:13.1f}")
     print("(people N: ray_model=bullet, the default and the reference; analytic: every body met in closed form; "
           f"x one person: against the one-person step of the same ray_model; one person analytic / bullet = "
           f"{one_analytic / one:.2f})")
@@ -316,6 +322,7 @@ def main() -> None:
     results = {
         "people_ms": {str(n): best[f"people {n}"] * 1e3 for n in PEOPLE},
         "people_ms_analytic": {str(n): best[f"people {n} analytic"] * 1e3 for n in PEOPLE},
+        "x_one_person": ratio,
         "beams": {"541": {"ms": one_analytic * 1e3, "rays": rays_541},
                   "1081": {"ms": best["beams 1081 analytic"] * 1e3, "rays": rays_1081}},
         "camera_ms": best["camera 20 Hz analytic"] * 1e3,
