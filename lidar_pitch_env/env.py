@@ -28,6 +28,36 @@ _REVERSAL_COUNTS = 3  # encoder counts of retreat that make a reversal (scores)
 
 
 @jit
+def _count_finite(values):
+    n = 0
+    for v in values:
+        if np.isfinite(v):
+            n += 1
+    return n
+
+
+@jit
+def _measure_into(measured, noise, range_min, range_max, ranges, idx):
+    """Add ``noise`` to the finite ``measured`` ranges in order (in place); ``ranges`` the result
+    where within ``[range_min, range_max]``, else ``inf``; the indices of those in ``idx``.
+    Returns how many."""
+    j = m = 0
+    for i in range(len(measured)):
+        v = measured[i]
+        if np.isfinite(v):
+            v = v + noise[j]
+            j += 1
+            measured[i] = v
+        if v >= range_min and v <= range_max:
+            ranges[i] = v
+            idx[m] = i
+            m += 1
+        else:
+            ranges[i] = np.inf
+    return m
+
+
+@jit
 def _fill_scans_into(scans, beams, ranges, range_max, partial, partial_index, last_beam, done_scan):
     """Write each ray's range, encoded as ``encode_scan`` does, into the scan being assembled
     (``partial``, scan number ``partial_index``; reset to 1.0 when a new scan starts). A scan is
@@ -288,12 +318,11 @@ class LidarPitchEnv(gym.Env):
         hits = self.world.cast(times, *lidar.rays(beams, pitch), t0, t1)
         # statistical noise on the rays that hit something (the others return nothing anyway)
         measured = hits.distance_m + self._range_bias_m
-        finite = np.flatnonzero(np.isfinite(measured))
-        measured[finite] += self._noise_rng.normal(0.0, lcfg.noise_sigma_m, len(finite))
-        valid = (measured >= lcfg.range_min_m) & (measured <= lcfg.range_max_m)
-        self._fill_scans(scans, beams, np.where(valid, measured, np.inf), t0)
+        noise = self._noise_rng.normal(0.0, lcfg.noise_sigma_m, _count_finite(measured))
+        ranges, idx = np.empty(len(measured)), np.empty(len(measured), dtype=np.int64)
+        idx = idx[:_measure_into(measured, noise, lcfg.range_min_m, lcfg.range_max_m, ranges, idx)]
+        self._fill_scans(scans, beams, ranges, t0)
         # the returns, each selected once
-        idx = np.flatnonzero(valid)
         v_time, v_pitch, v_beam, v_range = times[idx], pitch[idx], beams[idx], measured[idx]
         v_true, owner = hits.position_m[idx], hits.owner[idx]
         enc_pitch = self.device.encode(v_pitch)

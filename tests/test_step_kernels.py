@@ -391,3 +391,23 @@ def test_body_spheres_hold_every_segment_sphere():
     reach = np.linalg.norm(seg_centres - centres[:, None, :], axis=2) + k * bound[None, :]
     assert (reach <= radii[:, None] - 0.9e-6).all()
     assert (reach.max(axis=1) >= radii - 1.1e-6).all()  # tight: the farthest segment sphere touches it
+
+
+def test_noise_and_range_gate_equal_numpy():
+    dist = RNG.uniform(0.0, 25.0, 3000)
+    dist[RNG.random(3000) < 0.3] = np.inf
+    bias, sigma, r_min, r_max = 0.02, 0.5, 0.5, 20.0  # a large sigma: some returns cross the gates
+    for count, measure in zip(both(env_module._count_finite), both(env_module._measure_into)):
+        ref = dist + bias
+        finite = np.flatnonzero(np.isfinite(ref))
+        assert count(ref) == len(finite)
+        noise = np.random.default_rng(3).normal(0.0, sigma, len(finite))
+        ref[finite] += noise
+        valid = (ref >= r_min) & (ref <= r_max)
+        measured = dist + bias
+        ranges, idx = np.empty(3000), np.empty(3000, dtype=np.int64)
+        m = measure(measured, noise, r_min, r_max, ranges, idx)
+        np.testing.assert_array_equal(measured, ref)
+        np.testing.assert_array_equal(ranges, np.where(valid, ref, np.inf))
+        np.testing.assert_array_equal(idx[:m], np.flatnonzero(valid))
+        assert 0 < m < len(finite)
