@@ -135,6 +135,9 @@ class LidarModel:
     def assemble(self, beams: np.ndarray, ranges_m: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
         """Points (K, 3) as an assembler places them from ranges and (measured) pitches: Eq. 1."""
         ranges = np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1)
-        if not len(ranges):
+        if not len(ranges):  # _rays reads an empty ranges as "directions only"
+            if np.size(beams) or np.size(pitch_rad):
+                raise ValueError(f"beams, pitch_rad, ranges_m: one each per ray, got {np.size(beams)}, "
+                                 f"{np.size(pitch_rad)}, 0")
             return np.empty((0, 3))
         return self._rays(beams, pitch_rad, ranges)[1]

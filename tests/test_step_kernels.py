@@ -73,6 +73,8 @@ def test_rays_and_points_equal_the_numpy_formula():
         lidar.rays(np.array([0, lidar.num_beams]), np.zeros(2))
     with pytest.raises(ValueError, match="one each per ray"):
         lidar.rays(beams[:3], pitch[:2])
+    with pytest.raises(ValueError, match="one each per ray"):
+        lidar.assemble(beams[:3], ranges[:0], pitch[:3])
 
 
 # -- angles, the static mask, ground and hit points -------------------------------------------
