@@ -176,6 +176,8 @@ def cast_people(origins, directions, max_range, rays, may_meet, positions, matri
         3)`` segment axes as columns; ``scales`` ``(len(people),)`` world metres per skeleton metre.
     :param dist: ``(K,)`` the nearest hit so far (m, ``inf`` for none), lowered in place where a
         person is nearer; ``owner`` and ``segment`` are set there to ``people[n]`` and the segment.
+
+    It is :func:`cast_slots` with one run whose entries are the rows of ``positions``.
     """
     n = positions.shape[0]
     entry = np.full(len(dist), -1, dtype=np.int64)
