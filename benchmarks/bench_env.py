@@ -5,8 +5,8 @@ Prints:
   with the camera;
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
-* on both ray models: ``bullet`` (the default and the reference, rays in ``rayTestBatch``) and
-  ``analytic`` (opt-in: every body met in closed form); the camera on the default;
+* on both ray models: ``bullet`` (the reference, rays in ``rayTestBatch``) and
+  ``analytic`` (the default: every body met in closed form); the camera on the default;
 * panda-gym's ``PandaReach-v3`` real-time factor, if panda-gym is installed (``pip install
   panda-gym``), measured in rounds interleaved with ours;
 * what the default pose period costs in accuracy: the RMS difference of the true ranges of rays
@@ -155,12 +155,12 @@ def main() -> None:
           f"best of {args.rounds} interleaved rounds, pybullet API {pb.getAPIVersion()}")
     print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
     print(f"{'LidarPitch-v0, no camera (bullet)':38s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
-    print(f"{'  the same, ray_model=analytic':38s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
-    print(f"{'LidarPitch-v0, camera 320x240':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
+    print(f"{'  the same, analytic (the default)':38s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
+    print(f"{'LidarPitch-v0, camera 320x240 (analytic)':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
     if panda is not None:
         print(f"{'panda-gym PandaReach-v3':38s}{'':10s}{panda:14.1f}")
         print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f} "
-              f"(the default ray_model=bullet), {dt / analytic_s / panda:.2f} (ray_model=analytic)")
+              f"(ray_model=bullet, the reference), {dt / analytic_s / panda:.2f} (ray_model=analytic, the default)")
     print(f"bare rayTestBatch of the same rays: {bare_s * 1e6:.0f} us a step; our step / bare ray casting: "
           f"{step_s / bare_s:.2f} (bullet), {analytic_s / bare_s:.2f} (analytic)")
     print(f"pose period {EnvConfig().pose_period_s * 1e3:g} ms vs 0.5 ms: person-ray range difference "

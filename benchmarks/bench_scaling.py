@@ -11,7 +11,7 @@ sweep, where few rays meet people, which made crowds look 2x cheaper than they a
 * step time against the number of people (``crowd`` scenarios of 0, 1, 3, 8, 16, 32 people, a
   fifth standing, the others walking 0.8-2 m/s in front of the scanner), and as a ratio to the
   one-person step (the median over rounds of the two settings' ratio within a round: the machine's
-  speed drifts from round to round, which a ratio of the two best rounds would take in), on both ray models (``bullet``, the default and the reference, and ``analytic``);
+  speed drifts from round to round, which a ratio of the two best rounds would take in), on both ray models (``bullet``, the reference, and ``analytic``, the default);
 * step time at 541 and 1081 beams (0.5 deg at 50 Hz, 0.25 deg at 25 Hz: the same rays a second,
   so the same rays a step, in scans of twice the beams), one person (analytic);
 * step time with and without the camera (320 x 240 at 20 Hz), one person (analytic);
@@ -223,8 +223,8 @@ def plot(results: dict, path: str) -> None:
     people = [n for n in PEOPLE if n > 0]
     ms = [results["people_ms"][str(n)] for n in people]
     ms_a = [results["people_ms_analytic"][str(n)] for n in people]
-    ax.loglog(people, ms_a, "s-", color="C4", label="ray_model=analytic")
-    ax.loglog(people, ms, "o-", label="ray_model=bullet (default, reference)")
+    ax.loglog(people, ms_a, "s-", color="C4", label="ray_model=analytic (default)")
+    ax.loglog(people, ms, "o-", label="ray_model=bullet (reference)")
     ax.loglog(people, [ms_a[0] * n for n in people], ":", color="grey", label="linear in people")
     ax.axhline(results["people_ms_analytic"]["0"], color="C2", ls="--", lw=1, label="no people (analytic)")
     ax.axhline(3 * ms_a[0], color="C3", ls="-.", lw=1, label="goal at 32: 3x one person")
@@ -296,7 +296,7 @@ def main() -> None:
         ref = "people 1 analytic" if name.endswith("analytic") else "people 1"
         ratio[name] = float(np.median(np.array(rounds[name]) / np.array(rounds[ref])))
         print(f"{name:26s}{s * 1e3:11.2f}{ratio[name]:14.2f}{dt / s:13.1f}")
-    print("(people N: ray_model=bullet, the default and the reference; analytic: every body met in closed form; "
+    print("(people N: ray_model=bullet, the reference; analytic (the default): every body met in closed form; "
           f"x one person: against the one-person step of the same ray_model; one person analytic / bullet = "
           f"{one_analytic / one:.2f})")
     print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")

@@ -95,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-missing", action="store_true",
                         help="leave out a policy that cannot be built (missing weights...) instead of stopping")
     parser.add_argument("--ray-model", choices=("bullet", "analytic"), default=None,
-                        help="how the lidar's rays meet bodies (EnvConfig.ray_model; default: the env's, bullet)")
+                        help="how the lidar's rays meet bodies (EnvConfig.ray_model; default: the env's, analytic)")
     from experiments.runner import add_arguments as add_runner_arguments
 
     add_runner_arguments(parser)

@@ -290,6 +290,7 @@ def _tables(rows, seeds, speeds):
 
 def run(args: argparse.Namespace) -> Path:
     from experiments.compare import parse_seeds
+    from lidar_pitch_env.config import EnvConfig
 
     speeds = [float(x) for x in args.pitch_speeds.split(",") if x.strip()]
     tuning, evaluation = parse_seeds(args.tuning_seeds), parse_seeds(args.eval_seeds)
@@ -320,6 +321,7 @@ def run(args: argparse.Namespace) -> Path:
         results = {"metric": "scan quality Q (docs/models.md §8), mean over seeds",
                    "constants": {"k": k, "delta_max_m": delta, "omega_min_deg_s": floor},
                    "tuning_seeds": tuning, "eval_seeds": evaluation, "episode_seconds": args.episode_seconds,
+                   "ray_model": EnvConfig().ray_model if args.from_csv is None else "that of the CSV's run",
                    "per_target_speed": {}}
         for v in TARGET_SPEEDS_M_S:
             best, lo, hi = band(eval_tables[v])
@@ -486,7 +488,8 @@ def _report(out: Path, results, speeds, args) -> None:
         f"--episode-seconds {args.episode_seconds:g} --pitch-speeds {args.pitch_speeds}`. {len(tuning)} tuning and "
         f"{len(evaluation)} evaluation seeds per cell, {args.episode_seconds:g} s episodes, scenarios "
         "paper-1ms/3ms/5ms (and paper-random, reported only); the range model is fed the true distance class and the pitch speed is fixed, so only the "
-        "speed varies. Metric: the scan quality Q (pts/m², `docs/models.md` §8).",
+        "speed varies. Metric: the scan quality Q (pts/m², `docs/models.md` §8). Rays met by "
+        f"`ray_model={results.get('ray_model', 'bullet')}`.",
         "",
         f"**Constants fitted on the tuning seeds:** k = {c['k']:g}, delta_max = {c['delta_max_m']:g} m, omega_min = "
         f"{c['omega_min_deg_s']:g} deg/s, by a grid search over k in {list(K_GRID)}, delta_max in "

@@ -145,6 +145,20 @@ class RewardConfig:
 
 ACTION_TYPES = ("sweep", "voltage")
 RAY_MODELS = ("analytic", "bullet")
+#: environment variable that sets ``EnvConfig.ray_model``'s default, for a whole run and its
+#: worker processes (``LIDAR_PITCH_RAY_MODEL=bullet python evaluate.py sweep-speed`` repeats a
+#: study as it was measured before ``analytic`` became the default); an explicit value wins
+RAY_MODEL_ENV = "LIDAR_PITCH_RAY_MODEL"
+
+
+def default_ray_model() -> str:
+    """``analytic``, or the value of :data:`RAY_MODEL_ENV` when set (checked: a typo is an error)."""
+    import os
+
+    value = os.environ.get(RAY_MODEL_ENV, "").strip() or "analytic"
+    if value not in RAY_MODELS:
+        raise ValueError(f"{RAY_MODEL_ENV}: one of {', '.join(RAY_MODELS)}, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -166,13 +180,15 @@ class EnvConfig:
     :param sweep: mapping of the ``sweep`` action.
     :param reward: reward weights.
     :param initial_pitch_deg: the head's pitch at reset.
-    :param ray_model: how rays meet bodies: ``bullet`` (PyBullet's ``rayTestBatch``, people's
-        bodies moved to their poses before each batch: the default and the reference model) or
-        ``analytic`` (every body a primitive intersected in closed form in one compiled loop,
-        :mod:`lidar_pitch_env.people.rays`: no PyBullet calls and no body moves for rays, about
-        1.5x faster than ``bullet`` for one person and 4x for 32; hits within Bullet's
-        convex-cast tolerance, a fraction of a millimetre, except grazing rays:
-        ``tests/test_people_rays.py``, ``docs/performance.md``).
+    :param ray_model: how rays meet bodies: ``analytic`` (the default: every body a primitive
+        intersected in closed form in compiled loops, :mod:`lidar_pitch_env.people.rays`: no
+        PyBullet calls and no body moves for rays, about 1.5x faster than ``bullet`` for one
+        person and 2x for 32) or ``bullet`` (the reference: PyBullet's ``rayTestBatch``, people's
+        bodies moved to their poses before each batch). Hits agree within Bullet's convex-cast
+        tolerance, a fraction of a millimetre, except grazing rays (``tests/test_people_rays.py``,
+        ``docs/performance.md``); a closed loop can still diverge from the other model's episode.
+        The default can be set for a whole run with the environment variable
+        ``LIDAR_PITCH_RAY_MODEL`` (:data:`RAY_MODEL_ENV`).
     """
 
     control_period_s: float = 0.05
@@ -185,7 +201,7 @@ class EnvConfig:
     sweep: SweepLimits = field(default_factory=SweepLimits)
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_pitch_deg: float = 0.0
-    ray_model: str = "bullet"
+    ray_model: str = field(default_factory=default_ray_model)
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")

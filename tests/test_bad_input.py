@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lidar_pitch_device.config import HeadConfig, LidarConfig
-from lidar_pitch_env.config import EnvConfig, PersonConfig, ScenarioConfig
+from lidar_pitch_env.config import RAY_MODEL_ENV, EnvConfig, PersonConfig, ScenarioConfig
 
 
 def test_nan_action_raises(env):
@@ -57,3 +57,14 @@ def test_unknown_scenario_lists_valid_ones(make_env):
 def test_invalid_configuration_names_the_field(factory, field):
     with pytest.raises(ValueError, match=field):
         factory()
+
+
+def test_ray_model_default_is_analytic_or_the_environment_variable(monkeypatch):
+    monkeypatch.delenv(RAY_MODEL_ENV, raising=False)
+    assert EnvConfig().ray_model == "analytic"
+    monkeypatch.setenv(RAY_MODEL_ENV, "bullet")
+    assert EnvConfig().ray_model == "bullet"
+    assert EnvConfig(ray_model="analytic").ray_model == "analytic"  # an explicit value wins
+    monkeypatch.setenv(RAY_MODEL_ENV, "bulet")
+    with pytest.raises(ValueError, match=RAY_MODEL_ENV):
+        EnvConfig()

@@ -173,13 +173,15 @@ def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch
     assert ok == ["fixed-12", "sb3", "sb3-copy"]
     assert weights["fixed-12"] == "" and len(weights["sb3"]) == 12 and weights["sb3-copy"] == weights["sb3"]
     tasks = compare.plan(ok, ["paper-1ms"], [1000], 20.0, {}, None, None, weights)
-    keys = {t.policy: compare.task_key(t) for t in tasks}
-    assert all(t.ray_model == "bullet" for t in tasks)  # the env's default
-    assert keys["fixed-12"] == "fixed-12|paper-1ms|1000|20.0"  # the keys of every log so far
-    assert keys["sb3"] == f"sb3|paper-1ms|1000|20.0|{weights['sb3']}"
-    # the other ray model's episodes are other episodes: a log of one is not resumed on the other
-    analytic = {t.policy: compare.task_key(dataclasses.replace(t, ray_model="analytic")) for t in tasks}
+    assert all(t.ray_model == "analytic" for t in tasks)  # the env's default
+    analytic = {t.policy: compare.task_key(t) for t in tasks}
+    assert analytic["fixed-12"] == "fixed-12|paper-1ms|1000|20.0|rays=analytic"
     assert analytic["sb3"] == f"sb3|paper-1ms|1000|20.0|rays=analytic|{weights['sb3']}"
+    # the other ray model's episodes are other episodes: a log of one is not resumed on the other;
+    # Bullet's keep the keys of every log written while it was the default
+    keys = {t.policy: compare.task_key(dataclasses.replace(t, ray_model="bullet")) for t in tasks}
+    assert keys["fixed-12"] == "fixed-12|paper-1ms|1000|20.0"
+    assert keys["sb3"] == f"sb3|paper-1ms|1000|20.0|{weights['sb3']}"
     with copy.open("ab") as fh:  # other weights (the loader is not asked: the digest is of the bytes)
         fh.write(b"\0")
     assert compare.weights_digest(load_policy("sb3", path=DEFAULT_PATH)) == weights["sb3"]
@@ -190,7 +192,7 @@ def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch
 def test_ray_model_option_reaches_every_episode_and_its_key() -> None:
     parser = argparse.ArgumentParser()
     compare.add_arguments(parser)
-    for argv, rays in (([], "bullet"), (["--ray-model", "analytic"], "analytic")):
+    for argv, rays in (([], "analytic"), (["--ray-model", "bullet"], "bullet")):
         meta = compare.resolve(parser.parse_args(["--policies", "fixed-12", "--scenarios", "paper-1ms", "--seeds",
                                                   "1000-1001", "--fixed-grid", "5", *argv]))
         assert meta["ray_model"] == rays
