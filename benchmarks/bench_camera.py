@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
             for k, view in enumerate(views):
                 start = time.process_time()
                 for _ in range(args.frames):
-                    out = client.getCameraImage(w, h, view, camera._projection, renderer=pb.ER_TINY_RENDERER, shadow=0)
+                    out = client.getCameraImage(w, h, view, camera.projection, renderer=pb.ER_TINY_RENDERER, shadow=0)
                 cost = (time.process_time() - start) / args.frames * 1e3
                 best[(name, k)] = min(best.get((name, k), math.inf), cost)
                 if name == "ground only":

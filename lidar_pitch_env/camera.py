@@ -16,6 +16,7 @@ import pybullet as pb
 
 from lidar_pitch_device.calibration import camera_intrinsics, lidar_to_pixel
 from lidar_pitch_device.config import CameraConfig, HeadConfig
+from lidar_pitch_env.camera_strips import render_strip
 
 
 class HeadCamera:
@@ -31,7 +32,7 @@ class HeadCamera:
         w, h = config.width_px, config.height_px
         self.intrinsics, self.vertical_fov_deg = camera_intrinsics(config)
         self.focal_px = float(self.intrinsics[0, 0])
-        self._projection = pb.computeProjectionMatrixFOV(self.vertical_fov_deg, w / h, config.near_m, config.far_m)
+        self.projection = pb.computeProjectionMatrixFOV(self.vertical_fov_deg, w / h, config.near_m, config.far_m)
         self.lidar_to_pixel = lidar_to_pixel(config, head)  # M (3 x 4)
 
     def pose(self, pitch_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -52,16 +53,15 @@ class HeadCamera:
         uvw = cam @ self.intrinsics.T
         return uvw[:, :2] / uvw[:, 2:3], cam[:, 2]
 
+    def view_matrix(self, pitch_rad: float) -> list[float]:
+        """PyBullet's view matrix of the camera at a pitch."""
+        eye, fwd, up = self.pose(pitch_rad)
+        return pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), up.tolist())
+
     def render(self, client, pitch_rad: float, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
         """RGB image (H, W, 3) uint8 and segmentation mask (H, W) of body ids at a pitch."""
-        eye, fwd, up = self.pose(pitch_rad)
-        view = pb.computeViewMatrix(eye.tolist(), (eye + fwd).tolist(), up.tolist())
         w, h = self.config.width_px, self.config.height_px
-        _, _, rgba, _, seg = client.getCameraImage(
-            w, h, view, self._projection, renderer=pb.ER_TINY_RENDERER, shadow=0, **lighting
-        )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
-        return rgb, np.asarray(seg).reshape(h, w)
+        return render_strip(client, w, h, self.view_matrix(pitch_rad), self.projection, lighting, 0, w)
 
     def boxes_from_mask(self, seg: np.ndarray, owner_of_body: np.ndarray, count: int) -> list[list[float] | None]:
         """Ground-truth box ``[x1, y1, x2, y2]`` of each of ``count`` owners, ``None`` when unseen.

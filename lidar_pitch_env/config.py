@@ -173,6 +173,11 @@ class EnvConfig:
         1.5x faster than ``bullet`` for one person and 4x for 32; hits within Bullet's
         convex-cast tolerance, a fraction of a millimetre, except grazing rays:
         ``tests/test_people_rays.py``, ``docs/performance.md``).
+    :param render_workers: processes that render each camera frame together, in column strips
+        (this one and ``render_workers - 1`` helpers holding a mirror of the world:
+        :mod:`lidar_pitch_env.camera_strips`). The frames are pixel for pixel those of one
+        process; more workers only pay where cores are free (an evaluation's episodes already use
+        one core each), hence the default 1.
     """
 
     control_period_s: float = 0.05
@@ -186,6 +191,7 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_pitch_deg: float = 0.0
     ray_model: str = "bullet"
+    render_workers: int = 1
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")
@@ -205,6 +211,8 @@ class EnvConfig:
         v.positive(self.max_sweep_s, "max_sweep_s")
         v.finite(self.initial_pitch_deg, "initial_pitch_deg")
         v.one_of(self.ray_model, RAY_MODELS, "ray_model")
+        v.require(isinstance(self.render_workers, int) and not isinstance(self.render_workers, bool)
+                  and 1 <= self.render_workers <= 64, "render_workers", f"must be an integer in 1..64, got {self.render_workers!r}")
 
     @property
     def substeps(self) -> int:

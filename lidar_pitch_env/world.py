@@ -22,6 +22,7 @@ from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
+from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer, strip_columns
 from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
@@ -199,17 +200,25 @@ class SensingWorld:
     :param pose_period_s: how often people's poses are refreshed while casting.
     :param render_gui: open PyBullet's GUI (``render_mode="human"``).
     :param ray_model: ``analytic`` or ``bullet`` (see ``EnvConfig.ray_model``).
+    :param render_workers: processes that share each camera frame, in column strips
+        (:mod:`lidar_pitch_env.camera_strips`; 1: this process renders it whole).
     """
 
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
-                 ray_model: str = "bullet") -> None:
+                 ray_model: str = "bullet", render_workers: int = 1) -> None:
         if ray_model not in RAY_MODELS:
             raise ValueError(f"ray_model: one of {', '.join(RAY_MODELS)}, got {ray_model!r}")
+        # checked here too, for worlds built without an EnvConfig
+        strip_columns(device.camera.width_px, render_workers)
         self.device = device
         self.pose_period_s = pose_period_s
         self.ray_model = ray_model
         self._gui = render_gui
         self.client = connect(gui=render_gui)
+        self._strips = None
+        if render_workers > 1:  # the client records what its mirrors must replay
+            self.client = MirroredClient(self.client)
+            self._strips = StripRenderer(device.camera.width_px, device.camera.height_px, render_workers)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
         self.camera = HeadCamera(device.camera, device.head)
         self.people: list[Person] = []
@@ -445,11 +454,23 @@ class SensingWorld:
         for person, pose in zip(self.people, poses):
             person.apply(pose)
         self._applied = list(poses)
-        rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+        if self._strips is None:
+            rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+        else:  # the people's bodies, as just posed here, for the mirrors
+            if self.people:
+                ids = np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people])
+                positions = np.concatenate([pose.positions for pose in poses])
+                orientations = np.concatenate([pose.orientations for pose in poses])
+            else:
+                ids, positions, orientations = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
+            rgb, seg = self._strips.render(self.client, ids, positions, orientations, self.camera.view_matrix(pitch_rad),
+                                           self.camera.projection, self.lighting)
         return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))
 
     def close(self) -> None:
-        """Disconnect (safe to call twice)."""
+        """Disconnect and stop any camera strip helpers (safe to call twice)."""
+        if self._strips is not None:
+            self._strips.close()
         if self.client is not None:
             try:
                 self.client.disconnect()

@@ -1,0 +1,226 @@
+"""The camera's frame rendered in column strips by helper processes (``EnvConfig.render_workers``).
+
+TinyRenderer, PyBullet's CPU renderer, costs about a fixed 2-3 ms a frame plus a few hundred
+nanoseconds for each pixel a surface covers, and it holds the GIL, so threads cannot share the
+work. Here a frame of ``W`` columns is cut into ``n`` strips: this process renders the first, and
+each other strip is rendered at the same moment by a helper process holding a mirror of the
+world (its own PyBullet client, built by the same calls). A strip is rendered at its own width
+through the camera's projection matrix followed by the map of the strip's columns onto the whole
+viewport, ``x' = a x + b`` in normalised device coordinates; every pixel comes out as in the
+whole frame, so the images, segmentation masks and boxes equal those of one render
+(``tests/test_camera_strips.py``, several scenes and pitches) and seeded episodes are unchanged.
+
+The mirror: :class:`MirroredClient` stands in for the world's ``BulletClient`` and records every
+call that creates, removes or colours a body (since the last ``resetSimulation``, the start of
+each episode); each frame ships the calls a helper has not yet seen, then the poses of the
+people's bodies at the frame's time. A helper replays the calls and checks that it got the same
+body and shape ids, so a mirror that drifted is an error, not a wrong picture.
+
+What it buys depends on free cores: ``python benchmarks/bench_env.py`` times the camera step
+with 1 and 2 workers in one run (``docs/performance.md``). Off (1 worker) by default: an
+evaluation already runs one episode per core.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import traceback
+import weakref
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+from lidar_pitch_env.bullet import connect, pybullet as pb
+
+#: the client calls that change what a frame shows or which ids later calls get; all others
+#: (ray tests, queries, the physics settings) are passed on unrecorded
+MIRRORED_CALLS = frozenset({
+    "resetSimulation", "createCollisionShape", "createVisualShape", "createMultiBody", "removeBody",
+    "changeVisualShape", "resetBasePositionAndOrientation", "loadURDF",
+})
+#: calls whose result (an id) the mirror must reproduce
+_ID_CALLS = frozenset({"createCollisionShape", "createVisualShape", "createMultiBody", "loadURDF"})
+_REPLY_TIMEOUT_S = 120.0
+
+
+class MirroredClient:
+    """A ``BulletClient`` that records its :data:`MIRRORED_CALLS` for mirrors (see module doc).
+
+    Everything else is the wrapped client's own attribute (looked up once, then cached).
+    ``log`` holds ``(name, args, kwargs, result)`` since the last ``resetSimulation`` (that call
+    first); a call that raises is not recorded.
+    """
+
+    def __init__(self, client) -> None:
+        self._inner = client
+        self._client = client._client  # the raw client id, for callers that use pybullet directly
+        self.log: list[tuple] = []
+        self.generation = 0  # resetSimulation calls so far
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._inner, name)
+        if name not in MIRRORED_CALLS:
+            if callable(attr):
+                self.__dict__[name] = attr  # next time found without __getattr__
+            return attr
+        log = self.log
+
+        def recorded(*args, **kwargs):
+            result = attr(*args, **kwargs)
+            if name == "resetSimulation":
+                log.clear()
+                self.generation += 1
+            log.append((name, args, kwargs, result))
+            return result
+
+        self.__dict__[name] = recorded
+        return recorded
+
+
+def strip_columns(width: int, strips: int) -> list[tuple[int, int]]:
+    """The ``[c0, c1)`` column range of each of ``strips`` near-equal strips of ``width``."""
+    if not 1 <= strips <= width:
+        raise ValueError(f"strips: must lie in 1..{width} (the image width), got {strips}")
+    edges = [round(k * width / strips) for k in range(strips + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def strip_projection(projection: list[float], width: int, c0: int, c1: int) -> list[float]:
+    """PyBullet's (column-major) projection matrix of columns ``[c0, c1)`` of a ``width`` image.
+
+    The strip's span of normalised x, ``[xl, xr]``, is mapped onto ``[-1, 1]``: clip x becomes
+    ``a x_c + b w_c`` with ``a = 2 / (xr - xl)`` and ``b = -(xr + xl) / (xr - xl)``.
+    """
+    p = np.array(projection, dtype=float).reshape(4, 4).T  # row-major
+    xl, xr = -1.0 + 2.0 * c0 / width, -1.0 + 2.0 * c1 / width
+    a, b = 2.0 / (xr - xl), -(xr + xl) / (xr - xl)
+    p[0] = a * p[0] + b * p[3]
+    return p.T.ravel().tolist()
+
+
+def render_strip(client, width: int, height: int, view, projection, lighting: dict, c0: int, c1: int):
+    """RGB ``(height, c1 - c0, 3)`` uint8 and segmentation mask ``(height, c1 - c0)`` int32 of
+    columns ``[c0, c1)`` of the frame (all of it for ``c0, c1 = 0, width``)."""
+    proj = projection if (c0, c1) == (0, width) else strip_projection(projection, width, c0, c1)
+    w = c1 - c0
+    _, _, rgba, _, seg = client.getCameraImage(w, height, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0,
+                                               **lighting)
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, w, 4)[:, :, :3]
+    return np.ascontiguousarray(rgb), np.asarray(seg, dtype=np.int32).reshape(height, w)
+
+
+def _replay(client, calls: list[tuple]) -> None:
+    for name, args, kwargs, result in calls:
+        got = getattr(client, name)(*args, **kwargs)
+        if name in _ID_CALLS and got != result:
+            raise RuntimeError(f"camera mirror drifted: {name} gave id {got}, the world's client {result}")
+
+
+def _serve(conn) -> None:  # pragma: no cover - runs in the helper process (covered through its replies)
+    """A helper's loop: replay, pose, render a strip, reply; until told to stop or the pipe closes."""
+    client = connect()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        if msg is None:
+            break
+        try:
+            calls, ids, positions, orientations, frame = msg
+            _replay(client, calls)
+            cid = client._client
+            for body, pos, orn in zip(ids.tolist(), positions.tolist(), orientations.tolist()):
+                pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=cid)
+            rgb, seg = render_strip(client, *frame)
+            conn.send(("ok", rgb.tobytes(), seg.tobytes()))
+        except Exception:  # the error travels to the world, which raises it
+            conn.send(("error", traceback.format_exc(), b""))
+    client.disconnect()
+
+
+class StripRenderer:
+    """Renders frames in ``strips`` column strips: the first here, the others in helper processes
+    (started at the first frame; stopped by :meth:`close`, at garbage collection, or when this
+    process goes away and their pipes close)."""
+
+    def __init__(self, width: int, height: int, strips: int) -> None:
+        self.width, self.height = width, height
+        self.columns = strip_columns(width, strips)
+        self._conns: list = []
+        self._procs: list = []
+        self._seen: list[tuple[int, int]] = []  # (generation, calls) of the log each helper has replayed
+        self._finalizer = None
+
+    def _start(self) -> None:
+        # a fresh interpreter running only the helper loop (python -m lidar_pitch_env._strip_helper):
+        # no forked PyBullet, torch or numba state, and no re-import of the user's __main__
+        for _ in self.columns[1:]:
+            ours, theirs = socket.socketpair()
+            proc = subprocess.Popen([sys.executable, "-m", "lidar_pitch_env._strip_helper", str(theirs.fileno())],
+                                    pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+            theirs.close()
+            self._conns.append(Connection(ours.detach()))
+            self._procs.append(proc)
+            self._seen.append((-1, 0))
+        self._finalizer = weakref.finalize(self, _stop, list(self._conns), list(self._procs))
+
+    def render(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
+               view, projection, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The whole frame (RGB, segmentation) of ``client``'s world with the given bodies posed."""
+        if not self._procs:
+            self._start()
+        log, generation = client.log, client.generation
+        for k, (conn, (c0, c1)) in enumerate(zip(self._conns, self.columns[1:])):
+            seen_generation, seen = self._seen[k]
+            if seen_generation != generation:  # a new episode: the whole log, from its reset
+                seen = 0
+            conn.send((log[seen:], body_ids, positions, orientations,
+                       (self.width, self.height, view, projection, lighting, c0, c1)))
+            self._seen[k] = (generation, len(log))
+        c0, c1 = self.columns[0]
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        seg = np.empty((self.height, self.width), dtype=np.int32)
+        rgb[:, c0:c1], seg[:, c0:c1] = render_strip(client, self.width, self.height, view, projection, lighting, c0, c1)
+        for conn, proc, (c0, c1) in zip(self._conns, self._procs, self.columns[1:]):
+            if not conn.poll(_REPLY_TIMEOUT_S):
+                raise RuntimeError(f"camera strip helper (pid {proc.pid}) gave no frame in {_REPLY_TIMEOUT_S:.0f} s")
+            try:
+                status, a, b = conn.recv()
+            except (EOFError, OSError) as exc:
+                raise RuntimeError(f"camera strip helper (pid {proc.pid}) exited (code {proc.poll()})") from exc
+            if status != "ok":
+                raise RuntimeError(f"camera strip helper failed:\n{a}")
+            w = c1 - c0
+            rgb[:, c0:c1] = np.frombuffer(a, dtype=np.uint8).reshape(self.height, w, 3)
+            seg[:, c0:c1] = np.frombuffer(b, dtype=np.int32).reshape(self.height, w)
+        return rgb, seg
+
+    @property
+    def helpers_alive(self) -> int:
+        """How many helper processes are running."""
+        return sum(p.poll() is None for p in self._procs)
+
+    def close(self) -> None:
+        """Stop the helpers (safe to call twice)."""
+        if self._finalizer is not None:
+            self._finalizer()
+        self._conns, self._procs, self._seen = [], [], []
+
+
+def _stop(conns: list, procs: list) -> None:
+    for conn in conns:
+        try:
+            conn.send(None)
+        except (OSError, ValueError):
+            pass
+    for proc in procs:
+        try:
+            proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5.0)
+    for conn in conns:
+        conn.close()
