@@ -2,7 +2,8 @@
 
 Prints:
 * env steps per second and real-time factor (simulated seconds per wall second), without and
-  with the camera;
+  with the camera, the camera's frame whole and in two column strips (``render_workers=2``: a
+  helper process renders one; two rounds, interleaved);
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
 * on both ray models: ``bullet`` (the default and the reference, rays in ``rayTestBatch``) and
@@ -35,9 +36,11 @@ def make(scenario: str, camera: bool = False, config: EnvConfig | None = None):
                     disable_env_checker=True)
 
 
-def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str | None = None):
+def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str | None = None,
+             render_workers: int = 1):
     """Wall time per step of a fixed 12 deg/s sweep; optionally record each step's rays."""
-    env = make(scenario, camera, config=EnvConfig() if ray_model is None else EnvConfig(ray_model=ray_model))
+    config = EnvConfig(render_workers=render_workers)
+    env = make(scenario, camera, config=config if ray_model is None else replace(config, ray_model=ray_model))
     world = env.unwrapped.world
     rays: list[tuple[np.ndarray, np.ndarray]] = []
     if record:
@@ -146,8 +149,14 @@ def main() -> None:
         p = panda_rtf()
         if p is not None:
             panda = p if panda is None else max(panda, p)
-    cam_env, cam_step_s, _, _ = time_env(args.scenario, args.camera_steps, camera=True)
-    cam_env.close()
+    cam_step_s = strips_step_s = float("inf")
+    for _ in range(2):  # interleaved: the frame whole, then in two strips (a helper process)
+        cam_env, s, _, _ = time_env(args.scenario, args.camera_steps, camera=True)
+        cam_step_s = min(cam_step_s, s)
+        cam_env.close()
+        cam_env, s, _, _ = time_env(args.scenario, args.camera_steps, camera=True, render_workers=2)
+        strips_step_s = min(strips_step_s, s)
+        cam_env.close()
     rms, worst, n = pose_accuracy(args.scenario, 200)
     n_rays = np.mean([len(o) for o, _ in rays])
 
@@ -157,6 +166,8 @@ def main() -> None:
     print(f"{'LidarPitch-v0, no camera (bullet)':38s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
     print(f"{'  the same, ray_model=analytic':38s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
     print(f"{'LidarPitch-v0, camera 320x240':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
+    print(f"{'  the same, render_workers=2':38s}{1 / strips_step_s:10.0f}{dt / strips_step_s:14.1f}"
+          f"   ({cam_step_s / strips_step_s:.2f}x)")
     if panda is not None:
         print(f"{'panda-gym PandaReach-v3':38s}{'':10s}{panda:14.1f}")
         print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f} "

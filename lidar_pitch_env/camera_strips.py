@@ -177,8 +177,12 @@ class StripRenderer:
             seen_generation, seen = self._seen[k]
             if seen_generation != generation:  # a new episode: the whole log, from its reset
                 seen = 0
-            conn.send((log[seen:], body_ids, positions, orientations,
-                       (self.width, self.height, view, projection, lighting, c0, c1)))
+            try:
+                conn.send((log[seen:], body_ids, positions, orientations,
+                           (self.width, self.height, view, projection, lighting, c0, c1)))
+            except OSError as exc:  # BrokenPipeError: it is gone
+                proc = self._procs[k]
+                raise RuntimeError(f"camera strip helper (pid {proc.pid}) exited (code {proc.poll()})") from exc
             self._seen[k] = (generation, len(log))
         c0, c1 = self.columns[0]
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
