@@ -32,7 +32,8 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from lidar_pitch_env.bullet import connect, pybullet as pb
+from lidar_pitch_env.bullet import connect
+from lidar_pitch_env.bullet import pybullet as pb
 
 #: the client calls that change what a frame shows or which ids later calls get; all others
 #: (ray tests, queries, the physics settings) are passed on unrecorded
@@ -79,11 +80,22 @@ class MirroredClient:
         return recorded
 
 
+#: the first strip, this process's, is ``1 / (strips + FIRST_STRIP_LAG)`` of the width: it is
+#: rendered after the step's rays are cast, while the helpers start on theirs before
+FIRST_STRIP_LAG = 0.2
+
+
 def strip_columns(width: int, strips: int) -> list[tuple[int, int]]:
-    """The ``[c0, c1)`` column range of each of ``strips`` near-equal strips of ``width``."""
+    """The ``[c0, c1)`` column range of each of ``strips`` strips of ``width``: the first
+    ``width / (strips + FIRST_STRIP_LAG)`` wide, the others sharing the rest equally. Fixed for
+    a width and count, so a seeded episode's frames do not depend on the machine's timing."""
     if not 1 <= strips <= width:
         raise ValueError(f"strips: must lie in 1..{width} (the image width), got {strips}")
-    edges = [round(k * width / strips) for k in range(strips + 1)]
+    if strips == 1:
+        return [(0, width)]
+    first = max(1, min(width - strips + 1, round(width / (strips + FIRST_STRIP_LAG))))
+    rest = width - first
+    edges = [0] + [first + round(k * rest / (strips - 1)) for k in range(strips)]
     return list(zip(edges[:-1], edges[1:]))
 
 
@@ -152,6 +164,7 @@ class StripRenderer:
         self._conns: list = []
         self._procs: list = []
         self._seen: list[tuple[int, int]] = []  # (generation, calls) of the log each helper has replayed
+        self._pending = None  # (view, projection, lighting) of a submitted frame not yet collected
         self._finalizer = None
 
     def _start(self) -> None:
@@ -167,9 +180,13 @@ class StripRenderer:
             self._seen.append((-1, 0))
         self._finalizer = weakref.finalize(self, _stop, list(self._conns), list(self._procs))
 
-    def render(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
-               view, projection, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
-        """The whole frame (RGB, segmentation) of ``client``'s world with the given bodies posed."""
+    def submit(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
+               view, projection, lighting: dict) -> None:
+        """Send a frame's strips to the helpers, which start rendering at once; :meth:`collect`
+        renders this process's strip and returns the frame. ``client``'s world with ``body_ids``
+        posed as given (the other bodies as in ``client``)."""
+        if self._pending is not None:  # a frame asked for and never collected: its replies are stale
+            self._receive()
         if not self._procs:
             self._start()
         log, generation = client.log, client.generation
@@ -181,26 +198,61 @@ class StripRenderer:
                 conn.send((log[seen:], body_ids, positions, orientations,
                            (self.width, self.height, view, projection, lighting, c0, c1)))
             except OSError as exc:  # BrokenPipeError: it is gone
-                proc = self._procs[k]
-                raise RuntimeError(f"camera strip helper (pid {proc.pid}) exited (code {proc.poll()})") from exc
+                self._pending = None
+                raise self._gone(self._procs[k]) from exc
             self._seen[k] = (generation, len(log))
+        self._pending = (view, projection, lighting)
+
+    def collect(self, client: MirroredClient) -> tuple[np.ndarray, np.ndarray]:
+        """The frame of the last :meth:`submit`: RGB ``(H, W, 3)`` uint8 and segmentation ``(H, W)``.
+        This process's strip is rendered now, from ``client`` as its bodies stand now."""
+        if self._pending is None:
+            raise RuntimeError("collect() without a submit()")
+        view, projection, lighting = self._pending
         c0, c1 = self.columns[0]
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         seg = np.empty((self.height, self.width), dtype=np.int32)
-        rgb[:, c0:c1], seg[:, c0:c1] = render_strip(client, self.width, self.height, view, projection, lighting, c0, c1)
-        for conn, proc, (c0, c1) in zip(self._conns, self._procs, self.columns[1:]):
-            if not conn.poll(_REPLY_TIMEOUT_S):
-                raise RuntimeError(f"camera strip helper (pid {proc.pid}) gave no frame in {_REPLY_TIMEOUT_S:.0f} s")
-            try:
-                status, a, b = conn.recv()
-            except (EOFError, OSError) as exc:
-                raise RuntimeError(f"camera strip helper (pid {proc.pid}) exited (code {proc.poll()})") from exc
-            if status != "ok":
-                raise RuntimeError(f"camera strip helper failed:\n{a}")
+        try:
+            rgb[:, c0:c1], seg[:, c0:c1] = render_strip(client, self.width, self.height, view, projection, lighting,
+                                                        c0, c1)
+        finally:
+            replies = self._receive()
+        for (a, b), (c0, c1) in zip(replies, self.columns[1:]):
             w = c1 - c0
             rgb[:, c0:c1] = np.frombuffer(a, dtype=np.uint8).reshape(self.height, w, 3)
             seg[:, c0:c1] = np.frombuffer(b, dtype=np.int32).reshape(self.height, w)
         return rgb, seg
+
+    def render(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
+               view, projection, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`submit`, then :meth:`collect`."""
+        self.submit(client, body_ids, positions, orientations, view, projection, lighting)
+        return self.collect(client)
+
+    def _receive(self) -> list[tuple[bytes, bytes]]:
+        """Every helper's reply to the pending frame (raises on a failed or vanished helper)."""
+        self._pending = None
+        replies, error = [], None
+        for conn, proc in zip(self._conns, self._procs):
+            try:
+                if not conn.poll(_REPLY_TIMEOUT_S):
+                    raise RuntimeError(f"camera strip helper (pid {proc.pid}) gave no frame in {_REPLY_TIMEOUT_S:.0f} s")
+                status, a, b = conn.recv()
+                if status != "ok":
+                    raise RuntimeError(f"camera strip helper failed:\n{a}")
+                replies.append((a, b))
+            except (EOFError, OSError) as exc:
+                error = error or self._gone(proc)
+                error.__cause__ = exc
+            except RuntimeError as exc:
+                error = error or exc
+        if error is not None:
+            raise error
+        return replies
+
+    @staticmethod
+    def _gone(proc) -> RuntimeError:
+        return RuntimeError(f"camera strip helper (pid {proc.pid}) exited (code {proc.poll()})")
 
     @property
     def helpers_alive(self) -> int:
@@ -211,7 +263,7 @@ class StripRenderer:
         """Stop the helpers (safe to call twice)."""
         if self._finalizer is not None:
             self._finalizer()
-        self._conns, self._procs, self._seen = [], [], []
+        self._conns, self._procs, self._seen, self._pending = [], [], [], None
 
 
 def _stop(conns: list, procs: list) -> None:

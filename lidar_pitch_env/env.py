@@ -283,11 +283,16 @@ class LidarPitchEnv(gym.Env):
         t0 = self._time_s
         self._run_motor(act, t0)
         t1 = t0 + self.dt
+        t_end = (self._steps + 1) * self.dt  # no drift from summing dt
+        # a frame when one is due (1 us of slack: step times are multiples of dt, not sums); the
+        # head's pitch at the step's end is known now, so strip helpers start on it at once
+        frame_due = self.camera_enabled and t_end - self._image_time_s >= self._frame_period_s - 1e-6
+        if frame_due:
+            self.world.request_frame(self.device.pitch_rad, t_end)
         returns_on_people, finished = self._scan_step(t0, t1)
         self._steps += 1
-        self._time_s = self._steps * self.dt  # no drift from summing dt
-        # a frame when one is due (1 us of slack: step times are multiples of dt, not sums)
-        if self.camera_enabled and self._time_s - self._image_time_s >= self._frame_period_s - 1e-6:
+        self._time_s = t_end
+        if frame_due:
             self._image, self._last_boxes = self.world.render_camera(self.device.pitch_rad, self._time_s)
             self._image_time_s = self._time_s
         truncated = self._steps >= self._max_steps

@@ -216,6 +216,7 @@ class SensingWorld:
         self._gui = render_gui
         self.client = connect(gui=render_gui)
         self._strips = None
+        self._requested = None  # (pitch, time) of the frame the strip helpers are rendering
         if render_workers > 1:  # the client records what its mirrors must replay
             self.client = MirroredClient(self.client)
             self._strips = StripRenderer(device.camera.width_px, device.camera.height_px, render_workers)
@@ -448,6 +449,24 @@ class SensingWorld:
         body[idx], link[idx], frac[idx] = b, lk, f
 
     # -- camera -----------------------------------------------------------------------------
+    def request_frame(self, pitch_rad: float, t_s: float) -> None:
+        """Start the camera strip helpers on the frame at a pitch and time (``render_workers`` > 1;
+        nothing otherwise), so that they render while this process casts the step's rays; the
+        :meth:`render_camera` of the same pitch and time then finishes it."""
+        if self._strips is None:
+            return
+        self._strips.submit(self.client, *self._body_poses(self.poses(t_s)), self.camera.view_matrix(pitch_rad),
+                            self.camera.projection, self.lighting)
+        self._requested = (pitch_rad, t_s)
+
+    def _body_poses(self, poses: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every person's body ids with their positions and orientations in ``poses``."""
+        if not self.people:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
+        return (np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people]),
+                np.concatenate([pose.positions for pose in poses]),
+                np.concatenate([pose.orientations for pose in poses]))
+
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
         """The head camera's image at a pitch and time, and each person's ground-truth box."""
         poses = self.poses(t_s)
@@ -456,15 +475,12 @@ class SensingWorld:
         self._applied = list(poses)
         if self._strips is None:
             rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
-        else:  # the people's bodies, as just posed here, for the mirrors
-            if self.people:
-                ids = np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people])
-                positions = np.concatenate([pose.positions for pose in poses])
-                orientations = np.concatenate([pose.orientations for pose in poses])
-            else:
-                ids, positions, orientations = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
-            rgb, seg = self._strips.render(self.client, ids, positions, orientations, self.camera.view_matrix(pitch_rad),
-                                           self.camera.projection, self.lighting)
+        else:
+            if self._requested != (pitch_rad, t_s):  # not asked for ahead (or for another frame)
+                self._strips.submit(self.client, *self._body_poses(poses), self.camera.view_matrix(pitch_rad),
+                                    self.camera.projection, self.lighting)
+            self._requested = None
+            rgb, seg = self._strips.collect(self.client)
         return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))
 
     def close(self) -> None:

@@ -7,10 +7,10 @@ on the other side of it: the tests bound how many (measured: one pixel in about 
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-import gymnasium as gym
 import lidar_pitch_env  # noqa: F401
 from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer, render_strip, strip_columns, strip_projection
 from lidar_pitch_env.config import EnvConfig
@@ -21,7 +21,9 @@ def test_strip_columns_tile_the_image_and_reject_bad_counts() -> None:
         cols = strip_columns(width, n)
         assert cols[0][0] == 0 and cols[-1][1] == width and len(cols) == n
         assert all(a[1] == b[0] for a, b in zip(cols, cols[1:]))
-        assert max(c1 - c0 for c0, c1 in cols) - min(c1 - c0 for c0, c1 in cols) <= 1
+        widths = [c1 - c0 for c0, c1 in cols]
+        assert min(widths) >= 1 and max(widths[1:]) - min(widths[1:]) <= 1  # the helpers share alike
+        assert widths[0] == max(1, min(width - n + 1, round(width / (n + 0.2))))  # this process: less
     for bad in (0, 321):
         with pytest.raises(ValueError, match="strips"):
             strip_columns(320, bad)
