@@ -189,6 +189,12 @@ class EnvConfig:
         ``docs/performance.md``); a closed loop can still diverge from the other model's episode.
         The default can be set for a whole run with the environment variable
         ``LIDAR_PITCH_RAY_MODEL`` (:data:`RAY_MODEL_ENV`).
+    :param render_workers: processes that render each camera frame together, in column strips
+        (this one and ``render_workers - 1`` helpers holding a mirror of the world:
+        :mod:`lidar_pitch_env.camera_strips`). The frames are those of one process but for a
+        pixel on a triangle's edge now and then (the strips are projected through another
+        matrix: measured, 3 pixels in 26 frames); more workers only pay where cores are free (an
+        evaluation's episodes already use one core each), hence the default 1.
     """
 
     control_period_s: float = 0.05
@@ -202,6 +208,7 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_pitch_deg: float = 0.0
     ray_model: str = field(default_factory=default_ray_model)
+    render_workers: int = 1
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")
@@ -221,6 +228,8 @@ class EnvConfig:
         v.positive(self.max_sweep_s, "max_sweep_s")
         v.finite(self.initial_pitch_deg, "initial_pitch_deg")
         v.one_of(self.ray_model, RAY_MODELS, "ray_model")
+        v.require(isinstance(self.render_workers, int) and not isinstance(self.render_workers, bool)
+                  and 1 <= self.render_workers <= 64, "render_workers", f"must be an integer in 1..64, got {self.render_workers!r}")
 
     @property
     def substeps(self) -> int:

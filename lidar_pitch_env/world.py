@@ -22,6 +22,7 @@ from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
+from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer, strip_columns
 from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
@@ -199,17 +200,26 @@ class SensingWorld:
     :param pose_period_s: how often people's poses are refreshed while casting.
     :param render_gui: open PyBullet's GUI (``render_mode="human"``).
     :param ray_model: ``analytic`` or ``bullet`` (see ``EnvConfig.ray_model``).
+    :param render_workers: processes that share each camera frame, in column strips
+        (:mod:`lidar_pitch_env.camera_strips`; 1: this process renders it whole).
     """
 
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
-                 ray_model: str = "bullet") -> None:
+                 ray_model: str = "bullet", render_workers: int = 1) -> None:
         if ray_model not in RAY_MODELS:
             raise ValueError(f"ray_model: one of {', '.join(RAY_MODELS)}, got {ray_model!r}")
+        # checked here too, for worlds built without an EnvConfig
+        strip_columns(device.camera.width_px, render_workers)
         self.device = device
         self.pose_period_s = pose_period_s
         self.ray_model = ray_model
         self._gui = render_gui
         self.client = connect(gui=render_gui)
+        self._strips = None
+        self._requested = None  # (pitch, time) of the frame the strip helpers are rendering
+        if render_workers > 1:  # the client records what its mirrors must replay
+            self.client = MirroredClient(self.client)
+            self._strips = StripRenderer(device.camera.width_px, device.camera.height_px, render_workers)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
         self.camera = HeadCamera(device.camera, device.head)
         self.people: list[Person] = []
@@ -439,17 +449,44 @@ class SensingWorld:
         body[idx], link[idx], frac[idx] = b, lk, f
 
     # -- camera -----------------------------------------------------------------------------
+    def request_frame(self, pitch_rad: float, t_s: float) -> None:
+        """Start the camera strip helpers on the frame at a pitch and time (``render_workers`` > 1;
+        nothing otherwise), so that they render while this process casts the step's rays; the
+        :meth:`render_camera` of the same pitch and time then finishes it."""
+        if self._strips is None:
+            return
+        self._strips.submit(self.client, *self._body_poses(self.poses(t_s)), self.camera.view_matrix(pitch_rad),
+                            self.camera.projection, self.lighting)
+        self._requested = (pitch_rad, t_s)
+
+    def _body_poses(self, poses: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every person's body ids with their positions and orientations in ``poses``."""
+        if not self.people:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
+        return (np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people]),
+                np.concatenate([pose.positions for pose in poses]),
+                np.concatenate([pose.orientations for pose in poses]))
+
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
         """The head camera's image at a pitch and time, and each person's ground-truth box."""
         poses = self.poses(t_s)
         for person, pose in zip(self.people, poses):
             person.apply(pose)
         self._applied = list(poses)
-        rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+        if self._strips is None:
+            rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+        else:
+            if self._requested != (pitch_rad, t_s):  # not asked for ahead (or for another frame)
+                self._strips.submit(self.client, *self._body_poses(poses), self.camera.view_matrix(pitch_rad),
+                                    self.camera.projection, self.lighting)
+            self._requested = None
+            rgb, seg = self._strips.collect(self.client)
         return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))
 
     def close(self) -> None:
-        """Disconnect (safe to call twice)."""
+        """Disconnect and stop any camera strip helpers (safe to call twice)."""
+        if self._strips is not None:
+            self._strips.close()
         if self.client is not None:
             try:
                 self.client.disconnect()
