@@ -2,13 +2,16 @@
 
 TinyRenderer, PyBullet's CPU renderer, costs about a fixed 2-3 ms a frame plus a few hundred
 nanoseconds for each pixel a surface covers, and it holds the GIL, so threads cannot share the
-work. Here a frame of ``W`` columns is cut into ``n`` strips: this process renders the first, and
-each other strip is rendered at the same moment by a helper process holding a mirror of the
-world (its own PyBullet client, built by the same calls). A strip is rendered at its own width
-through the camera's projection matrix followed by the map of the strip's columns onto the whole
-viewport, ``x' = a x + b`` in normalised device coordinates; every pixel comes out as in the
-whole frame, so the images, segmentation masks and boxes equal those of one render
-(``tests/test_camera_strips.py``, several scenes and pitches) and seeded episodes are unchanged.
+work. Here a frame of ``W`` columns is cut into ``n`` strips: each helper process, holding a
+mirror of the world (its own PyBullet client, built by the same calls), starts on its strip as
+soon as the step's physics has fixed the head's pitch at the step's end; this process casts the
+step's rays meanwhile and then renders the first, narrower strip (:func:`strip_columns`). A strip
+is rendered at its own width through the camera's projection matrix followed by the map of the
+strip's columns onto the whole viewport, ``x' = a x + b`` in normalised device coordinates. In
+exact arithmetic every pixel is the whole frame's; in floating point a pixel on a triangle's edge
+now and then falls on the other side (3 pixels in 26 frames of 76,800 in
+``tests/test_camera_strips.py``, which bounds it, and boxes within a pixel), so a closed loop
+that reads the image can part from the one-process episode, as with any renderer change.
 
 The mirror: :class:`MirroredClient` stands in for the world's ``BulletClient`` and records every
 call that creates, removes or colours a body (since the last ``resetSimulation``, the start of
