@@ -107,10 +107,54 @@ def test_fit_clones_a_teacher_that_depends_on_the_observation() -> None:
     ({"bc_teacher": "cascade-oracle", "init_action": "-20,30,12"}, "bc_teacher"),
     ({"bc_teacher": "cascade-oracle", "bc_episodes": 0}, "bc_episodes"),
     ({"bc_teacher": "cascade-oracle", "bc_lr": 0.0}, "bc_lr"),
+    ({"bc_anchor_steps": 4}, "bc_anchor_steps"),
+    ({"bc_teacher": "cascade-oracle", "bc_anchor_steps": -1}, "bc_anchor_steps"),
 ])
 def test_bad_cloning_options(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         AgentArgs(**kwargs).validate()
+
+
+def test_the_anchor_pulls_the_actor_back_to_its_teacher_and_leaves_the_rest() -> None:
+    """``--bc-anchor-steps``: after an update (not before the first), the callback's steps lower the
+    actor's squared error to the teacher's actions; the critic and the exploration noise stay."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from training.agent import bc_anchor_callback
+
+    class Obs(_Counter):
+        action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    norm = VecNormalize(DummyVecEnv([Obs]), norm_obs=False, norm_reward=False)
+    model = PPO("MultiInputPolicy", norm, n_steps=16, batch_size=16, policy_kwargs={"net_arch": [16]}, seed=0)
+    model.set_logger(configure(None, []))
+    rng = np.random.default_rng(0)
+    n = 400
+    frames = {"a": rng.uniform(-5, 5, (n, 2)).astype(np.float32), "b": rng.uniform(-5, 5, (n, 1)).astype(np.float32)}
+    actions = np.stack([np.tanh(frames["a"][:, 0]), 0.5 * np.ones(n), -np.tanh(frames["b"][:, 0])], 1).astype(np.float32)
+    demos = imitation.Demonstrations(frames, actions, np.zeros(n), np.r_[True, np.zeros(n - 1, bool)], 1, 0.0, [])
+    args = AgentArgs(bc_teacher="fixed-24", bc_anchor_steps=40, bc_lr=3e-2, batch_size=64, frame_stack=1)
+    callback = bc_anchor_callback(args, demos, norm)
+    callback.init_callback(model)
+
+    def error() -> float:
+        with torch.no_grad():
+            obs = {k: torch.as_tensor(x) for k, x in imitation.student_inputs(norm, demos, 1).items()}
+            return float(((model.policy.get_distribution(obs).distribution.mean - torch.as_tensor(actions)) ** 2).mean())
+
+    value_net = [p.detach().clone() for p in model.policy.value_net.parameters()]
+    log_std = model.policy.log_std.detach().clone()
+    before = error()
+    callback.on_rollout_start()  # the first rollout: no update was made, nothing to pull back
+    assert error() == before and callback.losses == []
+    for _ in range(5):
+        callback.on_rollout_start()
+    assert len(callback.losses) == 5 and error() < 0.5 * before
+    assert all(torch.equal(a, b) for a, b in zip(value_net, model.policy.value_net.parameters()))
+    assert torch.equal(model.policy.log_std, log_std)
+    norm.close()
 
 
 def test_priming_gives_the_student_the_chain_s_normalised_inputs() -> None:

@@ -137,6 +137,11 @@ class AgentArgs:
     """with --bc-teacher: passes over the demonstrations"""
     bc_lr: float = 1e-3
     """with --bc-teacher: Adam learning rate of the fit"""
+    bc_anchor_steps: int = 0
+    """with --bc-teacher: after every PPO update, this many mini-batch steps of the clone's own loss
+    (the mean action's squared error to the teacher's, on the demonstrations; Adam at --bc-lr / 10)
+    that hold the policy near its teacher while PPO looks for better (0: none; the PPO+BC of
+    DAPG and of "Overcoming exploration with demonstrations", alternated rather than summed)"""
     target_kl: float = 0.0
     """stop a PPO update's epochs early past this KL divergence (0: no limit)"""
     buffer_size: int = 30_000
@@ -203,6 +208,8 @@ class AgentArgs:
         for name in ("bc_episodes", "bc_epochs"):
             v.require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)!r}")
         v.positive(self.bc_lr, "bc_lr")
+        v.require(self.bc_anchor_steps >= 0, "bc_anchor_steps", f"must be >= 0, got {self.bc_anchor_steps!r}")
+        v.require(not self.bc_anchor_steps or self.bc_teacher, "bc_anchor_steps", "needs --bc-teacher")
         self.initial_action()
 
     def initial_action(self) -> np.ndarray | None:
@@ -483,9 +490,10 @@ def set_initial_action(policy: Any, action: np.ndarray | None) -> None:
         policy.action_net.bias.copy_(torch.as_tensor(action, dtype=policy.action_net.bias.dtype))
 
 
-def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space: Any) -> dict[str, Any]:
+def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space: Any) -> tuple[dict[str, Any], Any]:
     """``--bc-teacher``: fit the new model to the teacher's demonstrations (:mod:`training.imitation`),
-    write ``bc_agent.pt`` (the clone, before PPO), and return what the run's config records."""
+    write ``bc_agent.pt`` (the clone, before PPO); return what the run's config records and the
+    demonstrations (for ``--bc-anchor-steps``)."""
     from policies.sb3_agent import save_checkpoint
     from training import imitation
 
@@ -504,7 +512,7 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
                "teacher_mean_q": float(np.nanmean(q)) if np.isfinite(q).any() else None, **losses}
     print(f"behaviour cloning: {summary['steps']} steps of {args.bc_teacher} in {summary['collect_s']:.0f} s; "
           f"action MSE {losses['action_mse']:.4f} (predicting the mean: {losses['action_mse_of_mean']:.4f})")
-    return summary
+    return summary, demos
 
 
 def load_model(args: AgentArgs, zip_path: Path, env: Any, tb_dir: Path) -> Any:
@@ -696,6 +704,55 @@ def make_callbacks(args: AgentArgs, run: Path, eval_env: Any, frame_space: Any, 
     return [evaluation, checkpoints, WallClock()]
 
 
+def bc_anchor_callback(args: AgentArgs, demos: Any, norm: Any) -> Any:
+    """``--bc-anchor-steps``: a callback that, after each PPO update (at the next rollout's start),
+    takes that many mini-batch steps of the mean action's squared error to the teacher's actions on
+    the demonstrations as the policy sees them now (normalised with the current statistics,
+    stacked). Its ``losses`` keep each round's mean loss."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from training import imitation
+
+    class BCAnchor(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rng = np.random.default_rng(args.seed + 7)
+            self.losses: list[float] = []
+            self._opt = None
+            self._rollouts = 0
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            self._rollouts += 1
+            if self._rollouts == 1:  # nothing was updated yet
+                return
+            policy = self.model.policy
+            if self._opt is None:  # the actor only: neither the exploration noise nor the critic
+                params = [p for name, p in policy.named_parameters() if name != "log_std" and "value_net" not in name]
+                self._opt = torch.optim.Adam(params, lr=args.bc_lr / 10.0)
+            inputs = imitation.student_inputs(norm, demos, args.n_stack)
+            n = len(demos.actions)
+            act = torch.as_tensor(demos.actions, dtype=torch.float32)
+            total = 0.0
+            policy.set_training_mode(True)
+            for _ in range(args.bc_anchor_steps):
+                idx = self.rng.integers(0, n, size=min(args.batch_size, n))
+                batch = {k: torch.as_tensor(x[idx], dtype=torch.float32) for k, x in inputs.items()}
+                loss = ((policy.get_distribution(batch).distribution.mean - act[idx]) ** 2).mean()
+                self._opt.zero_grad()
+                loss.backward()
+                self._opt.step()
+                total += float(loss.detach())
+            policy.set_training_mode(False)
+            self.losses.append(total / args.bc_anchor_steps)
+            self.logger.record("train/bc_anchor_loss", self.losses[-1])
+
+    return BCAnchor()
+
+
 def _preload_evaluations(callback: Any, run: Path, up_to: int) -> None:
     """On resume, give ``EvalCallback`` the evaluations made before, so ``evaluations.npz`` stays whole."""
     path = run / "evaluations.npz"
@@ -758,10 +815,17 @@ def train(args: AgentArgs, argv: list[str] | None = None,
     try:
         model = load_model(args, resume_from[0], train_env, tb_dir) if resume_from else make_model(args, train_env,
                                                                                                    tb_dir)
+        demos = None
         if args.bc_teacher and not resume_from:
-            config["behaviour_cloning"] = clone_teacher(args, model, train_norm, run, frame_space)
+            config["behaviour_cloning"], demos = clone_teacher(args, model, train_norm, run, frame_space)
+        elif args.bc_anchor_steps:  # a resumed run collects the same demonstrations again
+            from training import imitation
+
+            demos = imitation.collect(args, args.bc_teacher, args.bc_episodes, progress=args.progress_bar)
         callbacks = make_callbacks(args, run, eval_env, frame_space, curve, start, wall_offset_s, on_evaluation,
                                    evaluate_first=bool(args.bc_teacher) and not resume_from)
+        if args.bc_anchor_steps:
+            callbacks.append(bc_anchor_callback(args, demos, train_norm))
         write_json(config_path, config)
         if resume_from:
             _preload_evaluations(callbacks[0], run, done_steps)
