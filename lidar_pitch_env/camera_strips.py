@@ -226,12 +226,6 @@ class StripRenderer:
             seg[:, c0:c1] = np.frombuffer(b, dtype=np.int32).reshape(self.height, w)
         return rgb, seg
 
-    def render(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
-               view, projection, lighting: dict) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`submit`, then :meth:`collect`."""
-        self.submit(client, body_ids, positions, orientations, view, projection, lighting)
-        return self.collect(client)
-
     def _receive(self) -> list[tuple[bytes, bytes]]:
         """Every helper's reply to the pending frame (raises on a failed or vanished helper)."""
         self._pending = None
@@ -245,8 +239,9 @@ class StripRenderer:
                     raise RuntimeError(f"camera strip helper failed:\n{a}")
                 replies.append((a, b))
             except (EOFError, OSError) as exc:
-                error = error or self._gone(proc)
-                error.__cause__ = exc
+                if error is None:
+                    error = self._gone(proc)
+                    error.__cause__ = exc
             except RuntimeError as exc:
                 error = error or exc
         if error is not None:

@@ -22,7 +22,7 @@ from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
-from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer, strip_columns
+from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer
 from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
@@ -208,8 +208,6 @@ class SensingWorld:
                  ray_model: str = "bullet", render_workers: int = 1) -> None:
         if ray_model not in RAY_MODELS:
             raise ValueError(f"ray_model: one of {', '.join(RAY_MODELS)}, got {ray_model!r}")
-        # checked here too, for worlds built without an EnvConfig
-        strip_columns(device.camera.width_px, render_workers)
         self.device = device
         self.pose_period_s = pose_period_s
         self.ray_model = ray_model
@@ -217,9 +215,9 @@ class SensingWorld:
         self.client = connect(gui=render_gui)
         self._strips = None
         self._requested = None  # (pitch, time) of the frame the strip helpers are rendering
-        if render_workers > 1:  # the client records what its mirrors must replay
-            self.client = MirroredClient(self.client)
+        if render_workers != 1:  # the client records what its mirrors must replay (a bad count raises)
             self._strips = StripRenderer(device.camera.width_px, device.camera.height_px, render_workers)
+            self.client = MirroredClient(self.client)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
         self.camera = HeadCamera(device.camera, device.head)
         self.people: list[Person] = []
@@ -453,19 +451,21 @@ class SensingWorld:
         """Start the camera strip helpers on the frame at a pitch and time (``render_workers`` > 1;
         nothing otherwise), so that they render while this process casts the step's rays; the
         :meth:`render_camera` of the same pitch and time then finishes it."""
-        if self._strips is None:
-            return
-        self._strips.submit(self.client, *self._body_poses(self.poses(t_s)), self.camera.view_matrix(pitch_rad),
+        if self._strips is not None:
+            self._submit_frame(pitch_rad, t_s)
+
+    def _submit_frame(self, pitch_rad: float, t_s: float) -> None:
+        """Send the strip helpers the frame at a pitch and time: every person's bodies posed then."""
+        poses = self.poses(t_s)
+        if self.people:
+            ids = np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people])
+            positions = np.concatenate([pose.positions for pose in poses])
+            orientations = np.concatenate([pose.orientations for pose in poses])
+        else:
+            ids, positions, orientations = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
+        self._strips.submit(self.client, ids, positions, orientations, self.camera.view_matrix(pitch_rad),
                             self.camera.projection, self.lighting)
         self._requested = (pitch_rad, t_s)
-
-    def _body_poses(self, poses: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every person's body ids with their positions and orientations in ``poses``."""
-        if not self.people:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
-        return (np.concatenate([np.asarray(p.body_ids, dtype=np.int64) for p in self.people]),
-                np.concatenate([pose.positions for pose in poses]),
-                np.concatenate([pose.orientations for pose in poses]))
 
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
         """The head camera's image at a pitch and time, and each person's ground-truth box."""
@@ -477,8 +477,7 @@ class SensingWorld:
             rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
         else:
             if self._requested != (pitch_rad, t_s):  # not asked for ahead (or for another frame)
-                self._strips.submit(self.client, *self._body_poses(poses), self.camera.view_matrix(pitch_rad),
-                                    self.camera.projection, self.lighting)
+                self._submit_frame(pitch_rad, t_s)
             self._requested = None
             rgb, seg = self._strips.collect(self.client)
         return rgb, self.camera.boxes_from_mask(seg, self._owner_of_body, len(self.people))

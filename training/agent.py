@@ -741,7 +741,7 @@ def bc_anchor_callback(args: AgentArgs, demos: Any, norm: Any) -> Any:
             for _ in range(args.bc_anchor_steps):
                 idx = self.rng.integers(0, n, size=min(args.batch_size, n))
                 batch = {k: torch.as_tensor(x[idx], dtype=torch.float32) for k, x in inputs.items()}
-                loss = ((policy.get_distribution(batch).distribution.mean - act[idx]) ** 2).mean()
+                loss = imitation.action_loss(policy, batch, act[idx])
                 self._opt.zero_grad()
                 loss.backward()
                 self._opt.step()

@@ -187,6 +187,12 @@ def student_inputs(norm: Any, demos: Demonstrations, n_stack: int) -> dict[str, 
     return stack_frames(norm.normalize_obs(demos.frames), demos.starts, n_stack)
 
 
+def action_loss(policy: Any, batch: dict[str, Any], actions: Any) -> Any:
+    """The squared error (mean over the batch and the action's dimensions, a torch scalar) of the
+    policy's mean action to ``actions``: the clone's loss, in :func:`fit` and in PPO's anchor."""
+    return ((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean()
+
+
 def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_targets: np.ndarray,
         epochs: int, batch_size: int = 256, lr: float = 1e-3, value_weight: float = 0.5, seed: int = 0,
         progress: bool = True) -> dict[str, float]:
@@ -212,9 +218,8 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
         for a in range(0, n, batch_size):
             idx = torch.as_tensor(order[a:a + batch_size])
             batch = {k: x[idx] for k, x in obs_t.items()}
-            mean = policy.get_distribution(batch).distribution.mean
             value = policy.predict_values(batch).reshape(-1)
-            loss = ((mean - act_t[idx]) ** 2).mean() + value_weight * ((value - val_t[idx]) ** 2).mean()
+            loss = action_loss(policy, batch, act_t[idx]) + value_weight * ((value - val_t[idx]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -233,5 +238,5 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
             "value_var": float(val_t.var()) if n > 1 else math.nan}
 
 
-__all__ = ["DEMO_SEED_BASE", "Demonstrations", "collect", "demo_seeds", "discounted_returns", "fit",
+__all__ = ["DEMO_SEED_BASE", "Demonstrations", "action_loss", "collect", "demo_seeds", "discounted_returns", "fit",
            "prime_normalisation", "stack_frames", "student_inputs"]
