@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     learned.reset(0.0)
     c = ControlConfig()
     pid = SpeedPID(c.kp_v_s_rad, c.ki_v_rad, kf=c.kf_v_s_rad, kc=c.friction_feedforward_v,
-                   output_limits=(-24.0, 24.0), separation_threshold=c.separation_threshold_rad_s)
+                   output_limits=(-24.0, 24.0), separation_threshold=c.separation_threshold_rad_s,
+                   separation_timeout=c.separation_timeout_s)
     rng = np.random.default_rng(0)
     refs = rng.uniform(-0.5, 0.5, 1024).tolist()
 

@@ -137,6 +137,42 @@ def test_env_learned_controller_tracks_a_sweep():
     assert cruise.max() < LEARNED_CRUISE_MAX_DEG_S
 
 
+# The commands the cascade gave on paper-random seed 1017 in session 11's comparison, step by step
+# (exact: the stall depends on them): a fast sweep, then a narrow one begun while the head runs
+# down at 24 deg/s, then the full search sweep. With the integral separated for as long as the
+# error lasts, the head overran the narrow range's low end (-6.7 deg) down to -19.4 deg and stalled
+# there for the rest of the episode, the integral frozen at a value too low to lift it.
+_FULL = (-20.0, 30.0, 24.0)
+_NARROW = (-12.309932474020213, 24.428692808745403)
+STALL_COMMANDS = [(1, _FULL), (1, (*_NARROW, 5.0)), (1, (*_NARROW, 49.63561173082497)),
+                  (25, (*_NARROW, 33.09040782054998)), (2, _FULL),
+                  (26, (-6.710593137499642, 13.22512267573575, 17.95606017855023)), (60, _FULL)]
+
+
+def _pitch_under(commands, control: ControlConfig, seed: int = 1017) -> np.ndarray:
+    env = gym.make("LidarPitch-v0", scenario="empty", action_type="sweep", control=control,
+                   disable_env_checker=True)
+    env.reset(seed=seed)
+    u, pitch = env.unwrapped, []
+    for steps, command in commands:
+        action = encode_sweep(*command, u.config.sweep)
+        for _ in range(steps):
+            env.step(action)
+            pitch.append(math.degrees(u.device.pitch_rad))  # the true pitch (a test reads the sim)
+    env.close()
+    return np.asarray(pitch)
+
+
+def test_separation_timeout_keeps_the_head_from_stalling():
+    pitch = _pitch_under(STALL_COMMANDS, ControlConfig())
+    search = pitch[56:]  # the full search sweep after the narrow one
+    assert search.max() > 25.0 and search.min() < -5.0, "the head must sweep the search range"
+    assert pitch[30:56].min() > -6.7 - 5.0, "the narrow sweep's low end overrun by at most 5 deg"
+    # and the case still holds the failure the timeout removes: Eq. 21 to the letter stalls
+    stalled = _pitch_under(STALL_COMMANDS, ControlConfig(separation_timeout_s=None))
+    assert np.ptp(stalled[70:]) < 0.5
+
+
 def test_speed_mode_tracks_an_external_reference_and_returns_to_the_sweep():
     """``set_speed_reference``: the PID tracks the given speed; ``None`` restarts the sweep at rest."""
     mcu = OnboardController(ControlConfig(), "eso_is_pid")

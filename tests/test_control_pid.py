@@ -49,6 +49,39 @@ def test_pid_separation_freezes_integral_above_threshold():
     assert plain.update(1.0, 0.0, 0.1) == pytest.approx(1.0)  # plain PID: zeta = 1
 
 
+def test_pid_separation_ends_after_its_timeout():
+    # a large error that lasts is a load (a stalled head), not a transient: after the timeout the
+    # integral accumulates again; an error back inside epsilon restarts the clock
+    pid = SpeedPID(kp=0.0, ki=10.0, separation_threshold=0.5, separation_timeout=0.2)
+    assert pid.separation_timeout == 0.2
+    outs = [pid.update(1.0, 0.0, 0.1) for _ in range(4)]
+    assert outs == pytest.approx([0.0, 0.0, 1.0, 2.0])  # separated for 0.2 s, then 10 * 1 * 0.1 a tick
+    assert not pid.separated
+    assert pid.update(0.3, 0.0, 0.1) == pytest.approx(2.3)  # inside: integrates, clock restarts
+    assert pid.update(1.0, 0.0, 0.1) == pytest.approx(2.3)  # outside again: separated anew
+    assert pid.separated
+
+
+def test_separation_timeout_frees_a_stalled_head():
+    # a head held by a load the proportional term cannot lift (stiction plus gravity: 1.5 V before it
+    # moves) with the integral frozen at -0.7 V from the last descent: Eq. 21 to the letter keeps
+    # it there for good; with the timeout the integral lifts it and the error returns inside epsilon
+    def run(timeout):
+        pid = SpeedPID(kp=0.267, ki=53.3, kf=3.0, kc=0.333, output_limits=(-24.0, 24.0),
+                       separation_threshold=0.25, separation_timeout=timeout)
+        pid.reset(-0.7 - 0.333 - 3.0 * 0.42 - 0.267 * 0.42, speed_ref=0.42, speed=0.0)  # integral -0.7 V
+        speed, errors = 0.0, []
+        for _ in range(40):  # 2 s at the PID's 20 Hz; the plant settles within a tick
+            u = pid.update(0.42, speed, 0.05)
+            speed = max(0.0, u - 1.5) / 3.0
+            errors.append(0.42 - speed)
+        return errors
+    stuck = run(None)
+    assert min(stuck) == pytest.approx(0.42)  # never moves
+    freed = run(0.1)
+    assert max(abs(e) for e in freed[10:]) <= 0.25
+
+
 def test_pid_derivative_on_given_acceleration_and_feed_forward():
     pid = SpeedPID(kp=0.0, ki=0.0, kd=0.5)
     assert pid.update(0.0, 0.0, 0.05, accel_ref=2.0, accel=0.5) == pytest.approx(0.75)  # 0.5 * 1.5
@@ -73,6 +106,8 @@ def test_pid_setters_validate():
         pid.output_limits = (1.0, -1.0)
     with pytest.raises(ValueError, match="separation_threshold"):
         pid.separation_threshold = 0.0
+    with pytest.raises(ValueError, match="separation_timeout"):
+        pid.separation_timeout = -0.1
     with pytest.raises(ValueError, match="dt"):
         pid.update(0.0, 0.0, 0.0)
     pid.output_limits = (None, 2.0)

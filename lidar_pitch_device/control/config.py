@@ -70,6 +70,16 @@ class ControlConfig:
         at a reversal, ``2 (dkf w + 0.53 - kc)`` with the unit's spread ``dkf`` (+/-10 % of
         ``kf``): up to 0.6 V for the +/-20 deg/s square wave (0.18 rad/s, inside ``epsilon``).
         The sweep ramps its reversals, so there the error stays inside and the integral follows.
+    :param separation_timeout_s: the longest the integral stays separated while ``|e| > epsilon``
+        (s; ``None``: for as long as the error lasts, Eq. 21 to the letter). A load no ``epsilon``
+        foresees breaks the bound above: gravity far down a sweep, with the integral frozen at the
+        value of the last descent, can hold the head still against a reference that proportional
+        action alone cannot lift it to (session 12 found the cascade stalled at -19 deg for the
+        rest of the episode on 2 of 100 comparison episodes, and overrunning a narrow sweep's end
+        by 12 deg before that). Chosen on tuning units 100-109 (``experiments.tune_control.score``,
+        the gains kept): no limit J = 2.14 deg/s (varying sweep 2.33, turn-around 0.56 deg: over
+        the 0.5 bound), 0.05 s 1.84, **0.1 s 1.84** (sweep 1.72, turn-around 0.31), 0.25 s 1.88,
+        1 s 1.99; the square wave is the same for all (its steps leave ``epsilon`` for one tick).
     :param voltage_limit_v: the output is clamped to +/- this (the motor supply).
     :param eso_bandwidth_rad_s: ``omega_o`` of the ESO (:func:`~.eso.bandwidth_gains`). At 45 rad/s
         a quantised ramp's speed carries 0.87 deg/s RMS noise at 2 deg/s, 0.30 at 10 deg/s (0.40
@@ -101,6 +111,7 @@ class ControlConfig:
     kf_v_s_rad: float = 3.0
     friction_feedforward_v: float = 0.333
     separation_threshold_rad_s: float = 0.25
+    separation_timeout_s: float | None = 0.1
     voltage_limit_v: float = 24.0
     eso_bandwidth_rad_s: float = 45.0
     eso_delta_rad: float = 0.01
@@ -130,6 +141,8 @@ class ControlConfig:
             "sweep_anchor_time_constant_s",
         ):
             v.positive(getattr(self, name), name)
+        if self.separation_timeout_s is not None:
+            v.positive(self.separation_timeout_s, "separation_timeout_s")
         check_eso_stable(self.eso_betas, self.eso_delta_rad, self.eso_max_step_s, "eso_bandwidth_rad_s")
         v.one_of(self.kalman_model, KALMAN_MODELS, "kalman_model")
         v.require(

@@ -138,6 +138,7 @@ class OnboardController:
             kc=c.friction_feedforward_v,
             output_limits=(-c.voltage_limit_v, c.voltage_limit_v),
             separation_threshold=c.separation_threshold_rad_s if separated else None,
+            separation_timeout=c.separation_timeout_s,
         )
         self.trajectory = SweepTrajectory(c.sweep_accel_rad_s2, c.sweep_anchor_time_constant_s)
         self.learned: LearnedSpeedController | None = None

@@ -39,7 +39,12 @@ class SpeedPID:
     A caveat of separation with a frozen integral: proportional action alone must bring ``|e|``
     inside ``epsilon`` after a load change, or the loop stays separated with a steady error. For
     a plant of gain ``K`` whose required voltage jumps by ``du`` (Coulomb friction and dead
-    zone flip at a reversal) that needs ``epsilon > K du / (1 + K kp)``.
+    zone flip at a reversal) that needs ``epsilon > K du / (1 + K kp)``. A load no threshold
+    foresees (gravity at the far end of a sweep, a stalled head) breaks that, so
+    ``separation_timeout`` bounds the separation in time: an error that stays outside
+    ``epsilon`` for longer than it is a load, not a transient, and the integral accumulates
+    again (``zeta = 1``) until the error is back inside. ``None`` separates for as long as the
+    error is large (Eq. 21 to the letter).
 
     >>> pid = SpeedPID(kp=2.0, ki=10.0, output_limits=(-24.0, 24.0))
     >>> pid.update(speed_ref=0.5, speed=0.25, dt=0.05)  # 2 * 0.25 + 10 * 0.25 * 0.05
@@ -52,6 +57,8 @@ class SpeedPID:
     :param kc: friction feed-forward (V), applied as ``kc sign(w_ref)``.
     :param output_limits: ``(low, high)`` output bounds (V); ``None`` for an open side.
     :param separation_threshold: ``epsilon`` (rad/s); ``None`` for the plain PID.
+    :param separation_timeout: the longest the integral stays separated (s) while ``|e|`` stays
+        above ``epsilon``; ``None`` for no limit.
     """
 
     def __init__(
@@ -64,11 +71,13 @@ class SpeedPID:
         kc: float = 0.0,
         output_limits: tuple[float | None, float | None] = (None, None),
         separation_threshold: float | None = None,
+        separation_timeout: float | None = None,
     ) -> None:
         self.kp, self.ki, self.kd, self.kf, self.kc = kp, ki, kd, kf, kc
         self._integral = 0.0
         self.output_limits = output_limits
         self.separation_threshold = separation_threshold
+        self.separation_timeout = separation_timeout
         self.reset()
 
     # --- parameters ---------------------------------------------------------------------
@@ -150,6 +159,17 @@ class SpeedPID:
             v.positive(eps, "separation_threshold")
         self._eps = math.inf if eps is None else float(eps)
 
+    @property
+    def separation_timeout(self) -> float | None:
+        """The longest separation (s) while ``|e| > epsilon``; ``None``: as long as the error lasts."""
+        return None if self._timeout == math.inf else self._timeout
+
+    @separation_timeout.setter
+    def separation_timeout(self, timeout: float | None) -> None:
+        if timeout is not None:
+            v.positive(timeout, "separation_timeout")
+        self._timeout = math.inf if timeout is None else float(timeout)
+
     # --- state --------------------------------------------------------------------------
 
     @property
@@ -197,6 +217,7 @@ class SpeedPID:
         self._output = out
         self._separated = False
         self._saturated = False
+        self._outside_s = 0.0
 
     # --- the update ---------------------------------------------------------------------
 
@@ -214,7 +235,10 @@ class SpeedPID:
         de = accel_ref - accel  # de(k) = dw_ref(k) - z3(k)
         rest = self._kp * e + self._kd * de + self._feed_forward(speed_ref)  # kp e + kd de + kf w_ref + kc sgn
         low, high = self._low, self._high
-        self._separated = not -self._eps <= e <= self._eps  # zeta = 0 when |e| > epsilon
+        outside = not -self._eps <= e <= self._eps
+        self._outside_s = self._outside_s + dt if outside else 0.0
+        # zeta = 0 when |e| > epsilon, for at most the separation timeout
+        self._separated = outside and self._outside_s <= self._timeout + 1e-12
         if not self._separated:
             i = self._integral
             i_new = i + self._ki * e * dt  # I(k) = I(k-1) + zeta ki e(k) h
