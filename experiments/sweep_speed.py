@@ -8,16 +8,16 @@ study's metric is the headline scan quality Q (``docs/models.md`` §8). ``paper-
 the pitch speed matters at all for a walker whose speed and heading keep changing.
 
 The model's constants (``k``, ``delta_max`` and the floor ``omega_min``, ``docs/models.md`` §3) are
-*fitted* here, so the seeds are split: a grid search on the **tuning seeds** (default 100-119)
+*fitted* here, so the seeds are split: a grid search on the **tuning seeds** (default 100-159)
 picks the triple whose omega* lands, for the most target speeds, inside the band of pitch speeds
 whose Q is within 10 % of the best (ties broken by the summed distance of omega* to the best
-pitch speed); the **evaluation seeds** (default 1000-1019, the report's) then show omega* against
+pitch speed); the **evaluation seeds** (default 1000-1059, the first 20 of them the report's) then show omega* against
 the measured best on episodes no constant was fitted on. ``delta_max`` (the displacement during
 the crossing; RMS smear about ``delta_max / sqrt(12)``) is searched only over lengths a person can
 be smeared by and still be recognised (0.1-4.4 m, an RMS smear up to about 1.3 m). The report also says which
 need (capture or deformation, or the floor/ceiling) sets omega* for each target speed.
 
-    python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-119] [--eval-seeds 1000-1019]
+    python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-159] [--eval-seeds 1000-1059]
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ K_GRID = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 #: delta_max / sqrt(12)): 0.1 m to 4.4 m, 25 % apart, up to an RMS smear of about a body's width
 #: and a half (beyond it a person is not recognisable as one)
 DELTA_GRID_M = tuple(round(0.1 * 1.25**i, 3) for i in range(18))
-DEFAULT_TUNING_SEEDS = "100-119"
-DEFAULT_EVAL_SEEDS = "1000-1019"
+DEFAULT_TUNING_SEEDS = "100-159"
+DEFAULT_EVAL_SEEDS = "1000-1059"
 OMEGA_MIN_GRID_DEG_S = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)  # 2 deg/s: the sweep action's own floor
 
 
