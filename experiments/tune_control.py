@@ -1,6 +1,7 @@
 """Grid search of the speed-loop gains on the simulated plant (the method behind ``ControlConfig``).
 
     python -m experiments.tune_control [--out reports/tune_control] [--seeds 100 101] [--quick]
+    python -m experiments.tune_control --separation-timeouts none 0.05 0.1 0.25 1 --seeds 100 101 ... 109
 
 Every candidate runs the paper's controller (ESO + integral-separation PID) on the real simulated
 device (:func:`experiments.control.simulate`: PyBullet head at 1 kHz, backlash, dead zone,
@@ -197,12 +198,29 @@ def report(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def timeout_table(timeouts: list[float | None], seeds: tuple[int, ...]) -> str:
+    """``score`` of the shipped gains at each separation timeout (``None``: no limit), as a table."""
+    lines = ["| separation_timeout_s | J (deg/s) | square | varying | turn-around (deg) | feasible |",
+             "|---|---|---|---|---|---|"]
+    for t in timeouts:
+        r = score(ControlConfig(separation_timeout_s=t), "eso_is_pid", seeds)
+        lines.append(f"| {t} | {r['objective']:.3f} | {r['square_error_deg_s']:.3f} | {r['varying_error_deg_s']:.3f} "
+                     f"| {r['varying_turn_error_deg']:.3f} | {'yes' if r['feasible'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("reports/tune_control"))
     parser.add_argument("--seeds", type=int, nargs="+", default=list(TUNING_SEEDS))
     parser.add_argument("--quick", action="store_true", help="a small grid (a smoke test of the search)")
+    parser.add_argument("--separation-timeouts", nargs="+", metavar="S",
+                        type=lambda x: None if x.lower() == "none" else float(x),
+                        help="instead of the search: J of the shipped gains at each timeout ('none': no limit)")
     args = parser.parse_args(argv)
+    if args.separation_timeouts:
+        print(timeout_table(args.separation_timeouts, tuple(args.seeds)), end="")
+        return 0
     result = search(QUICK if args.quick else Grid(), tuple(args.seeds), fine=not args.quick)
     with atomic_dir(args.out) as out:
         write_json(out / "tuning.json", result)

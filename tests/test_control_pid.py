@@ -124,3 +124,13 @@ def test_friction_feed_forward_by_hand():
     assert pid.integral == pytest.approx(3.5)
     with pytest.raises(ValueError, match="kc"):
         pid.kc = -0.1
+
+
+def test_tune_control_scores_separation_timeouts():
+    # the command behind ControlConfig.separation_timeout_s: one row a timeout, the square wave the
+    # same for every one (its steps leave epsilon for a single tick)
+    from experiments.tune_control import timeout_table
+
+    rows = [r.split("|") for r in timeout_table([None, 0.1], (100,)).splitlines()[2:]]
+    assert [r[1].strip() for r in rows] == ["None", "0.1"]
+    assert rows[0][3] == rows[1][3]

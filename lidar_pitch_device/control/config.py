@@ -76,8 +76,8 @@ class ControlConfig:
         value of the last descent, can hold the head still against a reference that proportional
         action alone cannot lift it to (session 12 found the cascade stalled at -19 deg for the
         rest of the episode on 2 of 100 comparison episodes, and overrunning a narrow sweep's end
-        by 12 deg before that). Chosen on tuning units 100-109 (``experiments.tune_control.score``,
-        the gains kept): no limit J = 2.14 deg/s (varying sweep 2.33, turn-around 0.56 deg: over
+        by 12 deg before that). Chosen on tuning units 100-109, the gains kept (``python -m
+        experiments.tune_control --separation-timeouts none 0.05 0.1 0.25 1 --seeds 100 ... 109``): no limit J = 2.14 deg/s (varying sweep 2.33, turn-around 0.56 deg: over
         the 0.5 bound), 0.05 s 1.84, **0.1 s 1.84** (sweep 1.72, turn-around 0.31), 0.25 s 1.88,
         1 s 1.99; the square wave is the same for all (its steps leave ``epsilon`` for one tick).
     :param voltage_limit_v: the output is clamped to +/- this (the motor supply).
