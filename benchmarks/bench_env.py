@@ -2,8 +2,9 @@
 
 Prints:
 * env steps per second and real-time factor (simulated seconds per wall second), without and
-  with the camera, the camera's frame whole and in two column strips (``render_workers=2``: a
-  helper process renders one; two rounds, interleaved);
+  with the camera: its ground drawn by TinyRenderer (``camera_ground="render"``, the reference),
+  in closed form (the default), and the frame in two column strips (``render_workers=2``: a
+  helper process renders one); two rounds, interleaved;
 * the ratio of our step time to the bare ``rayTestBatch`` time for the same rays (every ray of
   each step cast in one batch, no culling, no attribution, no scoring);
 * on both ray models: ``bullet`` (the reference, rays in ``rayTestBatch``) and
@@ -37,9 +38,9 @@ def make(scenario: str, camera: bool = False, config: EnvConfig | None = None):
 
 
 def time_env(scenario: str, steps: int, camera: bool, seed: int = 0, record: bool = False, ray_model: str | None = None,
-             render_workers: int = 1):
+             render_workers: int = 1, camera_ground: str = "analytic"):
     """Wall time per step of a fixed 12 deg/s sweep; optionally record each step's rays."""
-    config = EnvConfig(render_workers=render_workers)
+    config = EnvConfig(render_workers=render_workers, camera_ground=camera_ground)
     env = make(scenario, camera, config=config if ray_model is None else replace(config, ray_model=ray_model))
     world = env.unwrapped.world
     rays: list[tuple[np.ndarray, np.ndarray]] = []
@@ -149,8 +150,11 @@ def main() -> None:
         p = panda_rtf()
         if p is not None:
             panda = p if panda is None else max(panda, p)
-    cam_step_s = strips_step_s = float("inf")
-    for _ in range(2):  # interleaved: the frame whole, then in two strips (a helper process)
+    cam_step_s = strips_step_s = rendered_ground_s = float("inf")
+    for _ in range(2):  # interleaved: the ground rendered, the frame whole, then in two strips
+        cam_env, s, _, _ = time_env(args.scenario, args.camera_steps, camera=True, camera_ground="render")
+        rendered_ground_s = min(rendered_ground_s, s)
+        cam_env.close()
         cam_env, s, _, _ = time_env(args.scenario, args.camera_steps, camera=True)
         cam_step_s = min(cam_step_s, s)
         cam_env.close()
@@ -165,9 +169,12 @@ def main() -> None:
     print(f"{'':34s}{'steps/s':>10s}{'real-time x':>14s}")
     print(f"{'LidarPitch-v0, no camera (bullet)':38s}{1 / step_s:10.0f}{dt / step_s:14.1f}")
     print(f"{'  the same, analytic (the default)':38s}{1 / analytic_s:10.0f}{dt / analytic_s:14.1f}")
-    print(f"{'LidarPitch-v0, camera 320x240 (analytic)':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}")
-    print(f"{'  the same, render_workers=2':38s}{1 / strips_step_s:10.0f}{dt / strips_step_s:14.1f}"
-          f"   ({cam_step_s / strips_step_s:.2f}x)")
+    print(f"{'camera 320x240, ground rendered':38s}{1 / rendered_ground_s:10.0f}"
+          f"{dt / rendered_ground_s:14.1f}")
+    print(f"{'  ground in closed form (the default)':38s}{1 / cam_step_s:10.0f}{dt / cam_step_s:14.1f}"
+          f"   ({rendered_ground_s / cam_step_s:.2f}x)")
+    print(f"{'  closed form, render_workers=2':38s}{1 / strips_step_s:10.0f}{dt / strips_step_s:14.1f}"
+          f"   ({rendered_ground_s / strips_step_s:.2f}x)")
     if panda is not None:
         print(f"{'panda-gym PandaReach-v3':38s}{'':10s}{panda:14.1f}")
         print(f"ratio of real-time factors, ours (no camera) / PandaReach-v3: {dt / step_s / panda:.2f} "

@@ -35,6 +35,7 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from lidar_pitch_device._jit import jit
 from lidar_pitch_env.bullet import connect
 from lidar_pitch_env.bullet import pybullet as pb
 
@@ -115,15 +116,48 @@ def strip_projection(projection: list[float], width: int, c0: int, c1: int) -> l
     return p.T.ravel().tolist()
 
 
-def render_strip(client, width: int, height: int, view, projection, lighting: dict, c0: int, c1: int):
+@jit
+def _ground_into(rgb, seg, rgba, depth, covered, ground_depth, colour, ground_id):  # pragma: no cover - compiled
+    """``rgb`` and ``seg`` from the renderer's ``rgba`` and ``seg`` (in place for ``seg``), with
+    the ground drawn in where a covered row shows nothing (``seg < 0``) or something deeper."""
+    height, width = seg.shape
+    for i in range(height):
+        row_ground = covered[i]
+        dg = ground_depth[i]
+        for j in range(width):
+            if row_ground and (seg[i, j] < 0 or depth[i, j] > dg):
+                rgb[i, j, 0] = colour[0]
+                rgb[i, j, 1] = colour[1]
+                rgb[i, j, 2] = colour[2]
+                seg[i, j] = ground_id
+            else:
+                rgb[i, j, 0] = rgba[i, j, 0]
+                rgb[i, j, 1] = rgba[i, j, 1]
+                rgb[i, j, 2] = rgba[i, j, 2]
+
+
+def render_strip(client, width: int, height: int, view, projection, lighting: dict, c0: int, c1: int,
+                 ground: tuple | None = None):
     """RGB ``(height, c1 - c0, 3)`` uint8 and segmentation mask ``(height, c1 - c0)`` int32 of
-    columns ``[c0, c1)`` of the frame (all of it for ``c0, c1 = 0, width``)."""
+    columns ``[c0, c1)`` of the frame (all of it for ``c0, c1 = 0, width``).
+
+    ``ground``: ``(body id, colour, rows covered, depth per row)`` of a ground hidden from the
+    renderer, drawn back here (:meth:`~lidar_pitch_env.camera.HeadCamera.ground_frame`)."""
     proj = projection if (c0, c1) == (0, width) else strip_projection(projection, width, c0, c1)
     w = c1 - c0
-    _, _, rgba, _, seg = client.getCameraImage(w, height, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0,
-                                               **lighting)
-    rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, w, 4)[:, :, :3]
-    return np.ascontiguousarray(rgb), np.asarray(seg, dtype=np.int32).reshape(height, w)
+    _, _, rgba, depth, seg = client.getCameraImage(w, height, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0,
+                                                   **lighting)
+    rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, w, 4)
+    seg = np.asarray(seg, dtype=np.int32).reshape(height, w)
+    if ground is None:
+        return np.ascontiguousarray(rgba[:, :, :3]), seg
+    ground_id, colour, covered, ground_depth = ground
+    if not seg.flags.writeable:
+        seg = seg.copy()
+    rgb = np.empty((height, w, 3), dtype=np.uint8)
+    _ground_into(rgb, seg, rgba, np.asarray(depth, dtype=np.float32).reshape(height, w), covered, ground_depth,
+                 colour, ground_id)
+    return rgb, seg
 
 
 def _replay(client, calls: list[tuple]) -> None:
@@ -167,7 +201,7 @@ class StripRenderer:
         self._conns: list = []
         self._procs: list = []
         self._seen: list[tuple[int, int]] = []  # (generation, calls) of the log each helper has replayed
-        self._pending = None  # (view, projection, lighting) of a submitted frame not yet collected
+        self._pending = None  # (view, projection, lighting, ground) of a submitted frame not yet collected
         self._finalizer = None
 
     def _start(self) -> None:
@@ -184,10 +218,10 @@ class StripRenderer:
         self._finalizer = weakref.finalize(self, _stop, list(self._conns), list(self._procs))
 
     def submit(self, client: MirroredClient, body_ids: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
-               view, projection, lighting: dict) -> None:
+               view, projection, lighting: dict, ground: tuple | None = None) -> None:
         """Send a frame's strips to the helpers, which start rendering at once; :meth:`collect`
         renders this process's strip and returns the frame. ``client``'s world with ``body_ids``
-        posed as given (the other bodies as in ``client``)."""
+        posed as given (the other bodies as in ``client``); ``ground`` as in :func:`render_strip`."""
         if self._pending is not None:  # a frame asked for and never collected: its replies are stale
             self._receive()
         if not self._procs:
@@ -199,25 +233,25 @@ class StripRenderer:
                 seen = 0
             try:
                 conn.send((log[seen:], body_ids, positions, orientations,
-                           (self.width, self.height, view, projection, lighting, c0, c1)))
+                           (self.width, self.height, view, projection, lighting, c0, c1, ground)))
             except OSError as exc:  # BrokenPipeError: it is gone
                 self._pending = None
                 raise self._gone(self._procs[k]) from exc
             self._seen[k] = (generation, len(log))
-        self._pending = (view, projection, lighting)
+        self._pending = (view, projection, lighting, ground)
 
     def collect(self, client: MirroredClient) -> tuple[np.ndarray, np.ndarray]:
         """The frame of the last :meth:`submit`: RGB ``(H, W, 3)`` uint8 and segmentation ``(H, W)``.
         This process's strip is rendered now, from ``client`` as its bodies stand now."""
         if self._pending is None:
             raise RuntimeError("collect() without a submit()")
-        view, projection, lighting = self._pending
+        view, projection, lighting, ground = self._pending
         c0, c1 = self.columns[0]
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         seg = np.empty((self.height, self.width), dtype=np.int32)
         try:
             rgb[:, c0:c1], seg[:, c0:c1] = render_strip(client, self.width, self.height, view, projection, lighting,
-                                                        c0, c1)
+                                                        c0, c1, ground)
         finally:
             replies = self._receive()
         for (a, b), (c0, c1) in zip(replies, self.columns[1:]):

@@ -145,6 +145,8 @@ class RewardConfig:
 
 ACTION_TYPES = ("sweep", "voltage")
 RAY_MODELS = ("analytic", "bullet")
+#: how the ground's top face reaches the camera's image (``EnvConfig.camera_ground``)
+CAMERA_GROUND_MODES = ("analytic", "render")
 #: environment variable that sets ``EnvConfig.ray_model``'s default, for a whole run and its
 #: worker processes (``LIDAR_PITCH_RAY_MODEL=bullet python evaluate.py sweep-speed`` repeats a
 #: study as it was measured before ``analytic`` became the default); an explicit value wins
@@ -195,6 +197,12 @@ class EnvConfig:
         pixel on a triangle's edge now and then (the strips are projected through another
         matrix: measured, 3 pixels in 26 frames); more workers only pay where cores are free (an
         evaluation's episodes already use one core each), hence the default 1.
+    :param camera_ground: how the ground's top face reaches the camera's image: ``analytic`` (the
+        default: hidden from TinyRenderer and drawn in closed form, one flat colour over the rows
+        that see it; the renderer's cost follows the pixels it covers, and the ground covers half
+        a frame or more) or ``render`` (the reference: TinyRenderer draws it). The frames agree but
+        for a pixel where an object meets the ground at exactly the ground's depth (measured: 8
+        pixels in 1,050 frames, never a person's; :mod:`lidar_pitch_env.camera`).
     """
 
     control_period_s: float = 0.05
@@ -209,6 +217,7 @@ class EnvConfig:
     initial_pitch_deg: float = 0.0
     ray_model: str = field(default_factory=default_ray_model)
     render_workers: int = 1
+    camera_ground: str = "analytic"
 
     def __post_init__(self) -> None:
         v.positive(self.control_period_s, "control_period_s")
@@ -230,6 +239,7 @@ class EnvConfig:
         v.one_of(self.ray_model, RAY_MODELS, "ray_model")
         v.require(isinstance(self.render_workers, int) and not isinstance(self.render_workers, bool)
                   and 1 <= self.render_workers <= 64, "render_workers", f"must be an integer in 1..64, got {self.render_workers!r}")
+        v.one_of(self.camera_ground, CAMERA_GROUND_MODES, "camera_ground")
 
     @property
     def substeps(self) -> int:

@@ -206,7 +206,7 @@ class LidarPitchEnv(gym.Env):
         self.device = PitchDevice(dev, self._h)
         self.lidar = LidarModel(dev.lidar, dev.head)
         self.world = SensingWorld(dev, cfg.pose_period_s, render_gui=(render_mode == "human"), ray_model=cfg.ray_model,
-                                   render_workers=cfg.render_workers)
+                                   render_workers=cfg.render_workers, camera_ground=cfg.camera_ground)
         self.controller = OnboardController(self.control_config, cfg.controller)
         n = self.lidar.num_beams
         half_turn = dev.encoder.counts_per_turn // 2

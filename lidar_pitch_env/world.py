@@ -21,7 +21,13 @@ import pybullet as pb
 from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
-from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, random_lighting
+from lidar_pitch_env.camera import (
+    CAMERA_GROUND_MODES,
+    DEFAULT_LIGHTING,
+    HeadCamera,
+    probe_ground_colour,
+    random_lighting,
+)
 from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer
 from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
@@ -202,12 +208,16 @@ class SensingWorld:
     :param ray_model: ``analytic`` or ``bullet`` (see ``EnvConfig.ray_model``).
     :param render_workers: processes that share each camera frame, in column strips
         (:mod:`lidar_pitch_env.camera_strips`; 1: this process renders it whole).
+    :param camera_ground: ``analytic`` (the ground drawn in closed form, hidden from the
+        renderer: :mod:`lidar_pitch_env.camera`) or ``render`` (TinyRenderer draws it).
     """
 
     def __init__(self, device: DeviceConfig, pose_period_s: float, render_gui: bool = False,
-                 ray_model: str = "bullet", render_workers: int = 1) -> None:
+                 ray_model: str = "bullet", render_workers: int = 1, camera_ground: str = "analytic") -> None:
         if ray_model not in RAY_MODELS:
             raise ValueError(f"ray_model: one of {', '.join(RAY_MODELS)}, got {ray_model!r}")
+        if camera_ground not in CAMERA_GROUND_MODES:
+            raise ValueError(f"camera_ground: one of {', '.join(CAMERA_GROUND_MODES)}, got {camera_ground!r}")
         self.device = device
         self.pose_period_s = pose_period_s
         self.ray_model = ray_model
@@ -220,6 +230,11 @@ class SensingWorld:
             self.client = MirroredClient(self.client)
         self.caster = RayCaster(self.client, device.lidar.range_max_m)
         self.camera = HeadCamera(device.camera, device.head)
+        # the ground drawn in closed form: not in the GUI (it would vanish there) nor where a
+        # frame's row could meet the ground's edge
+        self._analytic_ground = camera_ground == "analytic" and not render_gui and self.camera.ground_fits()
+        self._ground_layer: tuple | None = None  # (ground id, colour) once hidden, this episode
+        self._ground_checked = False
         self.people: list[Person] = []
         self.lighting = DEFAULT_LIGHTING
         self._owner_of_body = np.full(1, STATIC, dtype=np.int64)
@@ -243,6 +258,7 @@ class SensingWorld:
         scene_rng, people_rng, look_rng = rng.spawn(3)
         scenery = build_scene(scenario.scene, c, scene_rng)
         self.caster.ground_id = scenery.ground_id
+        self._ground_layer, self._ground_checked = None, False
         self.people = [Person(cfg, np.random.default_rng(people_rng.integers(2**63))) for cfg in scenario.people]
         self._pose_cache: dict[float, list] = {}
         for person in self.people:
@@ -454,6 +470,25 @@ class SensingWorld:
         if self._strips is not None:
             self._submit_frame(pitch_rad, t_s)
 
+    def _ground(self, pitch_rad: float) -> tuple | None:
+        """The ``ground`` of a frame at a pitch (``HeadCamera.ground_frame``), or ``None`` when the
+        renderer draws the ground. At an episode's first frame the ground's colour is read and
+        the ground hidden from the renderer (a recorded call: the strip helpers' mirrors follow)."""
+        if not self._analytic_ground:
+            return None
+        if not self._ground_checked:
+            self._ground_checked = True
+            ground = self.caster.ground_id
+            if ground >= 0:
+                colour = probe_ground_colour(self.client, ground, self.lighting)
+                if colour is not None:
+                    rgba = list(self.client.getVisualShapeData(ground)[0][7])
+                    self.client.changeVisualShape(ground, -1, rgbaColor=rgba[:3] + [0.0])
+                    self._ground_layer = (ground, colour)
+        if self._ground_layer is None:
+            return None
+        return self.camera.ground_frame(pitch_rad, self._ground_layer)
+
     def _submit_frame(self, pitch_rad: float, t_s: float) -> None:
         """Send the strip helpers the frame at a pitch and time: every person's bodies posed then."""
         poses = self.poses(t_s)
@@ -463,8 +498,9 @@ class SensingWorld:
             orientations = np.concatenate([pose.orientations for pose in poses])
         else:
             ids, positions, orientations = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 4))
+        ground = self._ground(pitch_rad)
         self._strips.submit(self.client, ids, positions, orientations, self.camera.view_matrix(pitch_rad),
-                            self.camera.projection, self.lighting)
+                            self.camera.projection, self.lighting, ground)
         self._requested = (pitch_rad, t_s)
 
     def render_camera(self, pitch_rad: float, t_s: float) -> tuple[np.ndarray, list[list[float] | None]]:
@@ -474,7 +510,7 @@ class SensingWorld:
             person.apply(pose)
         self._applied = list(poses)
         if self._strips is None:
-            rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting)
+            rgb, seg = self.camera.render(self.client, pitch_rad, self.lighting, self._ground(pitch_rad))
         else:
             if self._requested != (pitch_rad, t_s):  # not asked for ahead (or for another frame)
                 self._submit_frame(pitch_rad, t_s)

@@ -115,7 +115,12 @@ def test_render_strip_whole_frame_is_the_cameras_render() -> None:
     obs, _ = env.reset(seed=2)
     u = env.unwrapped
     cam = u.world.camera
+    ground = u.world._ground(u.device.pitch_rad)  # the default: the ground drawn in closed form
+    assert ground is not None
     rgb, seg = render_strip(u.world.client, 320, 240, cam.view_matrix(u.device.pitch_rad), cam.projection,
-                            u.world.lighting, 0, 320)
+                            u.world.lighting, 0, 320, ground)
     assert np.array_equal(rgb, obs["image"]) and seg.shape == (240, 320) and seg.dtype == np.int32
+    bare, _ = render_strip(u.world.client, 320, 240, cam.view_matrix(u.device.pitch_rad), cam.projection,
+                           u.world.lighting, 0, 320)
+    assert (bare != rgb).any(axis=-1).mean() > 0.2  # without it the renderer shows no ground
     env.close()
