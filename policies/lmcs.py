@@ -42,18 +42,24 @@ class RangeModel:
 class SpeedModel:
     """Constants of the minimum matching speed model (docs/models.md §3).
 
-    ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are fitted by the pitch-speed study on
-    its tuning seeds (``python evaluate.py sweep-speed``, its defaults: tuning seeds 100-159,
-    evaluation seeds 1000-1059, pitch speeds 3,5,8,12,15,18,21,24,27,40,60: a grid search for the
-    triple whose omega* lies in the band of pitch speeds within 10 % of the best scan quality Q for
-    the most target speeds) and judged on its evaluation seeds, where omega* lands inside the band
-    for 1, 3 and 5 m/s (see the README). ``delta_max`` is the target's displacement while the plane
-    crosses it, 4.44 m (an RMS smear of about 1.3 m, the longest of the study's grid): Q changes
-    little with the speed while frames complete (docs/models.md §8.9), so the band is where frames
-    complete and the slowest of those wins; the deformation need sets omega* for 91-93 % of the
-    study's decisions, the capture need (``k`` = 1) for up to 9 %, the ceiling for the rest. (With
-    20 seeds a set, sessions 9-12 fitted k = 0.25 and a 5 deg/s floor, and omega* for 5 m/s fell
-    above that set's narrower evaluation band.)
+    ``k``, ``delta_max_m`` and the floor ``speed_min_rad_s`` are fitted on tuning seeds in two
+    stages. (1) The pitch-speed study (``python evaluate.py sweep-speed``, its defaults: tuning seeds
+    100-159, evaluation seeds 1000-1059, pitch speeds 3,5,8,12,15,18,21,24,27,40,60) keeps the
+    triples whose omega* lies in the band of fixed pitch speeds within 10 % of the best scan
+    quality Q for the most target speeds: 24 triples reach all three (1, 3, 5 m/s), all with
+    ``delta_max`` = 4.441 m. (2) ``python -m experiments.tune_speed_model`` (tuning seeds 100-119)
+    runs each of them in the closed loop (``cascade-oracle`` on the comparison's five scenarios)
+    and keeps the best mean Q relative to the scenario's mean: k = 0.25, omega_min = 6 deg/s
+    (``docs/reports/speed-tiebreak``). On the study's evaluation seeds its omega* (7.9, 13.8, 20.7
+    deg/s) lies inside the bands for 1, 3 and 5 m/s. ``delta_max`` is the target's displacement
+    while the plane crosses it, 4.44 m (an RMS smear of about 1.3 m, the longest of the study's
+    grid): Q changes little with the speed while frames complete (docs/models.md §8.9), so the
+    band is where frames complete and the slowest of those wins. With these constants the deformation
+    need sets omega* for every decision of the study's evaluation seeds at 3 and 5 m/s, and at 1 m/s
+    for 42 % (the floor for the rest); k = 1 (the study's own tie-break, by omega*'s distance to the
+    best speeds, shipped in session 12) let the capture need ask for up to the 60 deg/s ceiling
+    whenever a 2-4 m/s walker was classed at 3-6 m (its shortest way out of reach taken as towards
+    the scanner), which cost ``paper-random`` 4.8 points of Q on the tuning seeds.
 
     :param k: sweeps of the target's band wanted before it can leave reach.
     :param delta_max_m: ``delta_max``, the largest smear of the target while the plane crosses it.
@@ -63,11 +69,11 @@ class SpeedModel:
     :param speed_max_rad_s: ``omega_max``.
     """
 
-    k: float = 1.0
+    k: float = 0.25
     delta_max_m: float = 4.441
     range_min_m: float = 0.5
     range_max_m: float = 20.0
-    speed_min_rad_s: float = math.radians(2.0)
+    speed_min_rad_s: float = math.radians(6.0)
     speed_max_rad_s: float = math.radians(60.0)
 
     def __post_init__(self) -> None:
