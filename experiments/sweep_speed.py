@@ -17,6 +17,11 @@ the crossing; RMS smear about ``delta_max / sqrt(12)``) is searched only over le
 be smeared by and still be recognised (0.1-4.4 m, an RMS smear up to about 1.3 m). The report also says which
 need (capture or deformation, or the floor/ceiling) sets omega* for each target speed.
 
+Many triples tie on the first criterion (24 on the shipped study). The log-distance tie-break is
+the study's own, an open-loop criterion; the shipped constants (``SpeedModel``'s defaults) are the
+tied triple that ``python -m experiments.tune_speed_model`` finds best in the closed loop, the
+cascade's planner on the comparison's scenarios over tuning seeds (``docs/reports/speed-tiebreak``).
+
     python evaluate.py sweep-speed --out reports/sweep-speed [--tuning-seeds 100-159] [--eval-seeds 1000-1059]
 """
 
