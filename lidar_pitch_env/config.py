@@ -202,7 +202,8 @@ class EnvConfig:
         that see it; the renderer's cost follows the pixels it covers, and the ground covers half
         a frame or more) or ``render`` (the reference: TinyRenderer draws it). The frames agree but
         for a pixel where an object meets the ground at exactly the ground's depth (measured: 8
-        pixels in 1,050 frames, never a person's; :mod:`lidar_pitch_env.camera`).
+        pixels in 1,050 frames, never a person's; :mod:`lidar_pitch_env.camera`); a policy that
+        reads the image can still part from the reference's episode (docs/performance.md).
     """
 
     control_period_s: float = 0.05
