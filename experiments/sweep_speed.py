@@ -500,7 +500,10 @@ def _report(out: Path, results, speeds, args) -> None:
         f"{c['omega_min_deg_s']:g} deg/s, by a grid search over k in {list(K_GRID)}, delta_max in "
         f"{list(DELTA_GRID_M)} m and omega_min in {list(OMEGA_MIN_GRID_DEG_S)} deg/s for the triple whose omega* "
         "(averaged over the targets the cascade-oracle plans for) lies inside the within-10 %-of-best band for the "
-        "most target speeds, ties broken by the summed |log(omega*/best)|.",
+        "most target speeds, ties broken by the summed |log(omega*/best)|. That tie-break is this open-loop "
+        f"study's own; {sum(g['inside'] == max(x['inside'] for x in results['grid']) for g in results['grid'])} "
+        "triples tie on the first criterion, and the shipped constants (`SpeedModel`'s defaults) are the tied "
+        "triple that `python -m experiments.tune_speed_model` finds best in the closed loop.",
         "",
         "**Judged on the evaluation seeds** (no constant was fitted on them):",
         "",
