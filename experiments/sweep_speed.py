@@ -236,6 +236,11 @@ def band(table: dict[float, float]) -> tuple[float, float, float]:
     return best, lo, hi
 
 
+def in_band(omega: float, lo: float, hi: float) -> bool:
+    """Whether ``omega`` lies in the band ``[lo, hi]`` (its ends included, to rounding)."""
+    return lo - 1e-9 <= omega <= hi + 1e-9
+
+
 def choose_constants(samples: dict[float, list], tables: dict[float, dict[float, float]]):
     """Grid search for (k, delta_max, omega_min): omega* inside every band, then closest to the best speeds."""
     results = []
@@ -246,7 +251,7 @@ def choose_constants(samples: dict[float, list], tables: dict[float, dict[float,
         for v, star in stars.items():
             best, lo, hi = band(tables[v])
             # the band is measured at discrete speeds: between two neighbours inside it counts
-            inside += int(lo - 1e-9 <= star <= hi + 1e-9)
+            inside += int(in_band(star, lo, hi))
             distance += abs(math.log(star / best))
         results.append({"k": k, "delta_max_m": delta, "omega_min_deg_s": floor, "inside": inside,
                         "log_distance": distance, "omega_star": stars})
@@ -334,7 +339,7 @@ def run(args: argparse.Namespace) -> Path:
             star = omega_star(eval_samples[v], k, delta, omega_min_deg_s=floor)
             results["per_target_speed"][f"{v:g}"] = {
                 "omega_star_deg_s": star, "best_omega_deg_s": best, "band_deg_s": [lo, hi],
-                "omega_star_in_band": bool(lo - 1e-9 <= star <= hi + 1e-9),
+                "omega_star_in_band": in_band(star, lo, hi),
                 "tuning": {"omega_star_deg_s": pick["omega_star"][v], "best_omega_deg_s": t_best,
                            "band_deg_s": [t_lo, t_hi]},
                 "binding_need": binding_needs(eval_samples[v], k, delta, floor),

@@ -85,7 +85,7 @@ def _span(seeds) -> str:
 def eval_check(study: dict[str, Any], triple: tuple) -> dict[float, dict[str, Any]]:
     """omega* of ``triple`` over the targets ``cascade-oracle`` plans for on the study's evaluation
     seeds, against the study's evaluation bands (what the study reports for its own pick)."""
-    from experiments.sweep_speed import TARGET_SPEEDS_M_S, _omega_star_samples, omega_star
+    from experiments.sweep_speed import TARGET_SPEEDS_M_S, _omega_star_samples, in_band, omega_star
 
     k, delta, floor = triple
     out = {}
@@ -94,7 +94,7 @@ def eval_check(study: dict[str, Any], triple: tuple) -> dict[float, dict[str, An
         samples = _omega_star_samples(v, study["eval_seeds"], study["episode_seconds"])
         star = omega_star(samples, k, delta, omega_min_deg_s=floor)
         lo, hi = row["band_deg_s"]
-        out[v] = {"omega_star_deg_s": star, "band_deg_s": [lo, hi], "inside": bool(lo - 1e-9 <= star <= hi + 1e-9)}
+        out[v] = {"omega_star_deg_s": star, "band_deg_s": [lo, hi], "inside": in_band(star, lo, hi)}
     return out
 
 

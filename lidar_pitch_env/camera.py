@@ -32,7 +32,6 @@ import pybullet as pb
 from lidar_pitch_device.calibration import camera_intrinsics, lidar_to_pixel
 from lidar_pitch_device.config import CameraConfig, HeadConfig
 from lidar_pitch_env.camera_strips import render_strip
-from lidar_pitch_env.config import CAMERA_GROUND_MODES  # noqa: F401 - the modes, re-exported
 from lidar_pitch_env.scene import GROUND_HALF_EXTENT_M
 
 

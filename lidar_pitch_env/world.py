@@ -21,15 +21,9 @@ import pybullet as pb
 from lidar_pitch_device._jit import jit
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_env.bullet import connect
-from lidar_pitch_env.camera import (
-    CAMERA_GROUND_MODES,
-    DEFAULT_LIGHTING,
-    HeadCamera,
-    probe_ground_colour,
-    random_lighting,
-)
+from lidar_pitch_env.camera import DEFAULT_LIGHTING, HeadCamera, probe_ground_colour, random_lighting
 from lidar_pitch_env.camera_strips import MirroredClient, StripRenderer
-from lidar_pitch_env.config import RAY_MODELS, ScenarioConfig
+from lidar_pitch_env.config import CAMERA_GROUND_MODES, RAY_MODELS, ScenarioConfig
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
 from lidar_pitch_env.people import rays as people_rays_module
