@@ -15,8 +15,10 @@ sweep, where few rays meet people, which made crowds look 2x cheaper than they a
 * step time at 541 and 1081 beams (0.5 deg at 50 Hz, 0.25 deg at 25 Hz: the same rays a second,
   so the same rays a step, in scans of twice the beams), one person (analytic);
 * step time with and without the camera (320 x 240 at 20 Hz), one person (analytic);
-* ``gym.make_vec(..., vectorization_mode="async")`` steps per second with 1 and 2 envs (best of
-  3 rounds, after the step rounds);
+* ``gym.make_vec(..., vectorization_mode="async")`` steps per second with 1 and 2 envs, with
+  Gymnasium's worker and with the polling one (:mod:`lidar_pitch_env.vector`): 3 interleaved
+  rounds after the step rounds, the median of the per-round ratio (``benchmarks/bench_vector.py``
+  says where the time goes);
 * our step against the bare ``rayTestBatch`` of the same rays (every ray of a step in one batch);
 * the share of a step by stage (physics, poses, ray casting, camera, scoring, bookkeeping),
   timed by wrapping the stages' functions (exclusive time; the wrappers add a little).
@@ -48,6 +50,7 @@ from lidar_pitch_env.people.person import Person
 from lidar_pitch_env.raycast import RayCaster
 from lidar_pitch_env.scenarios import crowd
 from lidar_pitch_env.scores import ScanScorer
+from lidar_pitch_env.vector import spin_worker
 from lidar_pitch_env.world import SensingWorld
 from policies import load_policy
 
@@ -196,9 +199,11 @@ def bare_ray_ratio(people: int, steps: int, rounds: int, ray_model: str) -> tupl
     return best_step, best_bare, float(np.mean([len(o) for o, _ in rays]))
 
 
-def vector_rate(num_envs: int, steps: int) -> float:
-    """Env steps per second (all envs together) of an async vector env."""
+def vector_rate(num_envs: int, steps: int, worker=None) -> float:
+    """Env steps per second (all envs together) of an async vector env (``worker``: an
+    ``AsyncVectorEnv`` worker, None for Gymnasium's)."""
     envs = gym.make_vec("LidarPitch-v0", num_envs=num_envs, vectorization_mode="async",
+                        vector_kwargs={} if worker is None else {"worker": worker},
                         scenario="paper-3ms", disable_env_checker=True)
     obs, _ = envs.reset(seed=0)
     single = {k: v[0] for k, v in obs.items()}
@@ -273,10 +278,14 @@ def main() -> None:
         for name, runner in runners.items():
             rounds[name].append(runner.replay(args.steps))
             best[name] = min(best[name], rounds[name][-1])
-    vec = {1: 0.0, 2: 0.0}
+    workers = {"gymnasium": None, "polling": spin_worker}
+    vec_rounds: dict[str, dict[int, list[float]]] = {w: {1: [], 2: []} for w in workers}
     for _ in tqdm(range(3), desc="make_vec rounds"):
-        for n in vec:
-            vec[n] = max(vec[n], vector_rate(n, args.vec_steps))
+        for label, worker in workers.items():
+            for n in (1, 2):
+                vec_rounds[label][n].append(vector_rate(n, args.vec_steps, worker))
+    vec = {label: {n: float(np.median(r[n])) for n in r} for label, r in vec_rounds.items()}
+    vec_ratio = {label: float(np.median(np.array(r[2]) / np.array(r[1]))) for label, r in vec_rounds.items()}
     dt = runners["people 1"].env.unwrapped.dt
     rays_541 = float(np.mean([len(runners["people 1"].env.unwrapped.lidar.rays_between(k * dt, (k + 1) * dt)[0])
                               for k in range(50)]))
@@ -288,7 +297,7 @@ def main() -> None:
     one_analytic = best["people 1 analytic"]
     print(f"best of {args.rounds} interleaved rounds, each the first {args.steps} steps of the same seeded episode "
           "fixed 12 deg/s sweep")
-    print("make_vec: best of 3 rounds")
+    print("make_vec: medians of 3 interleaved rounds")
     print(f"{'setting':26s}{'ms a step':>11s}{'x one person':>14s}{'real-time x':>13s}")
     ratio = {}  # x one person: the median over rounds of the ratio within the round (the machine's
     # speed drifts between rounds; the two settings of one round ran a few seconds apart)
@@ -299,7 +308,9 @@ def main() -> None:
     print("(people N: ray_model=bullet, the reference; analytic (the default): every body met in closed form; "
           f"x one person: against the one-person step of the same ray_model; one person analytic / bullet = "
           f"{one_analytic / one:.2f})")
-    print(f"make_vec async: 1 env {vec[1]:.0f} steps/s, 2 envs {vec[2]:.0f} steps/s: {vec[2] / vec[1]:.2f}x")
+    for label in workers:
+        print(f"make_vec async, {label} worker: 1 env {vec[label][1]:.0f} steps/s, 2 envs {vec[label][2]:.0f} "
+              f"steps/s: {vec_ratio[label]:.2f}x (median of the rounds' ratios)")
 
     ray_rows = {}
     for rays in ("bullet", "analytic"):
@@ -326,7 +337,8 @@ def main() -> None:
         "beams": {"541": {"ms": one_analytic * 1e3, "rays": rays_541},
                   "1081": {"ms": best["beams 1081 analytic"] * 1e3, "rays": rays_1081}},
         "camera_ms": best["camera 20 Hz analytic"] * 1e3,
-        "vec_steps_s": {str(k): v for k, v in vec.items()},
+        "vec_steps_s": {label: {str(k): v for k, v in r.items()} for label, r in vec.items()},
+        "vec_ratio": vec_ratio,
         "bare_rays": {str(k): {"step_ms": v[0] * 1e3, "bare_ms": v[1] * 1e3, "rays": v[2]} for k, v in ray_rows.items()},
         "shares": shares,
         "dt_s": dt,

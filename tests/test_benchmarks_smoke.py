@@ -21,10 +21,12 @@ def test_bench_camera_prints_the_table_and_the_closed_form_ground_agreement(caps
 def test_bench_vector_times_the_workers_and_the_round_trip(capfd) -> None:
     import bench_vector
 
-    bench_vector.main(["--steps", "10"])
+    bench_vector.main(["--steps", "10", "--rounds", "1"])
     out = capfd.readouterr().out  # the workers print from their own processes
-    assert "2 envs / 1 env:" in out and "round trip's floor" in out
-    assert out.count("worker ") >= 3  # one worker's timing for 1 env, two for 2 envs
+    assert "idle penalty" in out and "round trip's floor" in out
+    for worker in ("gymnasium", "polling"):
+        assert f"2 envs / 1 env, {worker} worker: median" in out
+    assert out.count("  worker ") >= 6  # each worker's timing: 1 + 2 envs, with each worker
 
 
 def test_bench_camera_ab_alternates_two_checkouts(capsys) -> None:
