@@ -4,6 +4,7 @@
     python train.py detector ...   # YOLOv3-tiny
     python train.py detector-size CKPT ...  # its input size at inference, chosen on validation data
     python train.py sdsn ...       # the SDSN distance and speed nets
+    python train.py loop-windows ... # SDSN windows from the cascade's own closed loop
     python train.py agent ...      # the Stable-Baselines3 baseline
     python train.py controller ... # the learned speed controller (SAC on LidarPitchTracking-v0)
 
@@ -26,6 +27,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "detector": ("training.detector", "train YOLOv3-tiny (two stages, focal or plain BCE)"),
     "detector-size": ("training.detector_size",
                       "choose the detectors' input size at inference on validation data (AP and latency)"),
+    "loop-windows": ("training.loop_windows",
+                     "SDSN training windows from the cascade's closed loop on tuning seeds (for train.py sdsn)"),
     "sdsn": ("training.sdsn", "train the SDSN distance and speed nets (FCE or plain CE)"),
 }
 

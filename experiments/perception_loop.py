@@ -89,6 +89,8 @@ class StepScorer:
         self.d_edges, self.s_edges, self.t = distance_edges, speed_edges, window_steps
         self.speeds: dict[int, list[float]] = {}
         self.rows: list[tuple[int, int, int, int, int, int, int]] = []  # step, person, d_true, d_pred, s_mean, s_now, s_pred
+        #: this step's matches: (index into ``policy.last_classified``, person), in ``rows``' order
+        self.last_matches: list[tuple[int, int]] = []
         self.unmatched = 0
         self.expected = 0
         self.covered = 0
@@ -104,6 +106,7 @@ class StepScorer:
                        reverse=True)
         used_i: set[int] = set()
         used_k: set[int] = set()
+        self.last_matches = []
         for iou, i, k in pairs:
             if iou < MATCH_IOU:
                 break
@@ -111,6 +114,7 @@ class StepScorer:
                 continue
             used_i.add(i)
             used_k.add(k)
+            self.last_matches.append((i, k))
             _, d_pred, s_pred = policy.last_classified[i]
             pos = np.asarray(truth[k]["position_m"], dtype=np.float64)
             hist = self.speeds[k][-self.t:]

@@ -209,6 +209,13 @@ class CascadePolicy(_CascadeBase):
         self._boxes = np.zeros((0, 5), dtype=np.float32)  # the last frame's detections
         #: this step's classified targets: (box, distance class, speed class) per live track
         self.last_classified: list[tuple[np.ndarray, int, int]] = []
+        self._classified: list[_Track] = []
+
+    @property
+    def classified_tracks(self) -> tuple[_Track, ...]:
+        """The tracks classified this step, in :attr:`last_classified`'s order (read-only): an
+        evaluator's way to the exact SDSN input (``track.acl.sequence()``) behind each class."""
+        return tuple(self._classified)
 
     @property
     def tracks(self) -> tuple[_Track, ...]:
@@ -274,6 +281,7 @@ class CascadePolicy(_CascadeBase):
                 live.append(track)
         t = self._timed("select", t)
         self.last_classified = []
+        self._classified = live
         if not live:
             self._timed("classify", t)
             return None

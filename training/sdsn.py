@@ -240,7 +240,18 @@ class SdsnOptions:
 
 
 def split_dataset(data: str | Path, split: str, config: SdsnConfig, min_valid_steps: int) -> SdsnDataset:
-    """The windows of a split as an :class:`~training.common.loops.SdsnDataset`."""
+    """The windows of a split as an :class:`~training.common.loops.SdsnDataset`: built from a
+    perception dataset's rows, or read as they are from a ``train.py loop-windows`` folder
+    (windows the cascade classified, recorded with ``config``'s ``t``)."""
+    if read_meta(data).get("kind") == "loop-windows":
+        from training.loop_windows import load_windows
+
+        w = load_windows(data, split)
+        v.require(w["sequences"].shape[1:] == (config.sequence_steps, config.feature_dim), "data",
+                  f"{data}'s windows are {w['sequences'].shape[1:]} (t, F); these options make "
+                  f"({config.sequence_steps}, {config.feature_dim})")
+        return SdsnDataset(sequences=torch.from_numpy(w["sequences"]), distance_class=torch.from_numpy(w["distance_class"]),
+                           speed_class=torch.from_numpy(w["speed_class"]))
     return sdsn_dataset(load_sdsn_split(data, split), config, min_valid_steps)
 
 
@@ -332,6 +343,8 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
     """
     set_threads(opts.threads)
     meta = read_meta(opts.data)
+    v.require(meta.get("complete", True), "data", f"{opts.data} is an unfinished `train.py loop-windows` run: "
+              "finish it with the same command")
     feat_cfg = meta["config"]
     cam = meta["camera"]
     model_cfg = opts.model_config(int(feat_cfg["num_points"]), (int(cam["width_px"]), int(cam["height_px"])),
