@@ -47,6 +47,9 @@ MATCH_IOU = 0.5
 #: Boxes a detector is expected to find (coverage): at most this far (m) and at least this tall (px).
 COVERAGE_MAX_DISTANCE_M = 20.0
 COVERAGE_MIN_HEIGHT_PX = 12.0
+#: Bins (m/s) of the true window-mean speed's distance to the nearest inner edge of the speed classes:
+#: where the speed accuracy is lost (near an edge a class is a coin toss for any estimate).
+EDGE_DISTANCE_BINS_M_S: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5, math.inf)
 #: The system scores paired between weights: the headline Q, then the two products used before it.
 PAIRED_SCORES: tuple[str, ...] = ("q", "q_tid", "tap_density")
 
@@ -89,6 +92,8 @@ class StepScorer:
         self.d_edges, self.s_edges, self.t = distance_edges, speed_edges, window_steps
         self.speeds: dict[int, list[float]] = {}
         self.rows: list[tuple[int, int, int, int, int, int, int]] = []  # step, person, d_true, d_pred, s_mean, s_now, s_pred
+        #: per row, the true values its classes came from: distance (m), window-mean speed, speed now (m/s)
+        self.values: list[tuple[float, float, float]] = []
         #: this step's matches: (index into ``policy.last_classified``, person), in ``rows``' order
         self.last_matches: list[tuple[int, int]] = []
         self.unmatched = 0
@@ -118,9 +123,10 @@ class StepScorer:
             _, d_pred, s_pred = policy.last_classified[i]
             pos = np.asarray(truth[k]["position_m"], dtype=np.float64)
             hist = self.speeds[k][-self.t:]
-            self.rows.append((self.step, k, int(self.d_edges.class_of(float(np.hypot(pos[0], pos[1])))), int(d_pred),
-                              int(self.s_edges.class_of(float(np.mean(hist)))),
-                              int(self.s_edges.class_of(hist[-1])), int(s_pred)))
+            distance, mean_speed = float(np.hypot(pos[0], pos[1])), float(np.mean(hist))
+            self.rows.append((self.step, k, int(self.d_edges.class_of(distance)), int(d_pred),
+                              int(self.s_edges.class_of(mean_speed)), int(self.s_edges.class_of(hist[-1])), int(s_pred)))
+            self.values.append((distance, mean_speed, hist[-1]))
         self.unmatched += len(policy.last_classified) - len(used_i)
         for k, tb in boxes.items():
             pos = np.asarray(truth[k]["position_m"], dtype=np.float64)
@@ -155,7 +161,9 @@ def loop_episode(job: tuple[str, str, str, str, int, float | None]) -> dict[str,
     res = run_episode(policy, scenario, seed, episode_s=episode_s, on_act=scorer)
     return {"weights": name, "scenario": scenario, "seed": seed, "scores": res.scores,
             "q": res.scores.get("scan_quality", math.nan), "q_tid": q_tid(res.scores), "tap_density": tap_density(res.scores), "reward": res.total_reward,
-            "rows": np.asarray(scorer.rows, dtype=np.int64).reshape(-1, 7), "unmatched": scorer.unmatched,
+            "rows": np.asarray(scorer.rows, dtype=np.int64).reshape(-1, 7),
+            "values": np.asarray(scorer.values, dtype=np.float64).reshape(-1, 3),
+            "speed_edges": [float(e) for e in cfg.speed_classes.edges], "unmatched": scorer.unmatched,
             "expected": scorer.expected, "covered": scorer.covered}
 
 
@@ -177,6 +185,29 @@ def run_loop(weights: dict[str, tuple[str, str]], scenarios: Sequence[str] = LOO
         for res in pool.imap(loop_episode, jobs, chunksize=1) if parallel else map(loop_episode, jobs):
             out.append(res)
             bar.update(1)
+    return out
+
+
+def speed_by_edge_distance(episodes: list[dict[str, Any]]) -> list[dict[str, Any]] | None:
+    """Speed accuracy binned by how far the true window-mean speed lies from the nearest inner
+    class edge (:data:`EDGE_DISTANCE_BINS_M_S`); ``None`` when an episode has no true values
+    (logs written before they were recorded)."""
+    parts = []
+    for e in episodes:
+        if "values" not in e or "speed_edges" not in e:
+            return None
+        rows = np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7)
+        vals = np.asarray(e["values"], dtype=np.float64).reshape(-1, 3)
+        inner = np.asarray(e["speed_edges"], dtype=np.float64)[1:-1]
+        gap = np.abs(vals[:, 1:2] - inner[None, :]).min(axis=1) if len(inner) else np.full(len(vals), np.inf)
+        parts.append((gap, rows[:, 6] == rows[:, 4]))
+    gap = np.concatenate([g for g, _ in parts]) if parts else np.zeros(0)
+    ok = np.concatenate([o for _, o in parts]) if parts else np.zeros(0, dtype=bool)
+    out = []
+    for lo, hi in zip(EDGE_DISTANCE_BINS_M_S[:-1], EDGE_DISTANCE_BINS_M_S[1:]):
+        sel = (gap >= lo) & (gap < hi)
+        out.append({"from_m_s": lo, "to_m_s": hi if math.isfinite(hi) else None, "steps": int(sel.sum()),
+                    "speed_accuracy": float(ok[sel].mean()) if sel.any() else math.nan})
     return out
 
 
@@ -223,6 +254,7 @@ def summarise(episodes: list[dict[str, Any]], reference: str | None = None) -> d
             "distance_within_one_class": acc(np.abs(rows[:, 3] - rows[:, 2]) <= 1),
             "speed_within_one_class": acc(np.abs(rows[:, 6] - rows[:, 4]) <= 1),
             "speed_underestimated": acc(rows[:, 6] < rows[:, 4]),
+            "speed_by_edge_distance": speed_by_edge_distance(eps),
             "unmatched_targets": int(sum(e["unmatched"] for e in eps)),
             "coverage": sum(e["covered"] for e in eps) / expected if expected else math.nan,
             "per_scenario": per_scenario,
@@ -256,6 +288,16 @@ def loop_table(summary: dict[str, Any]) -> list[str]:
         lines.append(f"| {name} | {r['episodes']} | {r['scored_steps']} | {_pct(r['distance_accuracy'])} "
                      f"[{_pct(dci[0])}, {_pct(dci[1])}] | {_pct(r['speed_accuracy'])} [{_pct(sci[0])}, {_pct(sci[1])}] | "
                      f"{_pct(r['speed_accuracy_instantaneous'])} | {_pct(r['coverage'])} | {r['unmatched_targets']} |")
+    if all(r.get("speed_by_edge_distance") for r in w.values()) and w:
+        bins = next(iter(w.values()))["speed_by_edge_distance"]
+        lines += ["", "Speed accuracy by the true window-mean speed's distance to the nearest class edge "
+                  "(target-steps, accuracy):", "",
+                  "| weights | " + " | ".join(f"{b['from_m_s']:g}-{b['to_m_s']:g} m/s" if b["to_m_s"] is not None
+                                              else f"{b['from_m_s']:g}+ m/s" for b in bins) + " |",
+                  "|---|" + "---|" * len(bins)]
+        for name, r in w.items():
+            lines.append(f"| {name} | " + " | ".join(f"{b['steps']}: {_pct(b['speed_accuracy'])}"
+                                                     for b in r["speed_by_edge_distance"]) + " |")
     lines += ["", "| scenario | " + " | ".join(f"{n}: Q / Q_tid / TAP×density / dist. acc. / speed acc." for n in w)
               + " |",
               "|---|" + "---|" * len(w)]
@@ -278,7 +320,7 @@ def loop_table(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
-__all__ = ["LOOP_SCENARIOS", "LOOP_SEEDS", "MATCH_IOU", "StepScorer", "loop_episode", "loop_table", "q_tid",
+__all__ = ["EDGE_DISTANCE_BINS_M_S", "LOOP_SCENARIOS", "LOOP_SEEDS", "MATCH_IOU", "StepScorer", "speed_by_edge_distance", "loop_episode", "loop_table", "q_tid",
            "run_loop", "summarise", "tap_density"]
 
 

@@ -158,18 +158,21 @@ def _loop_task(spec: tuple) -> dict[str, Any]:
 
 
 def loop_part(weights: dict[str, tuple[Path, Path]], scenarios: list[str], seeds: list[int],
-              episode_s: float | None, out: Path) -> dict[str, Any]:
-    """The cascade with each set of weights on the same episodes, one at a time, each logged to
-    ``loop.jsonl`` as it ends (:func:`experiments.runner.run_tasks`): a rerun takes what is there."""
+              episode_s: float | None, out: Path, workers: int = 1) -> dict[str, Any]:
+    """The cascade with each set of weights on the same episodes (``workers`` at a time; the
+    episodes do not depend on it), each logged to ``loop.jsonl`` as it ends
+    (:func:`experiments.runner.run_tasks`): a rerun takes what is there."""
     from experiments.runner import RunnerOptions, run_tasks
 
     shas = {name: _sha(det) + _sha(sd) for name, (det, sd) in weights.items()}
     specs = [(name, str(det), str(sd), sc, seed, episode_s, shas[name]) for seed in seeds for sc in scenarios
              for name, (det, sd) in weights.items()]
-    outcome = run_tasks(_loop_task, specs, RunnerOptions(workers=1, desc="cascade episodes"),
+    outcome = run_tasks(_loop_task, specs, RunnerOptions(workers=workers, desc="cascade episodes"),
                         log=out / "loop.jsonl", resume=True)
     outcome.check("cascade episodes")
-    eps = [{**e, "rows": np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7)} for e in outcome.ok()]
+    eps = [{**e, "rows": np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7),
+            **({"values": np.asarray(e["values"], dtype=np.float64).reshape(-1, 3)} if "values" in e else {})}
+           for e in outcome.ok()]
     summary = summarise(eps, reference="old")
     summary["seeds"] = sorted({e["seed"] for e in eps})
     summary["episode_s"] = episode_s
@@ -235,6 +238,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop-scenarios", default=",".join(PAPER_SCENARIOS), help="scenarios of the in-loop episodes")
     parser.add_argument("--loop-episode-s", type=float, default=None, help="episode length (s; default the env's 20 s)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--workers", type=int, default=1, help="processes running the in-loop episodes")
 
 
 def run(args: argparse.Namespace) -> Path:
@@ -246,7 +250,7 @@ def run(args: argparse.Namespace) -> Path:
     weights = _weights(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    fresh = fresh_data(args.fresh)
+    fresh = fresh_data(args.fresh) if {"detector", "sdsn"} & set(parts) else None  # the loop needs no fresh set
     for part in parts:
         if part == "detector":
             res = detector_part(weights, fresh, args.data, out)
@@ -254,7 +258,7 @@ def run(args: argparse.Namespace) -> Path:
             res = sdsn_part(weights, fresh, args.data)
         else:
             res = loop_part(weights, [s for s in args.loop_scenarios.split(",") if s], parse_seeds(args.loop_seeds),
-                            args.loop_episode_s, out)
+                            args.loop_episode_s, out, args.workers)
         write_json(out / f"{part}.json", res)
     results: dict[str, Any] = {"weights": {k: [str(p) for p in v] for k, v in weights.items()}}
     for part in PARTS:

@@ -285,6 +285,28 @@ def test_step_scorer_matches_targets_to_people_and_scores_their_classes() -> Non
     assert s_now_ok.tolist() == [True, s_edges.class_of(0.0) == s_near, True]
     # coverage: near (twice) and far (once of twice) are findable; the one without a box is not
     assert scorer.expected == 4 and scorer.covered == 3
+    # the true values behind each row's classes, in the rows' order; the matches name the classified target
+    values = np.asarray(scorer.values)
+    assert values.shape == (3, 3)
+    assert sorted(values[:, 1].tolist()) == pytest.approx([0.5, 1.0, 5.0])  # window means: stopped, walking, far
+    assert sorted(scorer.last_matches) == [(0, 0), (1, 1)]  # step 1: each target to its person
+
+
+def test_speed_accuracy_is_binned_by_the_true_speeds_distance_to_a_class_edge() -> None:
+    from experiments.perception_loop import speed_by_edge_distance
+
+    # classes [0, 0.5), [0.5, 2), [2, 4), [4, inf): the inner edges 0.5, 2, 4 (6 is clamped, not a boundary)
+    rows = np.zeros((5, 7), np.int64)
+    rows[:, 4] = [1, 2, 2, 2, 3]  # true class
+    rows[:, 6] = [2, 2, 1, 2, 3]  # predicted
+    values = np.zeros((5, 3))
+    values[:, 1] = [1.95, 2.2, 2.4, 3.0, 6.0]  # 0.05, 0.2, 0.4, 1.0 and 2.0 m/s from the nearest edge
+    ep = {"rows": rows, "values": values, "speed_edges": [0.0, 0.5, 2.0, 4.0, 6.0]}
+    bins = speed_by_edge_distance([ep])
+    assert [b["steps"] for b in bins] == [1, 1, 1, 2]
+    assert [b["speed_accuracy"] for b in bins] == [0.0, 1.0, 0.0, 1.0]
+    assert bins[-1]["to_m_s"] is None
+    assert speed_by_edge_distance([{"rows": rows}]) is None  # a log written before the values were recorded
 
 
 def test_q_tid_is_the_product_and_zero_when_nobody_was_caught() -> None:
