@@ -61,3 +61,7 @@ def test_train_py_sdsn_fine_tunes_on_loop_windows(windows, tmp_path):
                             tensorboard=False))
     ckpt = load_sdsn_checkpoint(run.model_path)
     assert ckpt.meta["train_windows"] == len(load_windows(windows, "train")["sequences"])
+    # --also-data joins another folder's splits (here the same windows again: twice as many)
+    run = train(SdsnOptions(data=str(windows), also_data=(str(windows),), init="models/sdsn.pt", epochs=1,
+                            runs=str(tmp_path), name="twice", progress=False))
+    assert load_sdsn_checkpoint(run.model_path).meta["train_windows"] == 2 * ckpt.meta["train_windows"]

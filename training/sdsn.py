@@ -116,7 +116,10 @@ LOSSES: tuple[str, ...] = ("fce", "plain")
 class SdsnOptions:
     """Options of ``python train.py sdsn`` (each is a ``--flag`` of the same name).
 
-    :param data: dataset folder (``python train.py dataset``).
+    :param data: dataset folder (``python train.py dataset``, or ``train.py loop-windows``).
+    :param also_data: more dataset folders whose splits join ``data``'s (their ``K``, deflation and
+        camera must be ``data``'s): e.g. the windows of a second ``loop-windows`` round beside the
+        first (aggregated, as in DAgger).
     :param runs: folder of the run folders.
     :param name: run name (default ``sdsn-<loss>``); the folder is ``runs/<name>-<seed>``.
     :param seed: seed of the initialisation, the batches and the dropout.
@@ -152,6 +155,7 @@ class SdsnOptions:
     """
 
     data: str = "data/perception"
+    also_data: tuple[str, ...] = ()
     runs: str = "runs"
     name: str | None = None
     seed: int = 0
@@ -192,6 +196,7 @@ class SdsnOptions:
             val = getattr(self, name)
             v.require(isinstance(val, int) and val >= 1, name, f"must be a positive integer, got {val!r}")
         v.require(self.min_valid_steps <= self.sequence_steps, "min_valid_steps", "must not exceed sequence_steps")
+        object.__setattr__(self, "also_data", tuple(str(d) for d in self.also_data))
         object.__setattr__(self, "distance_edges", tuple(float(e) for e in self.distance_edges))
         object.__setattr__(self, "speed_edges", tuple(float(e) for e in self.speed_edges))
         object.__setattr__(self, "distance_hidden", tuple(int(w) for w in self.distance_hidden))
@@ -342,15 +347,28 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
     :param stop_after: stop after this many epochs of this call (see :mod:`training.detector`).
     """
     set_threads(opts.threads)
-    meta = read_meta(opts.data)
-    v.require(meta.get("complete", True), "data", f"{opts.data} is an unfinished `train.py loop-windows` run: "
-              "finish it with the same command")
+    metas = [(folder, read_meta(folder)) for folder in (opts.data, *opts.also_data)]
+    for folder, m in metas:
+        v.require(m.get("complete", True), "data", f"{folder} is an unfinished `train.py loop-windows` run: "
+                  "finish it with the same command")
+    meta = metas[0][1]
     feat_cfg = meta["config"]
     cam = meta["camera"]
+    for folder, other in metas:  # the features must mean the same in every folder
+        same = all(float(other["config"][k]) == float(feat_cfg[k]) for k in ("num_points", "deflation_px")) and all(
+            other["camera"][k] == cam[k] for k in ("width_px", "height_px", "horizontal_fov_deg"))
+        v.require(same, "also_data", f"{folder}'s K, deflation or camera differ from {opts.data}'s")
     model_cfg = opts.model_config(int(feat_cfg["num_points"]), (int(cam["width_px"]), int(cam["height_px"])),
                                   float(cam["horizontal_fov_deg"]))
-    train_data = split_dataset(opts.data, "train", model_cfg, opts.min_valid_steps)
-    val_data = split_dataset(opts.data, "val", model_cfg, opts.min_valid_steps)
+
+    def joined(split: str) -> SdsnDataset:
+        parts = [split_dataset(folder, split, model_cfg, opts.min_valid_steps) for folder, _ in metas]
+        return SdsnDataset(sequences=torch.cat([p.sequences for p in parts]),
+                           distance_class=torch.cat([p.distance_class for p in parts]),
+                           speed_class=torch.cat([p.speed_class for p in parts]))
+
+    train_data = joined("train")
+    val_data = joined("val")
     v.require(len(train_data) > 0, "data", f"{opts.data} has no training windows")
     print(f"{len(train_data)} training windows, {len(val_data)} validation windows; distance classes "
           f"{np.bincount(train_data.distance_class.numpy(), minlength=model_cfg.distance_classes.num_classes)}, "
@@ -361,7 +379,9 @@ def train(opts: SdsnOptions, resume: bool = False, stop_after: int | None = None
         "options": opts.training_options(),
         "model_config": model_cfg.to_dict(),
         "dataset": {"path": str(opts.data), "config": feat_cfg, "splits": meta["splits"],
-                    "simulator_fingerprint": meta["simulator_fingerprint"]},
+                    "simulator_fingerprint": meta["simulator_fingerprint"],
+                    "also": [{"path": f, "splits": m["splits"], "simulator_fingerprint": m["simulator_fingerprint"]}
+                             for f, m in metas[1:]]},
         "simulator_fingerprint_now": simulator_fingerprint(),
         "environment": environment_info(),
     }
@@ -457,6 +477,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--velocity-head", action="store_true",
                         help="the speed net's output layer also reads the window's velocity channels")
     parser.add_argument("--no-mirror", action="store_false", dest="mirror")
+    parser.add_argument("--also-data", nargs="+", default=[], metavar="DIR",
+                        help="more dataset folders whose splits join --data's (e.g. a second loop-windows round)")
     parser.add_argument("--init", default=None,
                         help="start from this SDSN checkpoint's weights and normaliser (fine-tuning)")
     add_run_control_arguments(parser, d)
