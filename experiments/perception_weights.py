@@ -170,9 +170,7 @@ def loop_part(weights: dict[str, tuple[Path, Path]], scenarios: list[str], seeds
     outcome = run_tasks(_loop_task, specs, RunnerOptions(workers=workers, desc="cascade episodes"),
                         log=out / "loop.jsonl", resume=True)
     outcome.check("cascade episodes")
-    eps = [{**e, "rows": np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7),
-            **({"values": np.asarray(e["values"], dtype=np.float64).reshape(-1, 3)} if "values" in e else {})}
-           for e in outcome.ok()]
+    eps = [{**e, "rows": np.asarray(e["rows"], dtype=np.int64).reshape(-1, 7)} for e in outcome.ok()]
     summary = summarise(eps, reference="old")
     summary["seeds"] = sorted({e["seed"] for e in eps})
     summary["episode_s"] = episode_s

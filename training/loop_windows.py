@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from experiments.perception_loop import LOOP_SCENARIOS, StepScorer
 from lidar_pitch_device import validate as v
 from training.datasets import FORMAT, VERSION, _camera_meta, _load_npz, _save_npz, simulator_fingerprint
 
@@ -52,23 +53,19 @@ def _sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _recorder(distance_edges, speed_edges, window_steps):
-    from experiments.perception_loop import StepScorer
+class WindowRecorder(StepScorer):
+    """:class:`~experiments.perception_loop.StepScorer` that also keeps each matched target's
+    SDSN input window (``sequences``, in ``rows``' order)."""
 
-    class WindowRecorder(StepScorer):
-        """:class:`StepScorer` that also keeps each matched target's SDSN input window."""
+    def __init__(self, distance_edges, speed_edges, window_steps: int) -> None:
+        super().__init__(distance_edges, speed_edges, window_steps)
+        self.sequences: list[np.ndarray] = []
 
-        def __init__(self) -> None:
-            super().__init__(distance_edges, speed_edges, window_steps)
-            self.sequences: list[np.ndarray] = []
-
-        def __call__(self, policy, observation, info) -> None:
-            super().__call__(policy, observation, info)
-            tracks = policy.classified_tracks
-            for i, _ in self.last_matches:
-                self.sequences.append(np.asarray(tracks[i].acl.sequence(), dtype=np.float32))
-
-    return WindowRecorder()
+    def __call__(self, policy, observation, info) -> None:
+        super().__call__(policy, observation, info)
+        tracks = policy.classified_tracks
+        for i, _ in self.last_matches:
+            self.sequences.append(np.asarray(tracks[i].acl.sequence(), dtype=np.float32))
 
 
 def episode_windows(job: tuple[str, str, str, int, float | None]) -> dict[str, np.ndarray]:
@@ -81,7 +78,7 @@ def episode_windows(job: tuple[str, str, str, int, float | None]) -> dict[str, n
     detector, sdsn, scenario, seed, episode_s = job
     det, sd = _weights(detector, sdsn)
     cfg = sd.config
-    recorder = _recorder(cfg.distance_classes, cfg.speed_classes, cfg.sequence_steps)
+    recorder = WindowRecorder(cfg.distance_classes, cfg.speed_classes, cfg.sequence_steps)
     run_episode(CascadePolicy(detector=det, sdsn=sd), scenario, seed, episode_s=episode_s, on_act=recorder)
     rows = np.asarray(recorder.rows, dtype=np.int64).reshape(-1, 7)
     t, f = cfg.sequence_steps, cfg.feature_dim
@@ -167,25 +164,16 @@ def load_windows(root: str | Path, split: str) -> dict[str, np.ndarray]:
     return _load_npz(Path(root) / split / "windows.npz")
 
 
-def _seeds(text: str) -> tuple[int, ...]:
-    """``100-131`` or ``100,101,105``."""
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return tuple(out)
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``python train.py loop-windows``."""
-    from experiments.perception_loop import LOOP_SCENARIOS
+    from experiments.compare import parse_seeds
 
     parser.add_argument("--out", required=True, help="the windows' folder (resumes when it exists)")
     parser.add_argument("--detector", default="models/detector.pt")
     parser.add_argument("--sdsn", default="models/sdsn.pt")
     parser.add_argument("--scenarios", nargs="+", default=list(LOOP_SCENARIOS))
-    parser.add_argument("--seeds", type=_seeds, default=DEFAULT_TRAIN_SEEDS, help="training seeds, e.g. 100-131")
-    parser.add_argument("--val-seeds", type=_seeds, default=DEFAULT_VAL_SEEDS, help="validation seeds, e.g. 132-139")
+    parser.add_argument("--seeds", type=parse_seeds, default=DEFAULT_TRAIN_SEEDS, help="training seeds, e.g. 100-131")
+    parser.add_argument("--val-seeds", type=parse_seeds, default=DEFAULT_VAL_SEEDS, help="validation seeds, e.g. 132-139")
     parser.add_argument("--episode-s", type=float, default=None, help="episode length (default: the scenario's)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--no-progress", action="store_false", dest="progress")
@@ -201,5 +189,5 @@ def run(args: argparse.Namespace) -> Path:
     return out
 
 
-__all__ = ["DEFAULT_TRAIN_SEEDS", "DEFAULT_VAL_SEEDS", "add_arguments", "collect", "episode_windows", "load_windows",
+__all__ = ["DEFAULT_TRAIN_SEEDS", "DEFAULT_VAL_SEEDS", "WindowRecorder", "add_arguments", "collect", "episode_windows", "load_windows",
            "run"]
