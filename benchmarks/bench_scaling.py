@@ -46,7 +46,7 @@ from lidar_pitch_device.config import DeviceConfig, LidarConfig
 from lidar_pitch_env.config import EnvConfig
 from lidar_pitch_env.env import LidarPitchEnv
 from lidar_pitch_env.people import rays as people_rays_module
-from lidar_pitch_env.people.person import Person
+from lidar_pitch_env.people.person import Person, PoseBank
 from lidar_pitch_env.raycast import RayCaster
 from lidar_pitch_env.scenarios import crowd
 from lidar_pitch_env.scores import ScanScorer
@@ -129,8 +129,8 @@ class StageTimer:
         for owner, name, stage in (
             (LidarPitchEnv, "step", "bookkeeping"),
             (LidarPitchEnv, "_run_motor", "physics"),
-            (world_module, "poses_at", "poses"),
-            (world_module, "pose_arrays", "poses"),
+            (PoseBank, "arrays", "poses"),
+            (PoseBank, "batch", "poses"),
             (world_module, "fill_aabbs", "poses"),
             (Person, "apply", "poses"),
             (SensingWorld, "cast", "rays: culling, attribution"),
@@ -140,6 +140,7 @@ class StageTimer:
             (people_rays_module, "cast_slots", "rays: closed form"),
             (SensingWorld, "render_camera", "camera"),
             (ScanScorer, "add_returns", "scoring"),
+            (ScanScorer, "add_reach", "scoring"),
             (ScanScorer, "add_pitch", "scoring"),
             (ScanScorer, "scores", "scoring"),
             (LidarPitchEnv, "_reward", "scoring"),

@@ -384,10 +384,10 @@ class LidarPitchEnv(gym.Env):
         info["sweeps_finished"] = len(finished)
         info["people_in_reach"] = self.scorer.in_reach_now
         truth = []
-        poses = self.world.poses(self._time_s)
-        if poses:  # each person's rows of two fresh arrays (nothing the simulator holds)
-            positions = np.array([pose.root_position for pose in poses])
-            velocities = np.array([pose.velocity for pose in poses])
+        batch = self.world.pose_batch(self._time_s)
+        if batch.poses:  # each person's rows of two fresh arrays (nothing the simulator holds)
+            positions = batch.positions[:, 0].copy()
+            velocities = batch.velocity.copy()
             for k, person in enumerate(self.world.people):
                 item = {"position_m": positions[k], "velocity_m_s": velocities[k], "height_m": person.height_m}
                 if self.camera_enabled:

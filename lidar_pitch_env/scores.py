@@ -36,7 +36,7 @@ import numpy as np
 
 from lidar_pitch_device._jit import jit
 from lidar_pitch_env.people import Person
-from lidar_pitch_env.people.person import AABB_MARGIN_M
+from lidar_pitch_env.people.person import AABB_MARGIN_M, PoseBank
 
 #: ``delta_0`` of the scan quality: a frame smeared by this much is worth half its density (m)
 DEFORMATION_SCALE_M = 0.1
@@ -143,6 +143,7 @@ class ScanScorer:
                  max_sweep_s: float, complete_fraction: float = 0.9, start_s: float = 0.0,
                  fast_path: bool = True) -> None:
         self.people = people
+        self._bank = PoseBank(people)  # the paths, for every person's reach in one pass
         self.pivot_m = np.asarray(pivot_m, dtype=float)
         self._pivot = tuple(self.pivot_m.tolist())
         self.range_m = range_m
@@ -190,7 +191,8 @@ class ScanScorer:
     def add_reach(self, t0_s: float, t1_s: float) -> None:
         """Record who is in reach during ``[t0, t1)`` (judged at its mid time)."""
         mid = 0.5 * (t0_s + t1_s)
-        self._reach.append((t0_s, t1_s, [self.reach(p, mid) for p in self.people]))
+        ground = self._bank.ground(mid).tolist() if self.people else []
+        self._reach.append((t0_s, t1_s, [self._reach_at(p, x, y) for p, (x, y) in zip(self.people, ground)]))
 
     @property
     def in_reach_now(self) -> int:
@@ -239,7 +241,10 @@ class ScanScorer:
 
         Judged on the person's position on the ground (its path), not its swaying pelvis.
         """
-        x, y = person.ground_position(t_s)
+        return self._reach_at(person, *person.ground_position(t_s))
+
+    def _reach_at(self, person: Person, x: float, y: float) -> bool:
+        """:meth:`reach` of a person whose path point is ``(x, y)``."""
         px, py, h_p = self._pivot  # Python floats: numpy scalars' arithmetic is slower, not different
         rx, ry = x - px, y - py
         d = math.hypot(rx, ry)

@@ -27,7 +27,7 @@ from lidar_pitch_env.config import CAMERA_GROUND_MODES, RAY_MODELS, ScenarioConf
 from lidar_pitch_env.people import Person
 from lidar_pitch_env.people import _quat as quat
 from lidar_pitch_env.people import rays as people_rays_module
-from lidar_pitch_env.people.person import fill_aabbs, pose_arrays, poses_at
+from lidar_pitch_env.people.person import PoseBank, PoseBatch, fill_aabbs
 from lidar_pitch_env.raycast import NO_HIT, AngularMask, RayCaster, boxes_masks, direction_angles, hit_points
 from lidar_pitch_env.scene import build_scene
 
@@ -120,6 +120,30 @@ def _step_boxes(vel0, vel1, boxes0, boxes1, boxes2, dt, lo, hi):
 
 
 _NO_BOXES = np.zeros((0, 2, 3))
+
+
+@jit
+def _angular_margins_into(lo, hi, pivot, lever, out):
+    """How far (rad) a ray's direction may lie outside each box's bounds seen from the pivot and
+    still meet it (compiled): 0.01 rad, plus for a lever arm > 0 its parallax (rays start up to
+    ``lever`` from the pivot: ``asin(lever / d)`` for a box ``d`` away, over ``cos`` of its
+    steepest elevation for the azimuth); every ray (pi) where the ray's origin may be inside
+    the box's reach."""
+    for j in range(lo.shape[0]):
+        if lever == 0.0:
+            out[j] = _BOUNDS_SLACK_RAD
+            continue
+        g0 = max(lo[j, 0] - pivot[0], 0.0, pivot[0] - hi[j, 0])
+        g1 = max(lo[j, 1] - pivot[1], 0.0, pivot[1] - hi[j, 1])
+        g2 = max(lo[j, 2] - pivot[2], 0.0, pivot[2] - hi[j, 2])
+        d = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        if d <= lever:
+            out[j] = math.pi
+            continue
+        steep = max(abs(lo[j, 2] - pivot[2]), abs(hi[j, 2] - pivot[2]))
+        parallax = math.asin(lever / d)
+        cos_el = math.cos(min(math.atan2(steep, max(math.hypot(g0, g1), 1e-9)) + parallax, 1.5))
+        out[j] = _BOUNDS_SLACK_RAD + parallax / max(cos_el, 1e-3)
 
 
 @jit
@@ -235,6 +259,7 @@ class SensingWorld:
         self._segment_of_body = np.full(1, -1, dtype=np.int64)
         self._static_mask: AngularMask | None = None
         self._pose_cache: dict[float, list] = {}
+        self._bank = PoseBank([])
         self._applied: list = []
         self.pivot_m = np.array([0.0, 0.0, device.head.pivot_height_m])
         self._pivot = self.pivot_m.tolist()
@@ -255,11 +280,12 @@ class SensingWorld:
         self._ground_layer, self._ground_checked = None, False
         self.people = [Person(cfg, np.random.default_rng(people_rng.integers(2**63))) for cfg in scenario.people]
         self._pose_cache: dict[float, list] = {}
+        self._bank = PoseBank(self.people)
         for person in self.people:
             person.spawn(c)
         if self.ray_model == "analytic":
             self._static = _static_table(c, scenery.obstacle_ids)
-        self._applied = poses_at(self.people, 0.0)  # the pose each person's bodies hold
+        self._applied = self._bank.poses(None, 0.0)  # the pose each person's bodies hold
         for person, pose in zip(self.people, self._applied):
             person.apply(pose)
         self.lighting = random_lighting(look_rng) if scenario.randomize_appearance else DEFAULT_LIGHTING
@@ -290,17 +316,21 @@ class SensingWorld:
     def poses(self, t_s: float) -> list:
         """Every person's pose at ``t_s``; the last few times are cached (a step's end pose is
         the next step's start pose, and the info's ground truth)."""
+        return self.pose_batch(t_s).poses
+
+    def pose_batch(self, t_s: float) -> PoseBatch:
+        """:meth:`poses` with their arrays and boxes (:class:`~lidar_pitch_env.people.person.PoseBatch`)."""
         cache = self._pose_cache
         if t_s not in cache:
             if len(cache) >= 4:
                 cache.pop(next(iter(cache)))
-            cache[t_s] = poses_at(self.people, t_s)
+            cache[t_s] = self._bank.batch(None, t_s)
         return cache[t_s]
 
     def _pose_some(self, who: list[int], t_s: float) -> dict[int, object]:
         """Pose the people ``who`` at ``t_s`` in PyBullet; return their poses by index."""
         people = self.people
-        posed = poses_at([people[j] for j in who], t_s)
+        posed = self._bank.poses(who, t_s)
         for j, pose in zip(who, posed):
             now = self._applied[j]  # a standing person's bodies are where they should be already
             if not (np.array_equal(now.positions, pose.positions) and np.array_equal(now.orientations, pose.orientations)):
@@ -319,10 +349,11 @@ class SensingWorld:
         k = len(times_s)
         az, el = direction_angles(directions)
         need_static = self._static_mask.contains(az, el)
-        poses0 = self.poses(t0_s)
-        poses1 = self.poses(t1_s)
+        batch0 = self.pose_batch(t0_s)
+        batch1 = self.pose_batch(t1_s)
         bullet_people = self.ray_model == "bullet"
-        fill_aabbs([*poses0, *poses1, *(self._applied if bullet_people else ())])
+        if bullet_people:
+            fill_aabbs(self._applied)
         # A ray may meet a person if it passes the box that holds the person over the step, or
         # (Bullet) the box of the pose the person's bodies stand in now (left from an earlier
         # batch): every other ray provably misses that person, whatever pose its bodies hold.
@@ -332,12 +363,9 @@ class SensingWorld:
         if n:  # every person's box over the step, all people at once
             lo, hi = np.empty((n, 3)), np.empty((n, 3))
             boxes2 = np.array([p.aabb for p in self._applied]) if bullet_people else _NO_BOXES
-            _step_boxes(np.array([p.velocity for p in poses0]), np.array([p.velocity for p in poses1]),
-                        np.array([p.aabb for p in poses0]), np.array([p.aabb for p in poses1]), boxes2, dt, lo, hi)
-            if self._lever_m == 0.0:
-                margins = np.full(n, _BOUNDS_SLACK_RAD)
-            else:
-                margins = np.array([self._angular_margin(a.tolist(), b.tolist()) for a, b in zip(lo, hi)])
+            _step_boxes(batch0.velocity, batch1.velocity, batch0.boxes, batch1.boxes, boxes2, dt, lo, hi)
+            margins = np.empty(n)
+            _angular_margins_into(lo, hi, self.pivot_m, self._lever_m, margins)
             boxes_masks(az, el, lo, hi, self.pivot_m, margins, masks)
         person_rays = masks.any(axis=0)
         if not cull:
@@ -396,21 +424,6 @@ class SensingWorld:
                 local[hit_idx] = _to_local(position[hit_idx], origin, frame)
         return RayHits(dist, position, owner, segment, local)
 
-    def _angular_margin(self, lo: list, hi: list) -> float:
-        """How far (rad) a ray's direction may lie outside a box's bounds seen from the pivot and
-        still meet it, for a lever arm > 0: 0.01 rad, plus the lever arm's parallax (rays start up to ``lever`` from
-        the pivot: ``asin(lever / d)`` for a box ``d`` away, over ``cos`` of its steepest
-        elevation for the azimuth)."""
-        lever = self._lever_m
-        p = self.pivot_m
-        gap = [max(lo[i] - p[i], 0.0, p[i] - hi[i]) for i in range(3)]
-        d = math.sqrt(gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2)
-        if d <= lever:
-            return math.pi  # the ray's origin may be inside the box's reach: every ray
-        steep = max(abs(lo[2] - p[2]), abs(hi[2] - p[2]))
-        cos_el = math.cos(min(math.atan2(steep, max(math.hypot(gap[0], gap[1]), 1e-9)) + math.asin(lever / d), 1.5))
-        return _BOUNDS_SLACK_RAD + math.asin(lever / d) / max(cos_el, 1e-3)
-
     def _cast_analytic(self, times_s, origins, directions, t0_s, t1_s, need_static, masks, person_rays) -> RayHits:
         """:meth:`cast` with every body met in closed form (:mod:`lidar_pitch_env.people.rays`).
 
@@ -435,10 +448,8 @@ class SensingWorld:
             may = np.ascontiguousarray(masks[:, candidates])
             run_start, run_slot, entry_start, entry_person = _plan_slots(times_s, candidates, self.pose_period_s, may)
             t_runs = [min(max((s + 0.5) * self.pose_period_s, t0_s), t1_s) for s in run_slot.tolist()]
-            counts = np.diff(entry_start).tolist()
-            people = self.people
-            all_positions, orientations = pose_arrays([people[j] for j in entry_person.tolist()],
-                                                      [t for t, c in zip(t_runs, counts) for _ in range(c)])
+            counts = np.diff(entry_start)
+            _, all_positions, orientations, _, _ = self._bank.arrays(entry_person, np.repeat(t_runs, counts))
             all_matrices = quat.matrices(orientations)
             people_rays_module.cast_slots(
                 origins, directions, caster.max_range_m, candidates, run_start, entry_start, entry_person, may,

@@ -3,8 +3,9 @@
 * the analytic, compiled head against the PyBullet multibody for the same voltage profile;
 * the compiled kernels against their plain-Python functions (``py_func``);
 * the MCU called at its PID ticks only (batched observer samples) against a call per 1 ms step;
-* people posed together, and posed only where a batch's rays can reach them, against one by one
-  and everyone in every batch;
+* people posed together (a :class:`PoseBank` pass over any entries), and posed only where a
+  batch's rays can reach them, against one by one and everyone in every batch;
+* the compiled culling margins against their formula;
 * a seeded episode on the analytic head against the same episode on the multibody;
 * the one-pass camera boxes against a box per person from the whole mask.
 """
@@ -23,11 +24,13 @@ from lidar_pitch_device.control import ControlConfig, OnboardController
 from lidar_pitch_device.control import eso as eso_module
 from lidar_pitch_device.control.eso import ExtendedStateObserver
 from lidar_pitch_env import device as device_module
+from lidar_pitch_env import world as world_module
 from lidar_pitch_env.config import PersonConfig, ScenarioConfig
 from lidar_pitch_env.device import PitchDevice
 from lidar_pitch_env.people import _quat as quat
+from lidar_pitch_env.people import person as person_module
 from lidar_pitch_env.people import poses as pose_tables
-from lidar_pitch_env.people.person import NUM_SEGMENTS, Person, fill_aabbs, poses_at
+from lidar_pitch_env.people.person import NUM_SEGMENTS, Person, PoseBank, fill_aabbs, poses_at
 from lidar_pitch_env.scenarios import crowd, get_scenario
 from policies import load_policy
 
@@ -183,6 +186,92 @@ def test_batched_poses_equal_one_by_one():
             # which rays are tested, with a 3 cm margin, so no hit can feel them)
             np.testing.assert_allclose(pose.aabb[0], (centres - r).min(axis=(0, 2)), rtol=0, atol=1e-12)
             np.testing.assert_allclose(pose.aabb[1], (centres + r).max(axis=(0, 2)), rtol=0, atol=1e-12)
+
+
+def _bank_people() -> list[Person]:
+    configs = [*crowd(6).people, *get_scenario("stop-and-go").people, *get_scenario("paper-5ms").people,
+               PersonConfig(motion="line", speed_m_s=2.2), PersonConfig(motion="static")]  # a blend; standing
+    return [Person(c, np.random.default_rng(40 + i)) for i, c in enumerate(configs)]
+
+
+def test_pose_bank_poses_any_entries_as_one_by_one():
+    """Entries of many people at many times (repeats, before 0, past the first 10 s grid chunk,
+    blends, standing) posed in one pass equal the one-person reference, bit for bit."""
+    people = _bank_people()
+    bank = PoseBank(people)
+    rng = np.random.default_rng(3)
+    index = rng.integers(0, len(people), 200)
+    times = np.concatenate([[-0.25, 0.0, 31.7], rng.uniform(0.0, 24.0, 197)])
+    assert bank._length.max() < 24.0 / 0.01  # the pass must extend the grids it reads
+    _, positions, orientations, velocity, scales = bank.arrays(index, times)
+    for e in range(len(index)):
+        ref = reference_pose(people[index[e]], float(times[e]))
+        np.testing.assert_array_equal(positions[e], ref[0])
+        np.testing.assert_array_equal(orientations[e], ref[1])
+        np.testing.assert_array_equal(velocity[e], ref[2])
+        assert scales[e] == people[index[e]]._scale
+    for t in (-0.4, 0.0, 7.123, 33.3):  # every person's path point, one pass
+        ground = bank.ground(t)
+        assert ground.tolist() == [list(p.ground_position(t)) for p in people]
+
+
+def test_pose_bank_kernels_equal_their_python_functions():
+    people = _bank_people()
+    bank = PoseBank(people)
+    bank.arrays(np.arange(len(people)), 19.0)  # grids to 20 s
+    rng = np.random.default_rng(4)
+    m = 120
+    index, times = rng.integers(0, len(people), m), np.concatenate([[-1.0, 25.0], rng.uniform(0.0, 19.0, m - 2)])
+    out = []
+    for fn in (person_module._bank_rows_into, person_module._bank_rows_into.py_func):
+        arrays = [np.zeros((m, pose_tables.ROW_LENGTH)), np.zeros((m, 6)), np.zeros(m, np.int8), np.zeros(m),
+                  np.zeros((m, 3, 3)), np.zeros((m, 4, 4)), np.zeros((m, 3))]
+        code = fn(bank._grid, bank._length, bank.scales, index, times, person_module._WALK_ROWS,
+                  person_module._RUN_ROWS, person_module._STAND_ROW, *arrays)
+        out.append((code, arrays))
+    assert out[0][0] == out[1][0] == person_module._GRID_SHORT  # 25 s is past the grids
+    assert set(out[0][1][2].tolist()) == {0, 1, 2}  # done, one by one (before 0, blends), short
+    for a, b in zip(out[0][1], out[1][1]):
+        np.testing.assert_array_equal(a, b)
+    ground = [np.zeros((len(people), 2)), np.zeros((len(people), 2))]
+    assert person_module._bank_ground_into(bank._grid, bank._length, 12.5, ground[0])
+    assert person_module._bank_ground_into.py_func(bank._grid, bank._length, 12.5, ground[1])
+    np.testing.assert_array_equal(*ground)
+    assert not person_module._bank_ground_into(bank._grid, bank._length, -0.1, ground[0])
+
+
+def test_pose_bank_refuses_bad_entries():
+    bank = PoseBank(_bank_people()[:3])
+    with pytest.raises(ValueError, match=r"index: must lie in \[0, 2\]"):
+        bank.arrays([0, 3], 1.0)
+    with pytest.raises(ValueError, match="t_s: must be finite, got inf"):
+        bank.arrays([0, 1], [1.0, math.inf])
+    with pytest.raises(ValueError, match="one time or one per entry"):
+        bank.arrays([0, 1], [1.0])
+
+
+def test_angular_margins_kernel_equals_the_formula():
+    """The compiled culling margins against the formula written in Python (a lever arm: the
+    parallax terms; none: the slack alone)."""
+    rng = np.random.default_rng(6)
+    centre = np.column_stack([rng.uniform(-25, 25, 500), rng.uniform(-25, 25, 500), rng.uniform(0, 1.8, 500)])
+    half = rng.uniform(0.1, 1.0, (500, 3))
+    lo, hi, pivot = centre - half, centre + half, np.array([0.0, 0.0, 0.55])
+    for lever in (0.0, 0.09, 40.0):
+        out = np.empty(500)
+        world_module._angular_margins_into(lo, hi, pivot, lever, out)
+        for j in range(500):
+            gap = np.maximum(np.maximum(lo[j] - pivot, 0.0), pivot - hi[j])
+            d = math.sqrt(float(gap @ gap))
+            if lever == 0.0:
+                ref = 0.01
+            elif d <= lever:
+                ref = math.pi
+            else:
+                steep = max(abs(lo[j, 2] - pivot[2]), abs(hi[j, 2] - pivot[2]))
+                el = min(math.atan2(steep, max(math.hypot(gap[0], gap[1]), 1e-9)) + math.asin(lever / d), 1.5)
+                ref = 0.01 + math.asin(lever / d) / max(math.cos(el), 1e-3)
+            assert out[j] == pytest.approx(ref, rel=1e-14, abs=0)
 
 
 def _bound_columns():

@@ -144,7 +144,6 @@ class Path:
             heading = self._piece_heading[0]
         self._heading0 = heading
         self._rows = np.array([[x, y, heading, speed, phase0, run]])
-        self._row_list = self._rows.tolist()  # the same grid as Python floats (sample's hot path)
         self._state = [x, y, heading, speed, phase0, run]
 
     # -- targets ------------------------------------------------------------------------------
@@ -213,7 +212,6 @@ class Path:
             self._piece_heading.append(float(headings[k]))
         self._state = state.tolist()
         self._rows = np.concatenate([self._rows, out])
-        self._row_list.extend(out.tolist())
 
     def _extend_python(self) -> None:
         """Integrate ``CHUNK_STEPS`` more grid steps (explicit midpoint rule): the reference."""
@@ -239,7 +237,6 @@ class Path:
             out[i] = (x, y, heading, speed, phase, run)
         self._state = [x, y, heading, speed, phase, run]
         self._rows = np.concatenate([self._rows, out])
-        self._row_list.extend(out.tolist())
 
     def sample(self, t_s: float) -> tuple[float, float, float, float, float, float]:
         """``(x, y, heading, speed, phase, run)`` at time ``t_s`` (linear between grid steps)."""
@@ -255,11 +252,10 @@ class Path:
             )
         s = t_s / DT_S
         i = int(s)
-        while i + 1 >= len(self._row_list):
+        while i + 1 >= len(self._rows):
             self._extend()
         f = s - i
-        a0, a1, a2, a3, a4, a5 = self._row_list[i]
-        b0, b1, b2, b3, b4, b5 = self._row_list[i + 1]
+        (a0, a1, a2, a3, a4, a5), (b0, b1, b2, b3, b4, b5) = self._rows[i : i + 2].tolist()
         # a + f (b - a), in Python floats, written out
         return (a0 + f * (b0 - a0), a1 + f * (b1 - a1), a2 + f * (b2 - a2), a3 + f * (b3 - a3),
                 a4 + f * (b4 - a4), a5 + f * (b5 - a5))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import math
 import weakref
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
@@ -30,7 +31,7 @@ from lidar_pitch_env.people.body import (
     shoulder_width_m,
 )
 from lidar_pitch_env.people.clips import load_clip
-from lidar_pitch_env.people.motion import Path
+from lidar_pitch_env.people.motion import CHUNK_STEPS, DT_S, Path
 from lidar_pitch_env.people.skeleton import LINK
 
 NUM_SEGMENTS = poses.NUM_SEGMENTS
@@ -484,39 +485,214 @@ def _row_at(speed: float, phase: float, run: float) -> np.ndarray:
     return poses.blend_rows(rows, weights)
 
 
-def _pose_rows(people: list[Person], times: list[float]):
-    """``(xs, ys, headings, speeds, table (n, ROW_LENGTH))``: :meth:`Person._pose_row` of many
-    people, each at its time, the rows of those on a pure gait interpolated together (the same
-    arithmetic, one array operation per gait), the others (standing, blending) one by one."""
-    n = len(people)
-    xs, ys, headings, speeds = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-    table = np.empty((n, poses.ROW_LENGTH))
-    walk_rows, walk_phases, run_rows, run_phases = [], [], [], []
-    for i, (person, t_s) in enumerate(zip(people, times)):
-        if not math.isfinite(t_s):
-            raise ValueError(f"t_s: must be finite, got {t_s!r}")
-        x, y, heading, speed, phase, run = person.path.sample(t_s)
-        xs[i], ys[i], headings[i], speeds[i] = x, y, heading, speed
-        # _pure_gait, written out (the speed test first: on the gait, _moving is 1 exactly)
-        if (run == 0.0 or run == 1.0) and (speed >= STAND_BELOW_M_S or _moving(speed) >= 1.0):
-            if run:  # interpolated below, with the others on this gait
-                run_rows.append(i)
-                run_phases.append(phase)
-            else:
-                walk_rows.append(i)
-                walk_phases.append(phase)
+class PoseBank:
+    """The paths of a fixed list of people side by side, to pose many ``(person, time)`` entries
+    in one compiled pass.
+
+    The world makes one per episode and poses through it every step: the path samples, the
+    person-frame rows of those on a pure gait or standing, and the person-to-world frames are
+    compiled loops over the entries (:func:`_bank_rows_into`, :func:`_frames_into`); the two
+    frame products stay numpy's and the rest is :func:`_place_into`, so a pose is the same to
+    the last bit whatever the batch. Blends (walk and run, gait and standing) and times before
+    0 take :meth:`Path.sample <lidar_pitch_env.people.motion.Path.sample>` and :func:`_row_at`
+    one by one. The bank holds a copy of each path's grid (a view for one person); a grid too
+    short for a time is extended through its path (in order, so nothing changes) and copied
+    again.
+
+    :param people: the people, posed by their index in this list.
+    """
+
+    def __init__(self, people: list[Person]) -> None:
+        self.people = list(people)
+        self.scales = np.array([p._scale for p in self.people], dtype=float)
+        self._grid = np.empty((len(self.people), 0, 6))
+        self._length = np.zeros(len(self.people), dtype=np.int64)
+        self._sync()
+
+    def _sync(self) -> None:
+        """Copy the rows the paths have added since the last copy (grids only grow)."""
+        paths = [p.path for p in self.people]
+        lengths = [len(path._rows) for path in paths]
+        if len(paths) == 1:
+            self._grid, self._length[0] = paths[0]._rows[None], lengths[0]
+            return
+        if max(lengths, default=0) > self._grid.shape[1]:
+            grid = np.empty((len(paths), max(lengths) + CHUNK_STEPS, 6))
+            grid[:, : self._grid.shape[1]] = self._grid
+            self._grid = grid
+        for j, (path, n) in enumerate(zip(paths, lengths, strict=True)):
+            if n != self._length[j]:
+                self._grid[j, self._length[j] : n] = path._rows[self._length[j] : n]
+                self._length[j] = n
+
+    def arrays(self, index, t_s):
+        """``(times (m,), positions (m, S, 3), orientations (m, S, 4), velocity (m, 3),
+        scales (m,))`` of the entries: person ``index[i]`` (its place in :attr:`people`) at
+        ``t_s[i]``, or all at the one time ``t_s``."""
+        index = np.asarray(index, dtype=np.int64)
+        m = len(index)
+        times = np.full(m, float(t_s)) if isinstance(t_s, (int, float)) else np.asarray(t_s, dtype=float)
+        if times.shape != (m,):
+            raise ValueError(f"t_s: one time or one per entry ({m}), got shape {times.shape}")
+        table = np.empty((m, poses.ROW_LENGTH))
+        sampled = np.empty((m, 6))  # Path.sample: x, y, heading, speed, phase, run
+        status = np.empty(m, dtype=np.int8)
+        scales, to_world, yaw_left, velocity = np.empty(m), np.empty((m, 3, 3)), np.empty((m, 4, 4)), np.empty((m, 3))
+        while True:
+            code = _bank_rows_into(self._grid, self._length, self.scales, index, times, _WALK_ROWS, _RUN_ROWS,
+                                   _STAND_ROW, table, sampled, status, scales, to_world, yaw_left, velocity)
+            if code != _GRID_SHORT:
+                break
+            short = status == _GRID_SHORT
+            for j in np.unique(index[short]).tolist():
+                self.people[j].path.sample(float(times[short & (index == j)].max()))  # extends the grid
+            self._sync()
+        if code == _BAD_INPUT:
+            bad = ~np.isfinite(times)
+            if bad.any():
+                raise ValueError(f"t_s: must be finite, got {float(times[bad][0])!r}")
+            raise ValueError(f"index: must lie in [0, {len(self.people) - 1}], got {index.min()}..{index.max()}")
+        if code == _ONE_BY_ONE:  # blends, times before 0: the path and the row in Python
+            for i in np.flatnonzero(status == _ONE_BY_ONE).tolist():
+                x, y, heading, speed, phase, run_w = self.people[index[i]].path.sample(float(times[i]))
+                sampled[i] = (x, y, heading, speed, phase, run_w)
+                table[i] = _row_at(speed, phase, run_w)
+                e = slice(i, i + 1)
+                _frames_into(sampled[e, 2], sampled[e, 3], scales[e], to_world[e], yaw_left[e], velocity[e])
+        positions = table[:, poses.POS].reshape(m, NUM_SEGMENTS, 3) @ to_world.transpose(0, 2, 1)
+        rot = table[:, poses.ROT].reshape(m, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
+        orientations = np.empty_like(rot)
+        _place_into(positions, sampled[:, 0], sampled[:, 1], rot, np.einsum("pij,pij->pi", rot, rot), orientations)
+        return times, positions, orientations, velocity, scales
+
+    def ground(self, t_s: float) -> np.ndarray:
+        """``(n, 2)``: every person's path point at ``t_s`` (:meth:`Person.ground_position`, the
+        same numbers), in one compiled pass."""
+        out = np.empty((len(self.people), 2))
+        if not _bank_ground_into(self._grid, self._length, float(t_s), out):  # t < 0, or a grid ends
+            for j, person in enumerate(self.people):
+                out[j] = person.ground_position(t_s)
+            self._sync()
+        return out
+
+    def poses(self, index, t_s) -> list[PersonPose]:
+        """:meth:`arrays` as :class:`PersonPose` objects (``index`` None: every person)."""
+        return self.batch(index, t_s, boxes=False).poses
+
+    def batch(self, index, t_s, boxes: bool = True) -> PoseBatch:
+        """:meth:`poses` with the arrays they are views of, and (``boxes``) every pose's
+        :attr:`~PersonPose.aabb` computed in the same pass."""
+        if index is None:
+            index = np.arange(len(self.people))
+        times, positions, orientations, velocity, scales = self.arrays(index, t_s)
+        made = [PersonPose(t, p, o, v, k) for t, p, o, v, k in
+                zip(times.tolist(), positions, orientations, velocity, scales.tolist(), strict=True)]
+        box = None
+        if boxes:
+            box = np.empty((len(made), 2, 3))
+            _aabbs_into(orientations, positions, scales, _BOUND_COLUMNS, _BOUND_RADII, AABB_MARGIN_M, box[:, 0],
+                        box[:, 1])
+            for pose, b in zip(made, box):
+                pose._aabb = (b[0], b[1])
+        return PoseBatch(made, positions, velocity, box)
+
+
+@dataclass(frozen=True)
+class PoseBatch:
+    """Poses made together (:meth:`PoseBank.batch`), with the arrays they are views of.
+
+    :ivar poses: the pose objects.
+    :ivar positions: ``(n, S, 3)`` their segment origins.
+    :ivar velocity: ``(n, 3)`` their path velocities.
+    :ivar boxes: ``(n, 2, 3)`` their :attr:`PersonPose.aabb` (lo, hi), or None if not asked for.
+    """
+
+    poses: list[PersonPose]
+    positions: np.ndarray
+    velocity: np.ndarray
+    boxes: np.ndarray | None
+
+
+_ROW_DONE, _ONE_BY_ONE, _GRID_SHORT, _BAD_INPUT = 0, 1, 2, 3  # PoseBank: an entry's status, a pass's code
+_WALK_ROWS, _RUN_ROWS, _STAND_ROW = poses.gait("walk").rows, poses.gait("run").rows, poses.stand().rows[0]
+
+
+@jit
+def _bank_rows_into(grid, length, bank_scales, index, times, walk, run, stand, table, sampled, status, scales,
+                    to_world, yaw_left, velocity):
+    """Per entry: :meth:`Path.sample` on the bank's grid, the person-frame row of a pure gait
+    (``PoseSource.row``) or of standing (the arithmetic of :func:`_row_at`), and the frames of
+    :func:`_frames_into`, written out. ``status[e]``: ``_ROW_DONE``, ``_ONE_BY_ONE`` (a blend or
+    a time before 0: sampled, rowed and framed by the caller) or ``_GRID_SHORT`` (the grid ends
+    before the time). Returns ``_BAD_INPUT`` (an index out of the bank or a time not finite,
+    checked first), else ``_GRID_SHORT`` if any grid was short, else ``_ONE_BY_ONE`` if any entry
+    is left to the caller, else ``_ROW_DONE``."""
+    n_people = len(length)
+    for e in range(len(index)):
+        if index[e] < 0 or index[e] >= n_people or not math.isfinite(times[e]):
+            return _BAD_INPUT
+    code = _ROW_DONE
+    n_walk, n_run = walk.shape[0] - 1, run.shape[0] - 1
+    for e in range(len(index)):
+        j, t = index[e], times[e]
+        scales[e] = bank_scales[j]
+        if t < 0.0:
+            status[e] = _ONE_BY_ONE
+            code = max(code, _ONE_BY_ONE)
+            continue
+        s = t / DT_S
+        i = int(s)
+        if i + 1 >= length[j]:
+            status[e] = _GRID_SHORT
+            code = _GRID_SHORT
+            continue
+        f = s - i
+        for c in range(6):
+            a = grid[j, i, c]
+            sampled[e, c] = a + f * (grid[j, i + 1, c] - a)
+        speed, phase, run_w = sampled[e, 3], sampled[e, 4], sampled[e, 5]
+        u = min(1.0, speed / STAND_BELOW_M_S)  # _moving
+        moving = u * u * (3.0 - 2.0 * u)
+        if (run_w == 0.0 or run_w == 1.0) and (speed >= STAND_BELOW_M_S or moving >= 1.0):
+            rows, n = (run, n_run) if run_w == 1.0 else (walk, n_walk)
+            q = (phase % 1.0) * n
+            k = min(int(q), n - 1)
+            g = q - k
+            for c in range(rows.shape[1]):
+                a = rows[k, c]
+                table[e, c] = a + g * (rows[k + 1, c] - a)
+        elif moving <= 0.0:
+            table[e, :] = stand
         else:
-            table[i] = _row_at(speed, phase, run)
-    on_gait = {"walk": (walk_rows, walk_phases), "run": (run_rows, run_phases)}
-    for name, (rows, phases) in on_gait.items():
-        if rows:  # PoseSource.row for each phase, together
-            source = poses.gait(name)
-            _gait_rows_into(source.rows, source.samples, np.array(rows), np.array(phases), table)
-    return xs, ys, headings, speeds, table
+            status[e] = _ONE_BY_ONE
+            code = max(code, _ONE_BY_ONE)
+            continue
+        status[e] = _ROW_DONE
+        ee = slice(e, e + 1)
+        _frames_into(sampled[ee, 2], sampled[ee, 3], scales[ee], to_world[ee], yaw_left[ee], velocity[ee])
+    return code
+
+
+@jit
+def _bank_ground_into(grid, length, t, out):
+    """``out[j]`` = person ``j``'s path ``(x, y)`` at ``t`` (:meth:`Path.sample`'s arithmetic);
+    False, leaving it to the caller, for a time before 0 or not finite, or a grid too short."""
+    if not (t >= 0.0 and math.isfinite(t)):
+        return False
+    s = t / DT_S
+    i = int(s)
+    f = s - i
+    for j in range(len(length)):
+        if i + 1 >= length[j]:
+            return False
+        for c in range(2):
+            a = grid[j, i, c]
+            out[j, c] = a + f * (grid[j, i + 1, c] - a)
+    return True
 
 
 def poses_at(people: list[Person], t_s) -> list[PersonPose]:
-    """Every person's pose at ``t_s``, computed together (one stacked transform for all).
+    """Every person's pose at ``t_s``, computed together (one :class:`PoseBank` pass).
 
     ``t_s`` is one time for all, or one time per person (a list as long as ``people``: a person
     may appear more than once, at several times). :meth:`Person.pose` is this for one person:
@@ -524,44 +700,32 @@ def poses_at(people: list[Person], t_s) -> list[PersonPose]:
     """
     if not people:
         return []
-    times, positions, orientations, velocity, k = _pose_arrays(people, t_s)
-    return [PersonPose(times[i], positions[i], orientations[i], velocity[i], k[i]) for i in range(len(people))]
+    bank, index, times = _bank_for(people, t_s)
+    return bank.poses(index, times)
 
 
 def pose_arrays(people: list[Person], t_s) -> tuple[np.ndarray, np.ndarray]:
     """:func:`poses_at` as arrays, without the pose objects: ``(positions (n, S, 3),
     orientations (n, S, 4))``, the same numbers."""
-    return _pose_arrays(people, t_s)[1:3]
+    bank, index, times = _bank_for(people, t_s)
+    return bank.arrays(index, times)[1:3]
 
 
-def _pose_arrays(people: list[Person], t_s):
+def _bank_for(people: list[Person], t_s) -> tuple[PoseBank, np.ndarray, np.ndarray]:
+    """A bank of the distinct people of ``people`` and each entry's index into it."""
     n = len(people)
     times = [t_s] * n if isinstance(t_s, (int, float)) else list(t_s)
     if len(times) != n:
         raise ValueError(f"t_s: one time or one per person ({n}), got {len(times)}")
-    xs, ys, headings, speeds, table = _pose_rows(people, times)
-    k = [p._scale for p in people]
-    to_world, yaw_left, velocity = np.empty((n, 3, 3)), np.empty((n, 4, 4)), np.empty((n, 3))
-    _frames_into(np.array(headings), np.array(speeds), np.array(k), to_world, yaw_left, velocity)
-    positions = table[:, poses.POS].reshape(n, NUM_SEGMENTS, 3) @ to_world.transpose(0, 2, 1)
-    rot = table[:, poses.ROT].reshape(n, NUM_SEGMENTS, 4) @ yaw_left.transpose(0, 2, 1)
-    orientations = np.empty_like(rot)
-    _place_into(positions, np.array(xs), np.array(ys), rot, np.einsum("pij,pij->pi", rot, rot), orientations)
-    return times, positions, orientations, velocity, k
-
-
-@jit
-def _gait_rows_into(rows, samples, index, phases, table):
-    """``table[index[i]] = PoseSource.row(phases[i])`` for a gait's ``rows`` (compiled, the same
-    arithmetic)."""
-    for i in range(len(index)):
-        s = (phases[i] % 1.0) * samples
-        k = min(int(s), samples - 1)
-        f = s - k
-        r = index[i]
-        for c in range(rows.shape[1]):
-            a = rows[k, c]
-            table[r, c] = a + f * (rows[k + 1, c] - a)
+    place: dict[int, int] = {}
+    unique = []
+    index = []
+    for p in people:
+        if id(p) not in place:
+            place[id(p)] = len(unique)
+            unique.append(p)
+        index.append(place[id(p)])
+    return PoseBank(unique), np.array(index, dtype=np.int64), np.array(times, dtype=float)
 
 
 @jit
