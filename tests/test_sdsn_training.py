@@ -34,3 +34,22 @@ def test_sdsn_training_lowers_loss_and_predicts(sdsn_data) -> None:
     everything = model.predict(data.sequences.numpy())
     assert (everything.distance_class == data.distance_class.numpy()).mean() > 0.8
     assert (everything.speed_class == data.speed_class.numpy()).mean() > 0.8
+
+
+def test_speed_class_weights_weight_the_speed_loss_by_the_true_class() -> None:
+    from training.sdsn import SdsnOptions, weighted_class_mean
+
+    losses = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    target = torch.tensor([0, 1, 3, 3])
+    assert float(weighted_class_mean(losses, target, None)) == pytest.approx(2.5)
+    assert float(weighted_class_mean(losses, target, torch.ones(4))) == pytest.approx(2.5)
+    # class 3 weighted 3x: (1 + 2 + 3 * 3 + 3 * 4) / (1 + 1 + 3 + 3)
+    assert float(weighted_class_mean(losses, target, torch.tensor([1.0, 1.0, 1.0, 3.0]))) == pytest.approx(24 / 8)
+    opts = SdsnOptions(speed_class_weights=[1, 1, 1, 4])
+    assert opts.speed_class_weights == (1.0, 1.0, 1.0, 4.0)
+    assert opts.training_options()["speed_class_weights"] == [1.0, 1.0, 1.0, 4.0]
+    assert "speed_class_weights" not in SdsnOptions().training_options()  # older runs' options unchanged
+    with pytest.raises(ValueError, match="one weight per speed class"):
+        SdsnOptions(speed_class_weights=(1.0, 2.0))
+    with pytest.raises(ValueError, match="finite and > 0"):
+        SdsnOptions(speed_class_weights=(1.0, 0.0, 1.0, 1.0))

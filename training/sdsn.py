@@ -57,7 +57,8 @@ doubling would cost about 40 min of simulation and 35 of training on two cores.
 
 Both nets train at once on the sum of their losses: FCE (paper §3.2.2, ``μ``, ``τ``) with
 ``--loss fce``, the plain cross entropy (``μ = τ = 0``) with ``--loss plain``; everything else is
-the same. AdamW on a cosine-decaying learning rate; the feature normalisation is fitted on the
+the same. ``--speed-class-weights`` weights each window's speed loss by its true class (a rare
+class counts more than its share; default: all 1, the plain mean). AdamW on a cosine-decaying learning rate; the feature normalisation is fitted on the
 training windows first (it is part of the weights). With ``--mirror`` (default on) half the
 windows of each batch are mirrored left–right (scan angles and ``y`` change sign), which leaves
 both targets unchanged and halves what a net can learn from one side of the scene. Validation accuracies are logged each
@@ -135,6 +136,9 @@ class SdsnOptions:
     :param min_valid_steps: valid steps a window needs.
     :param distance_edges: distance class edges (m).
     :param speed_edges: speed class edges (m/s).
+    :param speed_class_weights: a weight per speed class (``len(speed_edges) - 1`` of them, or
+        None: all 1): the speed loss is the windows' mean weighted by their true class, so a rare
+        class (the runner's, 4 % of the loop's windows) counts more than its share.
     :param distance_hidden: hidden widths of the distance net.
     :param lstm_hidden: hidden size of each LSTM direction.
     :param dropout: dropout probability.
@@ -171,6 +175,7 @@ class SdsnOptions:
     min_valid_steps: int = 3
     distance_edges: tuple[float, ...] = DEFAULT_DISTANCE_EDGES_M
     speed_edges: tuple[float, ...] = DEFAULT_SPEED_EDGES_M_S
+    speed_class_weights: tuple[float, ...] | None = None
     distance_hidden: tuple[int, ...] = (128, 64)
     lstm_hidden: int = 64
     dropout: float = 0.2
@@ -199,6 +204,13 @@ class SdsnOptions:
         object.__setattr__(self, "also_data", tuple(str(d) for d in self.also_data))
         object.__setattr__(self, "distance_edges", tuple(float(e) for e in self.distance_edges))
         object.__setattr__(self, "speed_edges", tuple(float(e) for e in self.speed_edges))
+        if self.speed_class_weights is not None:
+            w = tuple(float(x) for x in self.speed_class_weights)
+            n = ClassEdges(self.speed_edges).num_classes
+            v.require(len(w) == n, "speed_class_weights", f"one weight per speed class ({n}), got {len(w)}")
+            v.require(all(math.isfinite(x) and x > 0.0 for x in w), "speed_class_weights",
+                      f"must be finite and > 0, got {list(w)}")
+            object.__setattr__(self, "speed_class_weights", w)
         object.__setattr__(self, "distance_hidden", tuple(int(w) for w in self.distance_hidden))
         self.model_config(num_points=16)  # the network's own checks, before any data is read
 
@@ -241,6 +253,10 @@ class SdsnOptions:
         d = {k: val for k, val in dataclasses.asdict(self).items() if k not in skip}
         for k in ("distance_edges", "speed_edges", "distance_hidden"):
             d[k] = list(d[k])
+        if d["speed_class_weights"] is None:  # the default leaves older runs' options as they were
+            del d["speed_class_weights"]
+        else:
+            d["speed_class_weights"] = list(d["speed_class_weights"])
         return d
 
 
@@ -306,6 +322,16 @@ def mirror_sequences(seq: torch.Tensor, flip: torch.Tensor, config: SdsnConfig) 
     return m
 
 
+def weighted_class_mean(per_window: torch.Tensor, target: torch.Tensor,
+                        class_weights: torch.Tensor | None) -> torch.Tensor:
+    """The mean of ``per_window`` losses, each weighted by its true class's weight
+    (``sum w_i l_i / sum w_i``; ``class_weights`` None: the plain mean)."""
+    if class_weights is None:
+        return per_window.mean()
+    w = class_weights.to(per_window.dtype)[target]
+    return (w * per_window).sum() / w.sum()
+
+
 def _epoch(
     model: SDSN, opt: torch.optim.Optimizer, data: SdsnDataset, opts: SdsnOptions, epoch: int, seed: int
 ) -> tuple[dict[str, float], float, int]:
@@ -316,6 +342,7 @@ def _epoch(
     total = opts.epochs * per_epoch
     model.train()
     sums = {"total": 0.0, "distance": 0.0, "speed": 0.0}
+    class_weights = None if opts.speed_class_weights is None else torch.tensor(opts.speed_class_weights)
     batches = _batches(len(data), opts.batch_size, gen)
     lr = opts.learning_rate
     for b, idx in enumerate(tqdm(batches, desc=f"epoch {epoch + 1}/{opts.epochs}", disable=not opts.progress,
@@ -328,7 +355,8 @@ def _epoch(
             x = mirror_sequences(x, torch.rand(len(idx), generator=gen) < 0.5, model.config)
         dl, sl = model(x)
         ld = fce_loss(dl, data.distance_class[idx], mu, tau)
-        ls = fce_loss(sl, data.speed_class[idx], mu, tau)
+        ls = weighted_class_mean(fce_loss(sl, data.speed_class[idx], mu, tau, reduction="none"),
+                                 data.speed_class[idx], class_weights)
         loss = ld + ls
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -463,6 +491,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-valid-steps", type=int, default=d.min_valid_steps)
     parser.add_argument("--distance-edges", type=float, nargs="+", default=list(d.distance_edges), help="m")
     parser.add_argument("--speed-edges", type=float, nargs="+", default=list(d.speed_edges), help="m/s")
+    parser.add_argument("--speed-class-weights", type=float, nargs="+", default=None, metavar="W",
+                        help="a weight per speed class in the speed loss (default: all 1)")
     parser.add_argument("--distance-hidden", type=int, nargs="+", default=list(d.distance_hidden))
     parser.add_argument("--lstm-hidden", type=int, default=d.lstm_hidden)
     parser.add_argument("--dropout", type=float, default=d.dropout)
@@ -494,4 +524,4 @@ def run(args: argparse.Namespace) -> Path:
     return train(options_from_args(args), resume=args.resume, stop_after=args.stop_after).path
 
 
-__all__ = ["SdsnOptions", "accuracies", "add_arguments", "run", "split_dataset", "train"]
+__all__ = ["SdsnOptions", "accuracies", "add_arguments", "run", "split_dataset", "train", "weighted_class_mean"]
