@@ -248,6 +248,10 @@ def test_pose_bank_refuses_bad_entries():
         bank.arrays([0, 1], [1.0, math.inf])
     with pytest.raises(ValueError, match="one time or one per entry"):
         bank.arrays([0, 1], [1.0])
+    one = bank.arrays([0, 2], np.int64(2))[1]  # a numpy scalar is one time for all
+    np.testing.assert_array_equal(one, bank.arrays([0, 2], [2.0, 2.0])[1])
+    assert bank.arrays([], 1.0)[1].shape == (0, NUM_SEGMENTS, 3)  # no entries
+    assert PoseBank([]).ground(1.0).shape == (0, 2) and PoseBank([]).poses(None, 0.5) == []
 
 
 def test_angular_margins_kernel_equals_the_formula():

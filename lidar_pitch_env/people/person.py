@@ -531,7 +531,7 @@ class PoseBank:
         ``t_s[i]``, or all at the one time ``t_s``."""
         index = np.asarray(index, dtype=np.int64)
         m = len(index)
-        times = np.full(m, float(t_s)) if isinstance(t_s, (int, float)) else np.asarray(t_s, dtype=float)
+        times = np.full(m, float(t_s)) if np.ndim(t_s) == 0 else np.asarray(t_s, dtype=float)
         if times.shape != (m,):
             raise ValueError(f"t_s: one time or one per entry ({m}), got shape {times.shape}")
         table = np.empty((m, poses.ROW_LENGTH))
