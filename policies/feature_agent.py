@@ -6,8 +6,9 @@ env's raw observation (and, for the oracle, ``info["ground_truth"]``) and the ag
 last action, exactly as the training wrapper computed them:
 
 * ``sb3-mtrs``: the cascade's MTRS (camera, detector, box selection, SDSN) in the loop: the
-  same perception as ``cascade``; the agent in ``models/agent_mtrs.pt`` was trained on the
-  oracle features with the MTRS's measured noise (the MTRS in the loop is too slow to train on);
+  same perception as ``cascade``; the agent in ``models/agent_mtrs.pt`` is a behaviour clone of
+  ``cascade`` on these real features (``train.py agent --features mtrs --bc-teacher cascade``;
+  ``models/README.md``);
 * ``sb3-oracle``: ground-truth features (no noise), against ``cascade-oracle``;
   ``models/agent_oracle.pt``.
 
