@@ -223,3 +223,41 @@ def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
     assert lo == pytest.approx(-20.0, abs=2.5)
     assert hi == pytest.approx(30.0, abs=2.5)
     assert speed == pytest.approx(24.0, abs=2.5)
+
+
+@pytest.mark.slow  # the camera and the detector in the loop, twice (student's features, teacher)
+def test_cascade_demonstrations_on_the_real_mtrs_features() -> None:
+    """``--features mtrs --bc-teacher cascade`` (how ``models/agent_mtrs.pt`` was made): the student
+    records the MTRS features the training chain gives, and the teacher acts on the raw camera
+    observation exactly as ``cascade`` alone does on the same episode."""
+    from dataclasses import replace
+
+    from experiments.episodes import make_env
+    from lidar_pitch_device.config import DeviceConfig
+    from policies import load_policy
+    from training.agent import make_training_env
+
+    args = AgentArgs(features="mtrs", bc_teacher="cascade", episode_seconds=1.0, scenarios="paper-3ms", seed=2)
+    demos = imitation.collect(args, "cascade", 1, progress=False)
+    steps = len(demos.actions)
+    assert steps == 20 and demos.episodes == 1 and demos.starts.tolist() == [True] + [False] * 19
+    student = make_training_env(["paper-3ms"], 1.0, False, "mtrs", "none")
+    space = student.observation_space
+    student.close()
+    assert set(demos.frames) == set(space.spaces)  # the feature wrapper's observation, key for key
+    for key, x in demos.frames.items():
+        assert x.shape == (steps, *space[key].shape)
+    assert demos.frames["mask"].any()  # the MTRS found the runner
+    teacher = load_policy("cascade")
+    device = DeviceConfig()  # the camera at the cascade's rate, as evaluate.py runs it
+    device = replace(device, camera=replace(device.camera, frame_rate_hz=teacher.camera_frame_rate_hz))
+    env = make_env("paper-3ms", 1.0, camera=True, device=device)
+    obs, _ = env.reset(seed=imitation.demo_seeds(2, 1)[0])
+    teacher.reset()
+    alone = []
+    for _ in range(steps):
+        action = np.clip(np.asarray(teacher.act(obs), np.float32).reshape(-1), -1.0, 1.0)
+        alone.append(action)
+        obs, _, terminated, truncated, _ = env.step(action)
+    env.close()
+    np.testing.assert_array_equal(demos.actions, np.stack(alone))
