@@ -38,7 +38,7 @@ from lidar_pitch_device.control import ControlConfig, OnboardController
 from lidar_pitch_device.observation import ObservationCodec
 from policies.base import Policy
 from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
-from policies.perception.boxes import box_iou_np
+from policies.perception.boxes import box_iou_np, snap_to_edges
 from policies.tracking import TargetTracker
 
 _STAGES = ("detect", "select", "classify", "plan", "control")
@@ -60,6 +60,10 @@ class CascadeConfig:
         its env so): the detector runs on each new frame (``obs["image_age_s"]`` 0) and the
         step's box selection reuses the last frame's boxes in between. 10 Hz by default: the
         paper's whole strategy took 0.15 s a decision, so its perception ran at under 7 Hz.
+    :param edge_snap_px: every detection's edge within this many pixels of the image's border is
+        moved onto it before the boxes are used (:func:`~policies.perception.boxes.snap_to_edges`;
+        ``python -m experiments.edge_snap`` chose 10 px on a tuning set); 0: the detector's boxes
+        as they are.
     """
 
     range_model: RangeModel = field(default_factory=RangeModel)
@@ -70,6 +74,7 @@ class CascadeConfig:
     track_iou: float = 0.2
     fixed_speed_deg_s: float | None = None
     camera_frame_rate_hz: float = 10.0
+    edge_snap_px: float = 0.0
 
 
 @dataclass
@@ -251,7 +256,8 @@ class CascadePolicy(_CascadeBase):
     def perceive(self, observation, start: float):
         age = observation.get("image_age_s")
         if age is None or float(age[0]) < 0.5 * self.dt_s:  # a new frame: detect
-            boxes = self.detector.detect(observation["image"])
+            image = observation["image"]
+            boxes = snap_to_edges(self.detector.detect(image), image.shape[1], image.shape[0], self.config.edge_snap_px)
             self._boxes = boxes[boxes[:, 4] >= self.config.score_threshold] if len(boxes) else boxes
             t = self._timed("detect", start)
         else:  # the frame is the last one: its boxes select this step's scan

@@ -103,3 +103,25 @@ def test_detector_at_another_input_size_and_mirrored() -> None:
     # and those come from both views: a wrong mapping of the mirrored boxes would show
     from_mirror = [bool(np.isclose(m, row, atol=1e-3).all(axis=1).any()) for row in both[:4]]
     assert any(from_mirror) and not all(from_mirror)
+
+
+def test_edges_near_the_border_snap_onto_it() -> None:
+    from policies.perception.boxes import snap_to_edges
+
+    boxes = np.array([[3.0, 9.5, 100.0, 235.0, 0.9],  # left 3 px and bottom 5 px from the border
+                      [40.0, 40.0, 309.0, 229.0, 0.8],  # right 11 px, bottom 11 px: beyond 10
+                      [0.0, 0.0, 320.0, 240.0, 0.7]], dtype=np.float32)
+    out = snap_to_edges(boxes, 320, 240, 10.0)
+    np.testing.assert_array_equal(out[0], np.float32([0.0, 0.0, 100.0, 240.0, 0.9]))
+    np.testing.assert_array_equal(out[1], boxes[1])
+    np.testing.assert_array_equal(out[2], boxes[2])
+    np.testing.assert_array_equal(snap_to_edges(boxes, 320, 240, 0.0), boxes)  # 0: off
+    assert snap_to_edges(np.zeros((0, 5), np.float32), 320, 240, 10.0).shape == (0, 5)
+    torch.manual_seed(0)
+    model = YoloV3Tiny(TINY)
+    image = np.full((240, 320, 3), 100, dtype=np.uint8)
+    plain = Detector(model, score_threshold=0.0, max_detections=20).detect(image)
+    snapped = Detector(model, score_threshold=0.0, max_detections=20, edge_snap_px=10.0).detect(image)
+    np.testing.assert_array_equal(snapped, snap_to_edges(plain, 320, 240, 10.0))
+    with pytest.raises(ValueError, match="edge_snap_px"):
+        Detector(model, edge_snap_px=-1.0)

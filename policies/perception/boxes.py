@@ -27,3 +27,16 @@ def cxcywh_to_xyxy(boxes: torch.Tensor) -> torch.Tensor:
     """Centre and size to corners."""
     half = boxes[..., 2:4] / 2
     return torch.cat([boxes[..., :2] - half, boxes[..., :2] + half], dim=-1)
+
+
+def snap_to_edges(boxes: np.ndarray, width: int, height: int, within_px: float) -> np.ndarray:
+    """Corner boxes ``(K, 4+)`` (image pixels) with every edge that lies within ``within_px`` of
+    the image's border moved onto it (a copy; extra columns kept). ``within_px`` 0 changes
+    nothing."""
+    out = np.array(boxes, dtype=np.float32, copy=True)
+    if within_px > 0.0 and len(out):
+        out[out[:, 0] <= within_px, 0] = 0.0
+        out[out[:, 1] <= within_px, 1] = 0.0
+        out[out[:, 2] >= width - within_px, 2] = width
+        out[out[:, 3] >= height - within_px, 3] = height
+    return out

@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from lidar_pitch_device import validate as v
-from policies.perception.boxes import box_iou
+from policies.perception.boxes import box_iou, snap_to_edges
 from policies.perception.yolo import YoloConfig, YoloV3Tiny, decode_head, head_view
 
 #: Grey of the letterbox's padding (darknet's 0.5).
@@ -151,6 +151,9 @@ class Detector:
         is fully convolutional, so a larger input looks at the frame magnified: small, far
         people get more pixels (the shipped detector's size was chosen on validation data, see
         :mod:`training.detector_size`).
+    :param edge_snap_px: a box edge within this many pixels of the image's border is moved onto
+        it (:func:`~policies.perception.boxes.snap_to_edges`): a person the frame cuts has a box that ends at the border, and
+        the net places that edge a few pixels short (0: off).
     :param flip: test-time augmentation: also run the mirrored frame (one batch of two) and
         pool both views' candidates before NMS (about 1.7× the time).
     """
@@ -166,6 +169,7 @@ class Detector:
         fuse: bool = True,
         input_size_px: int | Sequence[int] | None = None,
         flip: bool = False,
+        edge_snap_px: float = 0.0,
     ) -> None:
         v.require(0.0 <= score_threshold <= 1.0, "score_threshold", f"must lie in [0, 1], got {score_threshold!r}")
         v.require(0.0 < nms_iou <= 1.0, "nms_iou", f"must lie in (0, 1], got {nms_iou!r}")
@@ -175,6 +179,9 @@ class Detector:
         self.max_candidates = max_candidates
         self.max_detections = max_detections
         self.flip = bool(flip)
+        v.require(np.isfinite(edge_snap_px) and edge_snap_px >= 0.0, "edge_snap_px",
+                  f"must be finite and >= 0, got {edge_snap_px!r}")
+        self.edge_snap_px = float(edge_snap_px)
         self.input_size_px = input_shape(model.config.input_size_px if input_size_px is None else input_size_px)
         self.model = copy.deepcopy(model).eval()
         if fuse:
@@ -202,7 +209,9 @@ class Detector:
                 pred = decode(self.model(x[None]), self.model)[0]
             boxes, scores, classes = self._select(pred)
         dets = np.concatenate([boxes.numpy(), scores[:, None].numpy()], axis=1).astype(np.float32)
-        return lb.to_image(dets) if len(dets) else np.zeros((0, 5), dtype=np.float32)
+        if not len(dets):
+            return np.zeros((0, 5), dtype=np.float32)
+        return snap_to_edges(lb.to_image(dets), image.shape[1], image.shape[0], self.edge_snap_px)
 
     def _select(self, pred: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         cls_score, classes = pred[:, 5:].max(dim=1)
