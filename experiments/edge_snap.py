@@ -26,7 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from experiments.perception import FRESH_CONFIG, _cached_detections, fresh_data, ignore_boxes, split_truncated
+from experiments.perception import (
+    FRESH_CONFIG,
+    _cached_detections,
+    ensure_test_split,
+    fresh_data,
+    ignore_boxes,
+    split_truncated,
+)
 from training.common.metrics import average_precision
 
 #: The tuning set: the fresh set's recipe on a dataset seed no other set uses.
@@ -36,17 +43,7 @@ DEFAULT_GRID: tuple[float, ...] = (0, 2, 4, 6, 8, 9, 10, 11, 12, 14, 16, 20, 24)
 
 def tuning_data(folder: Path, workers: int = 1) -> Path:
     """``folder`` holding :data:`TUNING_CONFIG`'s split, generated there if missing or different."""
-    from training.datasets import DatasetConfig, read_meta, write_dataset
-
-    try:
-        meta = read_meta(folder)
-        if DatasetConfig.from_dict(meta["config"]) == TUNING_CONFIG and (folder / "test" / "detector.npz").exists():
-            return folder
-    except ValueError:
-        pass
-    print(f"tuning set not on disk: generating it ({TUNING_CONFIG.episodes('test')} episodes) into {folder}", flush=True)
-    write_dataset(folder, TUNING_CONFIG, ("test",), command="experiments.edge_snap (tuning set)", workers=workers)
-    return folder
+    return ensure_test_split(folder, TUNING_CONFIG, "tuning set", "experiments.edge_snap (tuning set)", workers)
 
 
 def snapped_ap(dets: list[np.ndarray], split: Any, k: float) -> dict[str, float]:

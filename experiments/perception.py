@@ -137,15 +137,20 @@ FRESH_CONFIG = DatasetConfig(seed=17, frames=1800, split_fractions=(0.0, 0.0, 1.
 
 def fresh_data(folder: Path, workers: int = 1) -> Path:
     """``folder`` holding :data:`FRESH_CONFIG`'s test split, generated there if missing or different."""
+    return ensure_test_split(folder, FRESH_CONFIG, "fresh test set", "evaluate.py perception (fresh test set)", workers)
+
+
+def ensure_test_split(folder: Path, config: DatasetConfig, what: str, command: str, workers: int = 1) -> Path:
+    """``folder`` holding ``config``'s test split, generated there (recorded as made by
+    ``command``) if missing or made with another config."""
     try:
         meta = read_meta(folder)
-        if DatasetConfig.from_dict(meta["config"]) == FRESH_CONFIG and (folder / "test" / "detector.npz").exists():
+        if DatasetConfig.from_dict(meta["config"]) == config and (folder / "test" / "detector.npz").exists():
             return folder
     except ValueError:
         pass
-    print(f"fresh test set not on disk: generating it ({FRESH_CONFIG.episodes('test')} episodes) into {folder}",
-          flush=True)
-    write_dataset(folder, FRESH_CONFIG, ("test",), command="evaluate.py perception (fresh test set)", workers=workers)
+    print(f"{what} not on disk: generating it ({config.episodes('test')} episodes) into {folder}", flush=True)
+    write_dataset(folder, config, ("test",), command=command, workers=workers)
     return folder
 
 

@@ -125,3 +125,11 @@ def test_edges_near_the_border_snap_onto_it() -> None:
     np.testing.assert_array_equal(snapped, snap_to_edges(plain, 320, 240, 10.0))
     with pytest.raises(ValueError, match="edge_snap_px"):
         Detector(model, edge_snap_px=-1.0)
+
+
+def test_edge_snap_study_refuses_a_bad_grid() -> None:
+    from experiments import edge_snap
+
+    for grid in ("ten", "-2,4", ""):
+        with pytest.raises(SystemExit, match="--grid"):
+            edge_snap.main(["--grid", grid])
