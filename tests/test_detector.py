@@ -132,4 +132,4 @@ def test_edge_snap_study_refuses_a_bad_grid() -> None:
 
     for grid in ("ten", "-2,4", ""):
         with pytest.raises(SystemExit, match="--grid"):
-            edge_snap.main(["--grid", grid])
+            edge_snap.main([f"--grid={grid}"])
