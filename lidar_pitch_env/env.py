@@ -264,6 +264,7 @@ class LidarPitchEnv(gym.Env):
             hysteresis_rad=_REVERSAL_COUNTS * self.device.encoder_quantum_rad,
             max_sweep_s=self.config.max_sweep_s,
             start_s=0.0,
+            bank=self.world.pose_bank,
         )
         self._last_boxes = None
         self._image_time_s = 0.0

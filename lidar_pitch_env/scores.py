@@ -136,14 +136,16 @@ class ScanScorer:
     :param start_s: the episode's start: the first sweep begins here.
     :param fast_path: check whole steps without a reversal at once (the default); ``False``
         segments sample by sample, the reference the fast path must reproduce.
+    :param bank: a :class:`~lidar_pitch_env.people.person.PoseBank` of exactly ``people`` (the
+        world's, so the paths are not copied twice); default: one made here.
     """
 
     def __init__(self, people: list[Person], pivot_m: np.ndarray, range_m: tuple[float, float],
                  half_field_rad: float, pitch_limits_rad: tuple[float, float], hysteresis_rad: float,
                  max_sweep_s: float, complete_fraction: float = 0.9, start_s: float = 0.0,
-                 fast_path: bool = True) -> None:
+                 fast_path: bool = True, bank: PoseBank | None = None) -> None:
         self.people = people
-        self._bank = PoseBank(people)  # the paths, for every person's reach in one pass
+        self._bank = bank if bank is not None else PoseBank(people)  # every person's reach in one pass
         self.pivot_m = np.asarray(pivot_m, dtype=float)
         self._pivot = tuple(self.pivot_m.tolist())
         self.range_m = range_m

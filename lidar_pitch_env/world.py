@@ -318,6 +318,11 @@ class SensingWorld:
         the next step's start pose, and the info's ground truth)."""
         return self.pose_batch(t_s).poses
 
+    @property
+    def pose_bank(self) -> PoseBank:
+        """This episode's :class:`~lidar_pitch_env.people.person.PoseBank` of :attr:`people`."""
+        return self._bank
+
     def pose_batch(self, t_s: float) -> PoseBatch:
         """:meth:`poses` with their arrays and boxes (:class:`~lidar_pitch_env.people.person.PoseBatch`)."""
         cache = self._pose_cache

@@ -587,13 +587,7 @@ class PoseBank:
         times, positions, orientations, velocity, scales = self.arrays(index, t_s)
         made = [PersonPose(t, p, o, v, k) for t, p, o, v, k in
                 zip(times.tolist(), positions, orientations, velocity, scales.tolist(), strict=True)]
-        box = None
-        if boxes:
-            box = np.empty((len(made), 2, 3))
-            _aabbs_into(orientations, positions, scales, _BOUND_COLUMNS, _BOUND_RADII, AABB_MARGIN_M, box[:, 0],
-                        box[:, 1])
-            for pose, b in zip(made, box):
-                pose._aabb = (b[0], b[1])
+        box = _set_boxes(made, orientations, positions, scales) if boxes else None
         return PoseBatch(made, positions, velocity, box)
 
 
@@ -768,13 +762,19 @@ def fill_aabbs(pose_list: list[PersonPose]) -> None:
     use :attr:`PersonPose.matrices`).
     """
     todo = [p for p in pose_list if p._aabb is None]
-    if not todo:
-        return
-    lo, hi = np.empty((len(todo), 3)), np.empty((len(todo), 3))
-    _aabbs_into(np.array([p.orientations for p in todo]), np.array([p.positions for p in todo]),
-                np.array([p._scale for p in todo]), _BOUND_COLUMNS, _BOUND_RADII, AABB_MARGIN_M, lo, hi)
-    for i, p in enumerate(todo):
-        p._aabb = (lo[i], hi[i])
+    if todo:
+        _set_boxes(todo, np.array([p.orientations for p in todo]), np.array([p.positions for p in todo]),
+                   np.array([p._scale for p in todo]))
+
+
+def _set_boxes(pose_list: list[PersonPose], orientations, positions, scales) -> np.ndarray:
+    """Every pose's :attr:`PersonPose.aabb` from its stacked arrays (one compiled pass); returns
+    the boxes ``(n, 2, 3)`` (lo, hi) the poses' boxes are views of."""
+    box = np.empty((len(pose_list), 2, 3))
+    _aabbs_into(orientations, positions, scales, _BOUND_COLUMNS, _BOUND_RADII, AABB_MARGIN_M, box[:, 0], box[:, 1])
+    for pose, b in zip(pose_list, box, strict=True):
+        pose._aabb = (b[0], b[1])
+    return box
 
 
 @jit
