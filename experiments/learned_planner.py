@@ -340,12 +340,12 @@ def main(argv: list[str] | None = None) -> int:
             print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
     elif a.cmd == "score":
         from experiments.compare import parse_seeds
+        from policies.registry import parse_policy_spec
 
         specs = []
         for item in a.policy:
             label, _, rest = item.partition("=")
-            name, *opts = rest.split(",")
-            specs.append((label, name, dict(o.split("=", 1) for o in opts)))
+            specs.append((label, *parse_policy_spec(rest)))
         score_runs(specs, a.scenarios.split(","), parse_seeds(a.seeds), a.episode_seconds, a.out)
     else:
         traces(a.policies.split(","), a.scenarios.split(","), a.seed, a.episode_seconds, a.out)

@@ -362,3 +362,15 @@ class CascadeOracle(_CascadeBase):
 def range_matched(speed_deg_s: float = 12.0, **kwargs) -> CascadePolicy:
     """``fixed-range-matched``: the cascade's range model at a fixed pitch speed (no speed model)."""
     return CascadePolicy(config=CascadeConfig(fixed_speed_deg_s=speed_deg_s), **kwargs)
+
+
+def range_matched_oracle(speed_deg_s: float = 12.0, **kwargs) -> CascadeOracle:
+    """``fixed-range-matched-oracle``: the range model on the true distance at a fixed pitch speed.
+
+    ``fixed-range-matched`` without perception's errors: what the range model alone is worth,
+    and a teacher whose command depends on the distance class only (no speed class), for a
+    student that cannot see speed (``train.py agent --features scan --bc-teacher ...``).
+    """
+    oracle = CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=float(speed_deg_s)), **kwargs)
+    oracle.name = "fixed-range-matched-oracle"
+    return oracle

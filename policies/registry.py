@@ -21,6 +21,7 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "fixed-12": ("policies.fixed:FixedSweep", {"speed_deg_s": 12.0}),
     "fixed-24": ("policies.fixed:FixedSweep", {"speed_deg_s": 24.0}),
     "fixed-range-matched": ("policies.cascade:range_matched", {}),
+    "fixed-range-matched-oracle": ("policies.cascade:range_matched_oracle", {}),
     "cascade": ("policies.cascade:CascadePolicy", {}),
     "cascade-oracle": ("policies.cascade:CascadeOracle", {}),
     "sb3": ("policies.sb3_agent:Sb3Agent", {}),
@@ -46,6 +47,19 @@ def _fixed_speed(name: str) -> float | None:
     """The speed of a ``fixed-<deg/s>`` name (``fixed-8``, ``fixed-2.5``), else ``None``."""
     m = re.fullmatch(r"fixed-(\d+(?:\.\d+)?)", name)
     return float(m.group(1)) if m and float(m.group(1)) > 0 else None
+
+
+def parse_policy_spec(spec: str) -> tuple[str, dict[str, str]]:
+    """``"name,key=value,..."`` -> ``(name, {key: value})`` (the values stay strings; each
+    builder converts its own), e.g. ``"fixed-range-matched-oracle,view=lidar,speed_deg_s=16"``."""
+    name, *items = (part.strip() for part in spec.split(","))
+    options = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"policy: {item!r} in {spec!r} is not key=value")
+        options[key] = value
+    return name, options
 
 
 def load_policy(name: str, **options: Any) -> Policy:

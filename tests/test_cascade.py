@@ -56,6 +56,22 @@ def test_oracle_narrows_the_range_on_a_target_and_searches_without_one():
     assert policy.last_command_deg[2] == pytest.approx(CascadeConfig().search_speed_deg_s)
 
 
+def test_range_matched_oracle_keeps_the_range_model_at_its_fixed_speed():
+    """``fixed-range-matched-oracle``: the oracle's range on the true distance, the speed fixed."""
+    truth = {"ground_truth": [{"position_m": np.array([5.0, 0.0, 0.9]),
+                               "velocity_m_s": np.array([4.5, 0.0, 0.0]), "height_m": 1.8}]}
+    obs = {"scan": np.ones(541, np.float32), "pitch": np.zeros(2, np.float32), "encoder": np.zeros(50, np.float32)}
+    full = CascadeOracle()
+    fixed = load_policy("fixed-range-matched-oracle", view="lidar", speed_deg_s="16")  # options as a CLI gives them
+    for policy in (full, fixed):
+        policy.observe_info(truth)
+        policy.predict(obs, episode_start=np.array([True]))
+    assert fixed.last_command_deg[:2] == pytest.approx(full.last_command_deg[:2])
+    assert fixed.last_command_deg[2] == pytest.approx(16.0)
+    assert full.last_command_deg[2] > 16.0  # a 4.5 m/s runner: the speed model asks for more
+    assert fixed.uses_ground_truth and "oracle" in fixed.name
+
+
 def test_oracle_says_it_reads_ground_truth_and_the_cascade_does_not():
     assert CascadeOracle().uses_ground_truth
     assert "oracle" in CascadeOracle.name

@@ -109,6 +109,8 @@ def test_fit_clones_a_teacher_that_depends_on_the_observation() -> None:
     ({"bc_teacher": "cascade-oracle", "bc_lr": 0.0}, "bc_lr"),
     ({"bc_anchor_steps": 4}, "bc_anchor_steps"),
     ({"bc_teacher": "cascade-oracle", "bc_anchor_steps": -1}, "bc_anchor_steps"),
+    ({"bc_teacher": "cascade-orcale"}, "unknown policy"),  # a typo is refused before any episode
+    ({"bc_teacher": "cascade-oracle,lidar"}, "not key=value"),
 ])
 def test_bad_cloning_options(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -187,8 +189,9 @@ def test_priming_gives_the_student_the_chain_s_normalised_inputs() -> None:
 
 @pytest.mark.slow
 def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
-    """``--bc-teacher fixed-24`` on the oracle features: the run writes bc_agent.pt and its
-    record, evaluates the clone first, and the clone commands fixed-24's sweep on a fresh episode."""
+    """``--bc-teacher fixed-24`` on the oracle features, with a DAgger round: the run writes
+    bc_agent.pt and its record, evaluates the clone first, and the clone commands fixed-24's
+    sweep on a fresh episode."""
     from experiments.episodes import make_env
     from policies import load_policy
 
@@ -196,13 +199,17 @@ def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
            "--bc-episodes", "4", "--bc-epochs", "60", "--timesteps", "64", "--runs-dir", str(tmp_path), "--n-envs", "1",
            "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-freq", "64", "--checkpoint-freq", "64",
            "--episode-seconds", "2", "--scenarios", "paper-1ms,paper-3ms", "--eval-scenarios", "paper-3ms",
-           "--net-arch", "32,32", "--no-progress-bar", "--log-std-init", "-2"]
+           "--net-arch", "32,32", "--no-progress-bar", "--log-std-init", "-2",
+           "--bc-dagger-rounds", "1", "--bc-dagger-episodes", "2"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = tmp_path / "LidarPitch-v0__ppo__1"
     record = json.loads((run / "config.json").read_text())["behaviour_cloning"]
-    assert record["teacher"] == "fixed-24" and record["episodes"] == 4 and record["steps"] == 160
-    assert record["seeds"] == [101_000, 101_003]
+    # four teacher episodes, then one DAgger round of two with the clone driving
+    assert record["teacher"] == "fixed-24" and record["episodes"] == 6 and record["steps"] == 240
+    assert record["seeds"] == [101_000, 101_005]
+    (dagger,) = record["dagger_rounds"]
+    assert dagger["episodes"] == 2 and dagger["action_mse_on_new"] < 0.05
     curve = (run / "learning_curve.csv").read_text().splitlines()
     assert len(curve) >= 3 and curve[1].startswith("1.0,")  # the clone's evaluation, then PPO's
     payload = torch.load(run / "bc_agent.pt", weights_only=True)
@@ -261,3 +268,65 @@ def test_cascade_demonstrations_on_the_real_mtrs_features() -> None:
         obs, _, terminated, truncated, _ = env.step(action)
     env.close()
     np.testing.assert_array_equal(demos.actions, np.stack(alone))
+
+
+def test_the_student_actor_acts_as_the_fit_sees_it() -> None:
+    """DAgger's driver (:class:`training.imitation.StudentActor`) normalises and stacks live what
+    :func:`student_inputs` gives the fit in one batch: the same actions, step for step, across
+    episode starts."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    norm = VecNormalize(DummyVecEnv([_Counter]), norm_obs_keys=["a"], norm_reward=False)
+    rng = np.random.default_rng(3)
+    n = 30
+    frames = {"a": rng.uniform(-5, 5, (n, 2)).astype(np.float32), "b": rng.uniform(-5, 5, (n, 1)).astype(np.float32)}
+    starts = np.zeros(n, dtype=bool)
+    starts[[0, 7, 8, 19]] = True
+    demos = imitation.Demonstrations(frames, np.zeros((n, 3), np.float32), np.zeros(n), starts, 4, 0.0, [])
+    imitation.prime_normalisation(norm, demos, 0.99)
+
+    class Stacked(_Counter):
+        observation_space = gym.spaces.Dict({"a": gym.spaces.Box(-1e3, 1e3, (6,), np.float32),
+                                             "b": gym.spaces.Box(-1e3, 1e3, (3,), np.float32)})
+        action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    model = PPO("MultiInputPolicy", DummyVecEnv([Stacked]), n_steps=16, batch_size=16, seed=0,
+                policy_kwargs={"net_arch": [16]})
+    inputs = imitation.student_inputs(norm, demos, 3)
+    batch, _ = model.policy.predict(inputs, deterministic=True)
+    actor = imitation.StudentActor(model.policy, norm, 3)
+    live = []
+    for i in range(n):
+        if starts[i]:
+            actor.reset()
+        live.append(actor.act({k: x[i] for k, x in frames.items()}))
+    np.testing.assert_allclose(np.stack(live), np.clip(batch, -1, 1), rtol=1e-5, atol=1e-6)
+    norm.close()
+
+
+def test_dagger_records_the_teacher_s_labels_on_the_student_s_states() -> None:
+    """With a student driving, every step's label is still the teacher's action, the states are
+    the student's (another trajectory than the teacher's own on the same seed), and the episodes
+    go on from ``first``."""
+    args = AgentArgs(features="oracle", episode_seconds=1.5, scenarios="paper-1ms", seed=3)
+
+    class Slow:  # a student that always asks for a 5 deg/s sweep over a narrow band
+        def reset(self) -> None:
+            pass
+
+        def act(self, obs):
+            from lidar_pitch_device.actions import encode_sweep
+
+            return np.asarray(encode_sweep(-2.0, 2.0, 5.0, EnvConfig().sweep), np.float32)
+
+    own = imitation.collect(args, "fixed-24", 1, progress=False, first=5)
+    led = imitation.collect(args, "fixed-24", 1, progress=False, student=Slow(), first=5)
+    np.testing.assert_array_equal(led.actions, own.actions)  # fixed-24's labels either way
+    assert len(led.actions) == len(own.actions) == 30
+    assert not np.array_equal(led.frames["head"], own.frames["head"])  # but the head went elsewhere
+    assert imitation.demo_seeds(3, 1, first=5) == [imitation.DEMO_SEED_BASE + 3005]
+    with pytest.raises(ValueError, match="at most 1000"):
+        imitation.demo_seeds(3, 10, first=995)
+    both = imitation.join(own, led)
+    assert both.episodes == 2 and both.starts.sum() == 2 and len(both.actions) == 60

@@ -6,6 +6,7 @@ import pytest
 
 import lidar_pitch_env  # noqa: F401
 from policies import load_policy, policy_names
+from policies.registry import parse_policy_spec
 
 
 def test_named_policies():
@@ -15,3 +16,11 @@ def test_named_policies():
         load_policy("cascade-13")
     # "fixed-<deg/s>" names any full-range fixed sweep (issue 13)
     assert load_policy("fixed-13").speed_deg_s == 13.0
+
+
+def test_policy_spec_parses_options_and_refuses_a_bare_word():
+    assert parse_policy_spec("cascade-oracle") == ("cascade-oracle", {})
+    assert parse_policy_spec("fixed-range-matched-oracle, view=lidar,speed_deg_s=16") == (
+        "fixed-range-matched-oracle", {"view": "lidar", "speed_deg_s": "16"})
+    with pytest.raises(ValueError, match="not key=value"):
+        parse_policy_spec("cascade-oracle,lidar")

@@ -130,13 +130,20 @@ class AgentArgs:
     -20,30,12: the full-range search sweep); empty: the zero action (a 0.5 deg band at +5 deg, 31 deg/s)"""
     bc_teacher: str = ""
     """behaviour cloning first: a registered sweep policy whose demonstrations the new agent is fitted
-    to before PPO (e.g. cascade-oracle; training.imitation); empty: none"""
+    to before PPO (e.g. cascade-oracle; training.imitation), with options as NAME,KEY=VALUE,...
+    (e.g. cascade-oracle,view=lidar); empty: none"""
     bc_episodes: int = 120
     """with --bc-teacher: demonstration episodes (the training mix in turn; seeds 100000 + 1000 * seed + i)"""
     bc_epochs: int = 30
     """with --bc-teacher: passes over the demonstrations"""
     bc_lr: float = 1e-3
     """with --bc-teacher: Adam learning rate of the fit"""
+    bc_dagger_rounds: int = 0
+    """with --bc-teacher: DAgger rounds after the clone (Ross et al. 2011): each runs
+    --bc-dagger-episodes more episodes with the student driving and the teacher labelling every
+    step, then fits again on all the demonstrations so far (0: the plain clone)"""
+    bc_dagger_episodes: int = 0
+    """with --bc-dagger-rounds: episodes a round (0: as many as --bc-episodes)"""
     bc_anchor_steps: int = 0
     """with --bc-teacher: after every PPO update, this many mini-batch steps of the clone's own loss
     (the mean action's squared error to the teacher's, on the demonstrations; Adam at --bc-lr / 10)
@@ -205,10 +212,22 @@ class AgentArgs:
         v.require(not self.init_action or self.algo != "sac", "init_action", "only with ppo or recurrent-ppo")
         v.require(not self.bc_teacher or self.algo == "ppo", "bc_teacher", "only with ppo")
         v.require(not (self.bc_teacher and self.init_action), "bc_teacher", "the clone sets the start: not with --init-action")
+        if self.bc_teacher:
+            from policies.registry import parse_policy_spec, policy_names
+
+            teacher, _ = parse_policy_spec(self.bc_teacher)  # a bad KEY=VALUE raises here, before any env
+            v.require(teacher in policy_names() or teacher.startswith("fixed-"), "bc_teacher",
+                      f"unknown policy {teacher!r}; valid: {', '.join(policy_names())}")
         for name in ("bc_episodes", "bc_epochs"):
             v.require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)!r}")
         v.positive(self.bc_lr, "bc_lr")
         v.require(self.bc_anchor_steps >= 0, "bc_anchor_steps", f"must be >= 0, got {self.bc_anchor_steps!r}")
+        v.require(self.bc_dagger_rounds >= 0 and self.bc_dagger_episodes >= 0, "bc_dagger_rounds",
+                  f"rounds and episodes must be >= 0, got {self.bc_dagger_rounds!r}, {self.bc_dagger_episodes!r}")
+        v.require(not self.bc_dagger_rounds or self.bc_teacher, "bc_dagger_rounds", "needs --bc-teacher")
+        total = self.bc_episodes + self.bc_dagger_rounds * (self.bc_dagger_episodes or self.bc_episodes)
+        v.require(not self.bc_teacher or total <= 1000, "bc_episodes",
+                  f"at most 1000 demonstration episodes a training seed with the DAgger rounds, got {total}")
         v.require(not self.bc_anchor_steps or self.bc_teacher, "bc_anchor_steps", "needs --bc-teacher")
         self.initial_action()
 
@@ -498,18 +517,36 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
     from training import imitation
 
     demos = imitation.collect(args, args.bc_teacher, args.bc_episodes, progress=args.progress_bar)
-    rewards = imitation.prime_normalisation(norm, demos, args.gamma)
-    inputs = imitation.student_inputs(norm, demos, args.n_stack)
-    targets = imitation.discounted_returns(rewards, demos.starts, args.gamma)
-    t0 = time.time()
-    losses = imitation.fit(model.policy, inputs, demos.actions, targets, args.bc_epochs, batch_size=args.batch_size,
-                           lr=args.bc_lr, seed=args.seed, progress=args.progress_bar)
-    save_checkpoint(run / "bc_agent.pt", model.policy, agent_config(args, model, frame_space, 0), norm)
     q = np.array(demos.teacher_q, dtype=float)
+    teacher_q = float(np.nanmean(q)) if np.isfinite(q).any() else None
+    imitation.prime_normalisation(norm, demos, args.gamma)  # statistics from the teacher's episodes only
+    t0 = time.time()
+    rounds = []
+    for r in range(args.bc_dagger_rounds + 1):
+        if r:  # DAgger: the student of the last fit drives, the teacher labels
+            per_round = args.bc_dagger_episodes or args.bc_episodes
+            student = imitation.StudentActor(model.policy, norm, args.n_stack)
+            more = imitation.collect(args, args.bc_teacher, per_round, progress=args.progress_bar, student=student,
+                                     first=demos.episodes)
+            sq = np.array(more.teacher_q, dtype=float)
+            rounds.append({"round": r, "episodes": more.episodes, "collect_s": more.wall_s,
+                           "student_mean_q": float(np.nanmean(sq)) if np.isfinite(sq).any() else None,
+                           "action_mse_on_new": imitation.action_error(model.policy, norm, more, args.n_stack)})
+            print(f"DAgger round {r}: the student's mean Q {rounds[-1]['student_mean_q']}, its action MSE on its own "
+                  f"states {rounds[-1]['action_mse_on_new']:.4f}")
+            demos = imitation.join(demos, more)
+        rewards = norm.normalize_reward(demos.rewards)
+        inputs = imitation.student_inputs(norm, demos, args.n_stack)
+        targets = imitation.discounted_returns(rewards, demos.starts, args.gamma)
+        losses = imitation.fit(model.policy, inputs, demos.actions, targets, args.bc_epochs,
+                               batch_size=args.batch_size, lr=args.bc_lr, seed=args.seed + r,
+                               progress=args.progress_bar)
+        del inputs
+    save_checkpoint(run / "bc_agent.pt", model.policy, agent_config(args, model, frame_space, 0), norm)
     summary = {"teacher": args.bc_teacher, "episodes": demos.episodes, "steps": int(len(demos.actions)),
                "seeds": [imitation.demo_seeds(args.seed, demos.episodes)[i] for i in (0, -1)],
-               "collect_s": demos.wall_s, "fit_s": time.time() - t0, "epochs": args.bc_epochs,
-               "teacher_mean_q": float(np.nanmean(q)) if np.isfinite(q).any() else None, **losses}
+               "collect_s": demos.wall_s, "fit_s": time.time() - t0 - sum(x["collect_s"] for x in rounds),
+               "epochs": args.bc_epochs, "teacher_mean_q": teacher_q, "dagger_rounds": rounds, **losses}
     print(f"behaviour cloning: {summary['steps']} steps of {args.bc_teacher} in {summary['collect_s']:.0f} s; "
           f"action MSE {losses['action_mse']:.4f} (predicting the mean: {losses['action_mse_of_mean']:.4f})")
     return summary, demos

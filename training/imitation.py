@@ -48,8 +48,43 @@ class Demonstrations:
     teacher_q: list[float]  # each episode's final Q
 
 
-def demo_seeds(train_seed: int, episodes: int) -> list[int]:
-    return [DEMO_SEED_BASE + 1000 * int(train_seed) + i for i in range(episodes)]
+def demo_seeds(train_seed: int, episodes: int, first: int = 0) -> list[int]:
+    """Seeds of demonstration episodes ``first`` to ``first + episodes - 1`` of a training's seed
+    (at most 1,000 a training seed, so that two trainings' seeds never meet)."""
+    if not (0 <= first and first + episodes <= 1000):
+        raise ValueError(f"demonstrations: at most 1000 episodes a training seed, asked for {first} + {episodes}")
+    return [DEMO_SEED_BASE + 1000 * int(train_seed) + first + i for i in range(episodes)]
+
+
+class StudentActor:
+    """The student acting on the training chain's observation, live: ``VecNormalize``'s
+    observation statistics, then the frame stack (zeros before the episode's first frame, newest
+    last), then the policy's mean action: what :func:`student_inputs` gives the fit, one step at
+    a time (DAgger's rounds drive the env with it)."""
+
+    def __init__(self, policy: Any, norm: Any, n_stack: int) -> None:
+        self.policy, self.norm, self.n_stack = policy, norm, int(n_stack)
+        self._history: list[dict[str, np.ndarray]] = []
+
+    def reset(self) -> None:
+        self._history = []
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        frame = self.norm.normalize_obs({k: np.asarray(x)[None] for k, x in obs.items()})
+        self._history = (self._history + [frame])[-self.n_stack:]
+        pad = self.n_stack - len(self._history)
+        stacked = {k: np.concatenate([np.zeros_like(frame[k])] * pad + [h[k] for h in self._history], axis=-1)
+                   if self.n_stack > 1 else frame[k] for k in frame}
+        action, _ = self.policy.predict(stacked, deterministic=True)
+        return np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1.0, 1.0)
+
+
+def join(a: Demonstrations, b: Demonstrations) -> Demonstrations:
+    """Two sets of demonstrations as one (DAgger aggregates every round's)."""
+    return Demonstrations({k: np.concatenate([a.frames[k], b.frames[k]]) for k in a.frames},
+                          np.concatenate([a.actions, b.actions]), np.concatenate([a.rewards, b.rewards]),
+                          np.concatenate([a.starts, b.starts]), a.episodes + b.episodes, a.wall_s + b.wall_s,
+                          [*a.teacher_q, *b.teacher_q])
 
 
 class _RawTap:
@@ -81,11 +116,20 @@ def _tapped_env(args: Any, scenario: str, tap: _RawTap) -> Any:
                              inner=Tap)
 
 
-def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True) -> Demonstrations:
-    """Run ``teacher_name`` for ``episodes`` episodes of the training mix (scenario ``i % len``)."""
-    from policies import load_policy
+def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True, student: StudentActor | None = None,
+            first: int = 0) -> Demonstrations:
+    """Run ``teacher_name`` for ``episodes`` episodes of the training mix (scenario ``i % len``),
+    from demonstration episode ``first`` on.
 
-    teacher = load_policy(teacher_name)
+    With ``student`` (DAgger, Ross et al. 2011) the student drives and the teacher only labels:
+    each step records the student's observation and the teacher's action for it, so the fit
+    sees the states the student's own mistakes lead to. ``teacher_q`` is then the student's Q.
+    """
+    from policies import load_policy
+    from policies.registry import parse_policy_spec
+
+    name, options = parse_policy_spec(teacher_name)
+    teacher = load_policy(name, **options)
     if teacher.action_type != "sweep":
         raise ValueError(f"bc_teacher: {teacher_name!r} commands {teacher.action_type!r}, the agent sweeps")
     if teacher.requires_camera and not (args.camera or args.features == "mtrs"):
@@ -98,11 +142,11 @@ def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True) 
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=episodes, desc=f"demonstrations ({teacher_name})", unit="episode")
+        bar = tqdm(total=episodes, desc=f"{'DAgger' if student else 'demonstrations'} ({teacher_name})", unit="episode")
     envs: dict[str, tuple[Any, _RawTap]] = {}
     try:
-        for i, seed in enumerate(demo_seeds(args.seed, episodes)):
-            scenario = scenarios[i % len(scenarios)]
+        for i, seed in enumerate(demo_seeds(args.seed, episodes, first)):
+            scenario = scenarios[(first + i) % len(scenarios)]
             if scenario not in envs:
                 tap = _RawTap()
                 envs[scenario] = (_tapped_env(args, scenario, tap), tap)
@@ -110,18 +154,21 @@ def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True) 
             obs, _ = env.reset(seed=seed)
             teacher.reset()
             teacher.observe_info(tap.info)
-            done, first = False, True
+            if student is not None:
+                student.reset()
+            done, start = False, True
             while not done:
                 action, _ = teacher.predict(tap.obs, deterministic=True)
                 action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1.0, 1.0)
                 for key, x in obs.items():
                     frames.setdefault(key, []).append(np.asarray(x).copy())
-                obs, reward, terminated, truncated, info = env.step(action)
+                driven = action if student is None else student.act(obs)
+                obs, reward, terminated, truncated, info = env.step(driven)
                 teacher.observe_info(tap.info)
                 actions.append(action)
                 rewards.append(float(reward))
-                starts.append(first)
-                first = False
+                starts.append(start)
+                start = False
                 done = terminated or truncated
             q = info.get("scan_quality")
             qs.append(float("nan") if q is None else float(q))
@@ -193,6 +240,21 @@ def action_loss(policy: Any, batch: dict[str, Any], actions: Any) -> Any:
     return ((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean()
 
 
+def action_error(policy: Any, norm: Any, demos: Demonstrations, n_stack: int, batch_size: int = 4096) -> float:
+    """The policy's mean action's squared error to the teacher's on ``demos`` (mean over steps and
+    the action's dimensions): how well a student does on states it was not fitted on."""
+    import torch
+
+    inputs = student_inputs(norm, demos, n_stack)
+    total = 0.0
+    with torch.no_grad():
+        for a in range(0, len(demos.actions), batch_size):
+            batch = {k: torch.as_tensor(x[a:a + batch_size], dtype=torch.float32) for k, x in inputs.items()}
+            actions = torch.as_tensor(demos.actions[a:a + batch_size], dtype=torch.float32)
+            total += float(((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean(dim=1).sum())
+    return total / max(len(demos.actions), 1)
+
+
 def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_targets: np.ndarray,
         epochs: int, batch_size: int = 256, lr: float = 1e-3, value_weight: float = 0.5, seed: int = 0,
         progress: bool = True) -> dict[str, float]:
@@ -238,5 +300,5 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
             "value_var": float(val_t.var()) if n > 1 else math.nan}
 
 
-__all__ = ["DEMO_SEED_BASE", "Demonstrations", "action_loss", "collect", "demo_seeds", "discounted_returns", "fit",
-           "prime_normalisation", "stack_frames", "student_inputs"]
+__all__ = ["DEMO_SEED_BASE", "Demonstrations", "StudentActor", "action_error", "action_loss", "collect", "demo_seeds",
+           "discounted_returns", "fit", "join", "prime_normalisation", "stack_frames", "student_inputs"]
