@@ -91,13 +91,20 @@ def build_space(desc: dict[str, Any]) -> Any:
 
 
 def policy_kwargs_to_sb3(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """JSON policy kwargs (activation by name) as SB3 takes them (activation as a class)."""
+    """JSON policy kwargs (activation and features extractor by name) as SB3 takes them (classes)."""
     import torch
 
     kwargs = dict(policy_kwargs)
     name = kwargs.pop("activation_fn", "Tanh")
     v.one_of(name, ACTIVATIONS, "policy_kwargs.activation_fn")
     kwargs["activation_fn"] = getattr(torch.nn, name)
+    extractor = kwargs.pop("features_extractor", "flatten")
+    if extractor != "flatten":
+        from policies.extractors import EXTRACTORS
+
+        v.one_of(extractor, ("flatten", *EXTRACTORS), "policy_kwargs.features_extractor")
+        kwargs["features_extractor_class"] = EXTRACTORS[extractor]
+        kwargs["features_extractor_kwargs"] = dict(kwargs.get("features_extractor_kwargs", {}))
     return kwargs
 
 

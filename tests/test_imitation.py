@@ -323,6 +323,7 @@ def test_dagger_records_the_teacher_s_labels_on_the_student_s_states() -> None:
     own = imitation.collect(args, "fixed-24", 1, progress=False, first=5)
     led = imitation.collect(args, "fixed-24", 1, progress=False, student=Slow(), first=5)
     np.testing.assert_array_equal(led.actions, own.actions)  # fixed-24's labels either way
+    assert 0 < own.wall_s < 600 and 0 < led.wall_s < 600
     assert len(led.actions) == len(own.actions) == 30
     assert not np.array_equal(led.frames["head"], own.frames["head"])  # but the head went elsewhere
     assert imitation.demo_seeds(3, 1, first=5) == [imitation.DEMO_SEED_BASE + 3005]

@@ -128,6 +128,9 @@ class AgentArgs:
     init_action: str = ""
     """the initial policy's mean command, LOW,HIGH,SPEED in deg and deg/s (ppo, recurrent-ppo; e.g.
     -20,30,12: the full-range search sweep); empty: the zero action (a 0.5 deg band at +5 deg, 31 deg/s)"""
+    extractor: str = "flatten"
+    """the features extractor: flatten (SB3's CombinedExtractor: every key flattened into the MLP) or
+    scan-conv (policies.extractors: a 1-D convolution over the stacked scans' beams; --features scan)"""
     bc_teacher: str = ""
     """behaviour cloning first: a registered sweep policy whose demonstrations the new agent is fitted
     to before PPO (e.g. cascade-oracle; training.imitation), with options as NAME,KEY=VALUE,...
@@ -212,6 +215,9 @@ class AgentArgs:
         v.require(not self.init_action or self.algo != "sac", "init_action", "only with ppo or recurrent-ppo")
         v.require(not self.bc_teacher or self.algo == "ppo", "bc_teacher", "only with ppo")
         v.require(not (self.bc_teacher and self.init_action), "bc_teacher", "the clone sets the start: not with --init-action")
+        v.one_of(self.extractor, ("flatten", "scan-conv"), "extractor")
+        v.require(self.extractor != "scan-conv" or (self.features == "scan" and not self.camera), "extractor",
+                  "scan-conv reads the scan: only with --features scan and no camera")
         if self.bc_teacher:
             from policies.registry import parse_policy_spec, policy_names
 
@@ -467,6 +473,11 @@ def policy_kwargs(args: AgentArgs) -> dict[str, Any]:
         kwargs["log_std_init"] = args.log_std_init
     if args.algo == "recurrent-ppo":
         kwargs.update(lstm_hidden_size=256, n_lstm_layers=1)
+    if args.extractor != "flatten":
+        from lidar_pitch_device.config import DeviceConfig
+
+        kwargs["features_extractor"] = args.extractor
+        kwargs["features_extractor_kwargs"] = {"beams": DeviceConfig().lidar.num_beams}
     return kwargs
 
 

@@ -156,7 +156,7 @@ def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True, 
             teacher.observe_info(tap.info)
             if student is not None:
                 student.reset()
-            done, start = False, True
+            done, episode_start = False, True
             while not done:
                 action, _ = teacher.predict(tap.obs, deterministic=True)
                 action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1.0, 1.0)
@@ -167,8 +167,8 @@ def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True, 
                 teacher.observe_info(tap.info)
                 actions.append(action)
                 rewards.append(float(reward))
-                starts.append(start)
-                start = False
+                starts.append(episode_start)
+                episode_start = False
                 done = terminated or truncated
             q = info.get("scan_quality")
             qs.append(float("nan") if q is None else float(q))
