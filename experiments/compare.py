@@ -63,6 +63,7 @@ AGENTS = (LEARNED, "sb3-mtrs", ORACLE_AGENT)  # the learned planners: scan only,
 CASCADE = "cascade"
 ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
 RANGE_MATCHED = "fixed-range-matched"  # the cascade's range model at a fixed speed: a fixed sweep too
+RANGE_MATCHED_ORACLE = "fixed-range-matched-oracle"  # the same on the true distance: the range model's worth alone
 QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24"), "scenarios": ("paper-3ms", "multi-target"),
          "seeds": (1000,), "episode_seconds": 3.0}
 LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
@@ -374,8 +375,9 @@ def fixed_best_rows(rows: Sequence[dict[str, Any]], grid: Sequence[str], scenari
 def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
                      fixed_sweeps: Sequence[str]) -> list[tuple[str, str, str]]:
     """(A, B, role): the cascade against every fixed sweep (``fixed-range-matched`` included),
-    ``fixed-best``, its oracle and every agent; the oracle against the scan-only agent and the
-    agent on the truth's features (as available)."""
+    ``fixed-best``, its oracle, every agent and ``fixed-range-matched-oracle``; the oracle against
+    the scan-only agent, the agent on the truth's features and ``fixed-range-matched-oracle`` (what
+    the speed model adds on the truth) (as available)."""
     fixed = [p for p in fixed_sweeps if p in policies]
     if RANGE_MATCHED in policies and RANGE_MATCHED not in fixed:
         fixed.append(RANGE_MATCHED)
@@ -388,8 +390,12 @@ def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
         if ORACLE in policies:
             pairs.append((CASCADE, ORACLE, "cascade vs oracle cascade"))
         pairs += [(CASCADE, p, "cascade vs agent") for p in agents]
+        if RANGE_MATCHED_ORACLE in policies:
+            pairs.append((CASCADE, RANGE_MATCHED_ORACLE, "cascade vs oracle range model"))
     if ORACLE in policies:
         pairs += [(ORACLE, p, "oracle cascade vs agent") for p in agents if p in (LEARNED, ORACLE_AGENT)]
+        if RANGE_MATCHED_ORACLE in policies:  # on the truth, what the speed model adds to the range model
+            pairs.append((ORACLE, RANGE_MATCHED_ORACLE, "oracle cascade vs oracle range model"))
     if not pairs and len(policies) > 1:  # neither the cascade nor the oracle: the best against the next
         ranked = sorted(policies, key=lambda p: -_finite(scenario_scores[p][METRIC]["mean"], -math.inf))
         pairs.append((ranked[0], ranked[1], "best vs next"))
@@ -738,6 +744,8 @@ def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], 
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(scenarios))
+    # one colour per policy: the default cycle has 10, and an 11th bar would repeat the first's
+    colours = plt.get_cmap("tab10" if len(policies) <= 10 else "tab20").colors
     for ax, key in zip(axes, keys, strict=True):
         for i, p in enumerate(policies):
             st = [summary["scores"][sc][p][key] for sc in scenarios]
@@ -746,7 +754,7 @@ def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], 
             high = np.array([s["ci95_high"] for s in st])
             err = np.vstack([np.nan_to_num(mean - low), np.nan_to_num(high - mean)])
             ax.bar(x + (i - (len(policies) - 1) / 2) * width, np.nan_to_num(mean), width, yerr=err, capsize=2,
-                   label=p)
+                   label=p, color=colours[i % len(colours)])
         ax.set_xticks(x, scenarios, rotation=20, fontsize=8)
         ax.set_title(LABELS[key])
     axes[0].legend(fontsize=7)

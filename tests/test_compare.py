@@ -140,7 +140,7 @@ def test_the_cascade_is_paired_with_every_fixed_sweep_and_agent() -> None:
     from experiments.compare import comparison_pairs
 
     policies = ["cascade", "cascade-oracle", "sb3", "sb3-mtrs", "sb3-oracle", "fixed-5", "fixed-12",
-                "fixed-range-matched", "fixed-best"]
+                "fixed-range-matched", "fixed-range-matched-oracle", "fixed-best"]
     pairs = {(a, b): role for a, b, role in comparison_pairs(policies, {}, ["fixed-5", "fixed-12"])}
     for b in ("fixed-5", "fixed-12", "fixed-range-matched"):
         assert pairs[("cascade", b)] == "cascade vs fixed sweep"
@@ -150,6 +150,9 @@ def test_the_cascade_is_paired_with_every_fixed_sweep_and_agent() -> None:
         assert pairs[("cascade", agent)] == "cascade vs agent"
     assert ("cascade-oracle", "sb3-oracle") in pairs and ("cascade-oracle", "sb3") in pairs
     assert ("cascade-oracle", "sb3-mtrs") not in pairs
+    # the range model on the truth: against the cascade, and against the oracle (what the speed model adds)
+    assert pairs[("cascade-oracle", "fixed-range-matched-oracle")] == "oracle cascade vs oracle range model"
+    assert pairs[("cascade", "fixed-range-matched-oracle")] == "cascade vs oracle range model"
     # without the cascade, the oracle's pairs only
     assert comparison_pairs(["cascade-oracle", "sb3", "fixed-12"], {}, ["fixed-12"]) == [
         ("cascade-oracle", "sb3", "oracle cascade vs agent")]
