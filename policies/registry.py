@@ -49,6 +49,11 @@ def _fixed_speed(name: str) -> float | None:
     return float(m.group(1)) if m and float(m.group(1)) > 0 else None
 
 
+def is_policy_name(name: str) -> bool:
+    """Whether :func:`load_policy` knows ``name`` (a registered name or a ``fixed-<deg/s>``)."""
+    return name in _USER or name in BUILTIN or _fixed_speed(name) is not None
+
+
 def parse_policy_spec(spec: str) -> tuple[str, dict[str, str]]:
     """``"name,key=value,..."`` -> ``(name, {key: value})`` (the values stay strings; each
     builder converts its own), e.g. ``"fixed-range-matched-oracle,view=lidar,speed_deg_s=16"``."""

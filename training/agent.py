@@ -219,10 +219,10 @@ class AgentArgs:
         v.require(self.extractor != "scan-conv" or (self.features == "scan" and not self.camera), "extractor",
                   "scan-conv reads the scan: only with --features scan and no camera")
         if self.bc_teacher:
-            from policies.registry import parse_policy_spec, policy_names
+            from policies.registry import is_policy_name, parse_policy_spec, policy_names
 
             teacher, _ = parse_policy_spec(self.bc_teacher)  # a bad KEY=VALUE raises here, before any env
-            v.require(teacher in policy_names() or teacher.startswith("fixed-"), "bc_teacher",
+            v.require(is_policy_name(teacher), "bc_teacher",
                       f"unknown policy {teacher!r}; valid: {', '.join(policy_names())}")
         for name in ("bc_episodes", "bc_epochs"):
             v.require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)!r}")
@@ -232,8 +232,11 @@ class AgentArgs:
                   f"rounds and episodes must be >= 0, got {self.bc_dagger_rounds!r}, {self.bc_dagger_episodes!r}")
         v.require(not self.bc_dagger_rounds or self.bc_teacher, "bc_dagger_rounds", "needs --bc-teacher")
         total = self.bc_episodes + self.bc_dagger_rounds * (self.bc_dagger_episodes or self.bc_episodes)
-        v.require(not self.bc_teacher or total <= 1000, "bc_episodes",
-                  f"at most 1000 demonstration episodes a training seed with the DAgger rounds, got {total}")
+        from training.imitation import EPISODES_PER_SEED
+
+        v.require(not self.bc_teacher or total <= EPISODES_PER_SEED, "bc_episodes",
+                  f"at most {EPISODES_PER_SEED} demonstration episodes a training seed with the DAgger rounds, "
+                  f"got {total}")
         v.require(not self.bc_anchor_steps or self.bc_teacher, "bc_anchor_steps", "needs --bc-teacher")
         self.initial_action()
 

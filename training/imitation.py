@@ -33,6 +33,8 @@ import numpy as np
 #: Demonstration episode ``i`` of a training with ``--seed s`` is reset with seed
 #: ``DEMO_SEED_BASE + 1000 * s + i``: never a tuning (100-199) or an evaluation (1000-9999) seed.
 DEMO_SEED_BASE = 100_000
+#: Demonstration episodes a training seed can have (its seeds' span: the next seed's start).
+EPISODES_PER_SEED = 1000
 
 
 @dataclass
@@ -50,10 +52,11 @@ class Demonstrations:
 
 def demo_seeds(train_seed: int, episodes: int, first: int = 0) -> list[int]:
     """Seeds of demonstration episodes ``first`` to ``first + episodes - 1`` of a training's seed
-    (at most 1,000 a training seed, so that two trainings' seeds never meet)."""
-    if not (0 <= first and first + episodes <= 1000):
-        raise ValueError(f"demonstrations: at most 1000 episodes a training seed, asked for {first} + {episodes}")
-    return [DEMO_SEED_BASE + 1000 * int(train_seed) + first + i for i in range(episodes)]
+    (at most :data:`EPISODES_PER_SEED`, so that two trainings' seeds never meet)."""
+    if not (0 <= first and first + episodes <= EPISODES_PER_SEED):
+        raise ValueError(f"demonstrations: at most {EPISODES_PER_SEED} episodes a training seed, "
+                         f"asked for {first} + {episodes}")
+    return [DEMO_SEED_BASE + EPISODES_PER_SEED * int(train_seed) + first + i for i in range(episodes)]
 
 
 class StudentActor:
@@ -251,7 +254,7 @@ def action_error(policy: Any, norm: Any, demos: Demonstrations, n_stack: int, ba
         for a in range(0, len(demos.actions), batch_size):
             batch = {k: torch.as_tensor(x[a:a + batch_size], dtype=torch.float32) for k, x in inputs.items()}
             actions = torch.as_tensor(demos.actions[a:a + batch_size], dtype=torch.float32)
-            total += float(((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean(dim=1).sum())
+            total += float(action_loss(policy, batch, actions)) * len(actions)  # the batch's mean, weighted
     return total / max(len(demos.actions), 1)
 
 
@@ -300,5 +303,5 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
             "value_var": float(val_t.var()) if n > 1 else math.nan}
 
 
-__all__ = ["DEMO_SEED_BASE", "Demonstrations", "StudentActor", "action_error", "action_loss", "collect", "demo_seeds",
+__all__ = ["DEMO_SEED_BASE", "EPISODES_PER_SEED", "Demonstrations", "StudentActor", "action_error", "action_loss", "collect", "demo_seeds",
            "discounted_returns", "fit", "join", "prime_normalisation", "stack_frames", "student_inputs"]
