@@ -13,8 +13,9 @@ from policies.perception import (
     YoloConfig,
     YoloV3Tiny,
 )
+from policies.perception.yolo import decode_head, head_view
 from training.common.losses import fce_loss, focal_bce, focal_bce_with_logits
-from training.detector_loss import YoloLossConfig, build_targets, yolo_loss
+from training.detector_loss import YoloLossConfig, build_targets, generalized_iou, yolo_loss
 
 torch.set_num_threads(1)
 
@@ -103,3 +104,30 @@ def test_loss_terms_and_tau_zero_vs_focal() -> None:
     torch.testing.assert_close(plain.total, parts)
     assert focal.noobj < plain.noobj and focal.obj < plain.obj
     torch.testing.assert_close(focal.xy, plain.xy)
+
+
+def test_generalized_iou_hand_values() -> None:
+    a = torch.tensor([[0.0, 0.0, 2.0, 2.0], [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 2.0, 2.0]])
+    b = torch.tensor([[0.0, 0.0, 2.0, 2.0], [2.0, 0.0, 3.0, 1.0], [1.0, 1.0, 3.0, 3.0]])
+    torch.testing.assert_close(generalized_iou(a, b), torch.tensor([1.0, -1.0 / 3.0, 1.0 / 7.0 - 2.0 / 9.0]))
+
+
+def test_giou_box_term_is_one_minus_giou_of_the_decoded_box() -> None:
+    """The ``giou`` term equals λ_box (1 − GIoU) (2 − w h) of the box the model decodes at the
+    assigned cell (in input pixels), and the MSE terms are gone."""
+    torch.manual_seed(1)
+    model = YoloV3Tiny(TINY)
+    heads = model(torch.rand(1, 3, 64, 64))
+    box = torch.tensor([[10.0, 12.0, 30.0, 50.0, 0.0]])
+    terms = yolo_loss(heads, [box], TINY, YoloLossConfig(box_loss="giou", lambda_box=3.0),
+                      anchor_masks=model.anchor_masks, strides=model.strides)
+    assigned = build_targets(heads, [box], TINY, model.anchor_masks, model.strides, 0.5)
+    k = next(i for i, t in enumerate(assigned) if t.obj.any())
+    t = assigned[k]
+    decoded = decode_head(head_view(heads[k], TINY), model.head_anchors(k), model.strides[k])[t.obj]
+    expected = 3.0 * (1.0 - generalized_iou(decoded, box[:, :4])) * t.scale[t.obj]
+    torch.testing.assert_close(terms.xy, expected.sum())
+    assert terms.as_floats()["wh"] == 0.0
+    torch.testing.assert_close(terms.total, terms.xy + terms.obj + terms.noobj + terms.cls)
+    with pytest.raises(ValueError, match="box_loss"):
+        YoloLossConfig(box_loss="iou")

@@ -86,7 +86,7 @@ from training.common.runs import (
     truncate_log,
 )
 from training.datasets import DetectorSplit, load_detector_split, read_meta, simulator_fingerprint
-from training.detector_loss import YoloLossConfig, yolo_loss
+from training.detector_loss import BOX_LOSSES, YoloLossConfig, yolo_loss
 
 LOSSES: tuple[str, ...] = ("focal", "plain")
 ANCHOR_CHOICES: tuple[str, ...] = ("kmeans", "default")
@@ -105,6 +105,9 @@ class DetectorOptions:
     :param seed: seed of the weights' initialisation, the batches, flips and colour jitter.
     :param loss: ``focal`` (stage 2 with FBCE, ``τ = tau``) or ``plain`` (BCE in both stages).
     :param tau: focal coefficient ``τ`` of stage 2 with ``focal``.
+    :param box_loss: the box terms, ``mse`` (the paper's) or ``giou``
+        (:class:`~training.detector_loss.YoloLossConfig`).
+    :param box_weight: weight of the ``giou`` term (``None``: ``λ_coord``).
     :param input_size: side of the square network input (a multiple of 32), or its width with
         ``input_height``.
     :param input_height: train on a ``input_size × input_height`` rectangle (e.g. 384 × 288, the
@@ -146,6 +149,8 @@ class DetectorOptions:
     seed: int = 0
     loss: str = "focal"
     tau: float = 2.0
+    box_loss: str = "mse"
+    box_weight: float | None = None
     input_size: int = 320
     input_height: int | None = None
     init: str | None = None
@@ -172,6 +177,9 @@ class DetectorOptions:
 
     def __post_init__(self) -> None:
         v.one_of(self.loss, LOSSES, "loss")
+        v.one_of(self.box_loss, BOX_LOSSES, "box_loss")
+        if self.box_weight is not None:
+            v.non_negative(self.box_weight, "box_weight")
         v.one_of(self.export_dtype, ("float16", "float32"), "export_dtype")
         v.require(isinstance(self.val_every, int) and self.val_every >= 1, "val_every", "must be a positive integer")
         v.one_of(self.anchors, ANCHOR_CHOICES, "anchors")
@@ -307,7 +315,7 @@ def _epoch(
     """One epoch; returns the mean loss terms, the last learning rate and the steps taken."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    loss_cfg = YoloLossConfig(tau=stage.tau)
+    loss_cfg = YoloLossConfig(tau=stage.tau, box_loss=opts.box_loss, lambda_box=opts.box_weight)
     batches = _batches(len(data), opts.batch_size, gen)
     per_epoch = math.ceil(len(data) / opts.batch_size)
     total = stage.epochs * per_epoch
@@ -463,6 +471,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = DetectorOptions()
     add_run_arguments(parser, d, "detector", "focal: FBCE in stage 2; plain: BCE throughout", LOSSES)
     parser.add_argument("--tau", type=float, default=d.tau, help="focal coefficient of stage 2")
+    parser.add_argument("--box-loss", choices=BOX_LOSSES, default=d.box_loss,
+                        help="box terms: mse (the paper's, on offsets) or giou (on the decoded boxes)")
+    parser.add_argument("--box-weight", type=float, default=None, help="weight of the giou term (default: lambda_coord)")
     parser.add_argument("--input-size", type=int, default=d.input_size, help="network input side (px, multiple of 32)")
     parser.add_argument("--input-height", type=int, default=None,
                         help="train on an INPUT_SIZE x INPUT_HEIGHT rectangle (e.g. 384 x 288, the deployed input)")

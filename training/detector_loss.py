@@ -15,6 +15,11 @@ log(w / p_w)`` against the raw ``t̂_wh``; ``C = 1``; ``p(c)`` one-hot. ``w h`` 
 the predicted size; weighting by a prediction would let the net lower its loss by growing its
 boxes, and every YOLOv3 code base uses the truth). Sums run over the batch and are divided by
 the batch size.
+
+``box_loss="giou"`` (an option, not the paper's) replaces the two MSE box terms by one on the
+decoded boxes, ``λ_box Σ I_obj (1 − GIoU(b, b̂)) (2 − w h)`` (Rezatofighi et al., 2019): the MSE
+of the offsets weighs a pixel of a small person's box like one of a large person's, while AP@0.5
+asks for overlap. ``λ_box`` defaults to ``λ_coord``.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import torch.nn.functional as F
 
 from lidar_pitch_device import validate as v
 from policies.perception.boxes import box_iou
-from policies.perception.yolo import ANCHOR_MASKS, HEAD_STRIDES, YoloConfig, decode_head, head_view
+from policies.perception.yolo import ANCHOR_MASKS, HEAD_STRIDES, MAX_LOG_WH, YoloConfig, decode_head, head_view
 from training.common.losses import focal_bce_with_logits
 
 
@@ -42,18 +47,41 @@ class YoloLossConfig:
     :param ignore_iou: predictions overlapping a ground truth above this IoU are left out of
         ``I_noobj``.
     :param tau: focal coefficient ``τ`` of every FBCE (0: plain BCE, the first stage).
+    :param box_loss: ``mse`` (the paper's: offsets and log sizes) or ``giou`` (one term on the
+        decoded boxes, module docstring).
+    :param lambda_box: weight of the ``giou`` term (``None``: ``lambda_coord``).
     """
 
     lambda_coord: float = 5.0
     lambda_noobj: float = 0.5
     ignore_iou: float = 0.5
     tau: float = 0.0
+    box_loss: str = "mse"
+    lambda_box: float | None = None
 
     def __post_init__(self) -> None:
         v.non_negative(self.lambda_coord, "lambda_coord")
         v.non_negative(self.lambda_noobj, "lambda_noobj")
         v.require(0.0 < self.ignore_iou <= 1.0, "ignore_iou", f"must lie in (0, 1], got {self.ignore_iou!r}")
         v.non_negative(self.tau, "tau")
+        v.one_of(self.box_loss, BOX_LOSSES, "box_loss")
+        if self.lambda_box is not None:
+            v.non_negative(self.lambda_box, "lambda_box")
+
+
+#: The box terms :class:`YoloLossConfig` offers.
+BOX_LOSSES: tuple[str, ...] = ("mse", "giou")
+
+
+def generalized_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """GIoU of matching corner boxes ``a, b (N, 4)``: IoU minus the share of their enclosing
+    box that neither covers; in ``(-1, 1]``, 1 only for equal boxes."""
+    area_a = (a[:, 2] - a[:, 0]).clamp(min=0) * (a[:, 3] - a[:, 1]).clamp(min=0)
+    area_b = (b[:, 2] - b[:, 0]).clamp(min=0) * (b[:, 3] - b[:, 1]).clamp(min=0)
+    inter = ((torch.minimum(a[:, 2:], b[:, 2:]) - torch.maximum(a[:, :2], b[:, :2])).clamp(min=0)).prod(1)
+    union = (area_a + area_b - inter).clamp(min=1e-9)
+    hull = ((torch.maximum(a[:, 2:], b[:, 2:]) - torch.minimum(a[:, :2], b[:, :2])).clamp(min=0)).prod(1).clamp(min=1e-9)
+    return inter / union - (hull - union) / hull
 
 
 @dataclass(frozen=True)
@@ -61,8 +89,9 @@ class YoloLossTerms:
     """The loss and its parts (each already weighted, summed and divided by the batch size).
 
     :param total: ``L``, to call ``backward()`` on.
-    :param xy: ``λ_coord Σ I_obj MSE(t_xy) (2 − w h)``.
-    :param wh: ``λ_coord Σ I_obj MSE(t_wh) (2 − w h)``.
+    :param xy: ``λ_coord Σ I_obj MSE(t_xy) (2 − w h)`` (``box_loss="mse"``), or
+        ``λ_box Σ I_obj (1 − GIoU) (2 − w h)`` (``"giou"``).
+    :param wh: ``λ_coord Σ I_obj MSE(t_wh) (2 − w h)`` (0 with ``"giou"``).
     :param obj: ``Σ I_obj FBCE(C)``.
     :param noobj: ``λ_noobj Σ I_noobj FBCE(C)``.
     :param cls: ``Σ I_obj Σ_c FBCE(p(c))``.
@@ -223,13 +252,25 @@ def yolo_loss(
     zero = heads[0].sum() * 0.0
     xy = wh = obj = noobj = cls = zero
     n_targets = 0
-    for raw, t in zip(heads, assigned, strict=True):
+    for raw, t, mask, stride in zip(heads, assigned, anchor_masks, strides, strict=True):
         p = head_view(raw, model_config)
         po, s = p[t.obj], t.scale[t.obj]
         n_targets += int(t.obj.sum())
-        # λ_coord Σ I_obj [MSE(t_xy) + MSE(t_wh)] (2 − w h)
-        xy = xy + (((torch.sigmoid(po[:, 0:2]) - t.txy[t.obj]) ** 2).sum(1) * s).sum()
-        wh = wh + (((po[:, 2:4] - t.twh[t.obj]) ** 2).sum(1) * s).sum()
+        if lc.box_loss == "giou":
+            # λ_box Σ I_obj (1 − GIoU(b, b̂)) (2 − w h), both boxes in cell units
+            _, a, gj, gi = torch.nonzero(t.obj, as_tuple=True)
+            cell = torch.stack([gi, gj], dim=1).to(po)
+            anchors = torch.tensor(model_config.anchors, dtype=po.dtype, device=po.device)[list(mask)][a] / stride
+            centre = torch.sigmoid(po[:, 0:2]) + cell
+            size = torch.exp(po[:, 2:4].clamp(max=MAX_LOG_WH)) * anchors
+            true_centre, true_size = t.txy[t.obj] + cell, torch.exp(t.twh[t.obj]) * anchors
+            pred = torch.cat([centre - size / 2, centre + size / 2], dim=1)
+            true = torch.cat([true_centre - true_size / 2, true_centre + true_size / 2], dim=1)
+            xy = xy + ((1.0 - generalized_iou(pred, true)) * s).sum()
+        else:
+            # λ_coord Σ I_obj [MSE(t_xy) + MSE(t_wh)] (2 − w h)
+            xy = xy + (((torch.sigmoid(po[:, 0:2]) - t.txy[t.obj]) ** 2).sum(1) * s).sum()
+            wh = wh + (((po[:, 2:4] - t.twh[t.obj]) ** 2).sum(1) * s).sum()
         # Σ I_obj FBCE(C) + λ_noobj Σ I_noobj FBCE(C)
         obj = obj + focal_bce_with_logits(po[:, 4], torch.ones_like(po[:, 4]), lc.tau, "sum")
         pn = p[..., 4][t.noobj]
@@ -237,7 +278,8 @@ def yolo_loss(
         # Σ I_obj Σ_c FBCE(p(c))
         cls = cls + focal_bce_with_logits(po[:, 5:], t.cls[t.obj], lc.tau, "sum")
     batch = heads[0].shape[0]
-    xy, wh = lc.lambda_coord * xy / batch, lc.lambda_coord * wh / batch
+    box_weight = lc.lambda_coord if lc.box_loss == "mse" or lc.lambda_box is None else lc.lambda_box
+    xy, wh = box_weight * xy / batch, lc.lambda_coord * wh / batch
     obj, noobj, cls = obj / batch, lc.lambda_noobj * noobj / batch, cls / batch
     return YoloLossTerms(
         total=xy + wh + obj + noobj + cls, xy=xy, wh=wh, obj=obj, noobj=noobj, cls=cls, num_targets=n_targets
