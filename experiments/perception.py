@@ -216,12 +216,34 @@ def _cached_detections(det: Detector, split: DetectorSplit, path: Path, cache: P
     return dets
 
 
+def split_overlapped(split: DetectorSplit) -> np.ndarray:
+    """Per box of ``split.arrays``: does another person's true box in its frame overlap it (any
+    shared area)? People who occlude each other, or stand close behind one another."""
+    from policies.perception.boxes import box_iou_np
+
+    frame, boxes = split.arrays["box_frame"], split.arrays["boxes"][:, :4]
+    out = np.zeros(len(frame), dtype=bool)
+    order = np.argsort(frame, kind="stable")
+    cuts = np.searchsorted(frame[order], np.arange(len(split) + 1))
+    for i in range(len(split)):
+        rows = order[cuts[i] : cuts[i + 1]]
+        if len(rows) > 1:
+            iou = box_iou_np(boxes[rows], boxes[rows])
+            np.fill_diagonal(iou, 0.0)
+            out[rows] = iou.max(axis=1) > 0.0
+    return out
+
+
 def truncation_metrics(dets: list[np.ndarray], split: DetectorSplit) -> dict[str, Any]:
     """AP@0.5 over every positive box, over the truncated ones alone (touching the image's edge)
-    and over those not touching it, with episode-bootstrap 95 % intervals and the box counts."""
+    and over those not touching it, and over the people another person's box overlaps
+    (:func:`split_overlapped`) and the others, with episode-bootstrap 95 % intervals and the box
+    counts (each subset ignores the boxes outside it)."""
     trunc = split_truncated(split)
+    over = split_overlapped(split)
     positive = ~split.arrays["box_difficult"].astype(bool)
-    subsets = {"all": np.zeros(len(trunc), dtype=bool), "truncated": ~trunc, "not_truncated": trunc}
+    subsets = {"all": np.zeros(len(trunc), dtype=bool), "truncated": ~trunc, "not_truncated": trunc,
+               "overlapped": ~over, "not_overlapped": over}
     out: dict[str, Any] = {}
     for name, ignored in subsets.items():
         hard = ignore_boxes(split, ignored)
@@ -457,7 +479,10 @@ def _delta_sentence(what: str, paper_loss: str, ours: float, plain: float, paper
 def _truncation_rows(label: str, focal: dict[str, Any], plain: dict[str, Any]) -> list[str]:
     rows = []
     for key, text in (("all", "every positive box"), ("truncated", "boxes touching the image's edge"),
-                      ("not_truncated", "boxes not touching the edge")):
+                      ("not_truncated", "boxes not touching the edge"),
+                      ("overlapped", "boxes another person's box overlaps"), ("not_overlapped", "boxes no other overlaps")):
+        if key not in focal["by_truncation"] or key not in plain["by_truncation"]:
+            continue  # results written before the subset existed
         f, p = focal["by_truncation"][key], plain["by_truncation"][key]
         rows.append(f"| {label}: {text} | {f['boxes']} | {_pct(f['ap50'])} ({_ci(f['ap50_ci95'])}) | "
                     f"{_pct(p['ap50'])} ({_ci(p['ap50_ci95'])}) |")

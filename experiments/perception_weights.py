@@ -64,7 +64,9 @@ ERROR_THRESHOLDS: tuple[float, ...] = (0.25, 0.4)
 BADLY_PLACED_IOU = 0.1
 SUBSETS: tuple[tuple[str, str], ...] = (("all", "every positive box (truncated counted)"),
                                         ("truncated", "touching the image's edge (truncated)"),
-                                        ("not_truncated", "not touching the edge"))
+                                        ("not_truncated", "not touching the edge"),
+                                        ("overlapped", "overlapped by another person's box"),
+                                        ("not_overlapped", "overlapped by none"))
 
 
 def _sha(path: Path) -> str:
@@ -186,6 +188,8 @@ def report_md(res: dict[str, Any]) -> str:
         for split_name, title in (("fresh", "fresh-seed full-range test set"), ("val", "validation split of the new data")):
             lines += [f"## Detector AP@0.5, {title}", "", "| boxes | n | old [95 % CI] | new [95 % CI] |", "|---|---|---|---|"]
             for key, text in SUBSETS:
+                if not all(key in det[split_name][w]["by_truncation"] for w in ("old", "new")):
+                    continue  # a part written before the subset existed
                 o, n = det[split_name]["old"]["by_truncation"][key], det[split_name]["new"]["by_truncation"][key]
                 lines.append(f"| {text} | {n['boxes']} | {_fmt(o['ap50'])} [{_fmt(o['ap50_ci95'][0])}, "
                              f"{_fmt(o['ap50_ci95'][1])}] | {_fmt(n['ap50'])} [{_fmt(n['ap50_ci95'][0])}, "

@@ -228,6 +228,19 @@ def test_ap_by_truncation_scores_each_subset_alone() -> None:
     assert lo <= r["all"]["ap50"] <= hi
 
 
+def test_ap_of_people_another_persons_box_overlaps_is_scored_alone() -> None:
+    from experiments.perception import split_overlapped, truncation_metrics
+
+    front, behind, apart = [100.0, 50.0, 140.0, 150.0], [125.0, 60.0, 160.0, 140.0], [200.0, 50.0, 230.0, 120.0]
+    split = _split([[front, behind, apart], [apart]], [0, 1])
+    np.testing.assert_array_equal(split_overlapped(split), [True, True, False, False])
+    # the one behind is missed, the others found
+    dets = [np.array([[*front, 0.9], [*apart, 0.8]]), np.array([[*apart, 0.7]])]
+    r = truncation_metrics(dets, split)
+    assert r["overlapped"]["boxes"] == 2 and r["overlapped"]["ap50"] == pytest.approx(0.5)
+    assert r["not_overlapped"]["boxes"] == 2 and r["not_overlapped"]["ap50"] == pytest.approx(1.0)
+
+
 def test_bootstrap_ap_equals_the_ap_of_the_repeated_frames() -> None:
     from experiments.perception import bootstrap_ap
     from training.common.metrics import average_precision
