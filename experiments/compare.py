@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import json
 import math
 import sys
 import time
@@ -173,14 +174,18 @@ def check_policies(names: Iterable[str]) -> tuple[list[str], dict[str, str], dic
 
 
 def weights_digest(policy: Any) -> str:
-    """A short SHA-256 of the files of the policy's :meth:`~policies.base.Policy.weight_files`
-    (``""`` for a policy without any): part of its episodes' keys in the episode log."""
+    """A short SHA-256 of the files of the policy's :meth:`~policies.base.Policy.weight_files` and
+    of its :meth:`~policies.base.Policy.settings` (``""`` for a policy with neither): part of its
+    episodes' keys in the episode log, so that new weights or a changed default run them again."""
     files = list(getattr(policy, "weight_files", lambda: [])())
-    if not files:
+    settings = getattr(policy, "settings", lambda: {})()
+    if not files and not settings:
         return ""
     h = hashlib.sha256()
     for path in files:
         h.update(Path(path).read_bytes())
+    if settings:
+        h.update(json.dumps(settings, sort_keys=True, default=repr).encode())
     return h.hexdigest()[:12]
 
 

@@ -57,5 +57,12 @@ class Policy:
         so that ``--resume`` after new weights are shipped runs those policies' episodes again."""
         return []
 
+    def settings(self) -> dict[str, Any]:
+        """The options besides its weights that change this policy's episodes (its configuration,
+        decoding thresholds), as plain data. The comparison keys its episode log on them with
+        :meth:`weight_files`, so that ``--resume`` after a changed default runs those episodes
+        again (a policy whose name says all, like ``fixed-12``, has none)."""
+        return {}
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, action_type={self.action_type!r})"

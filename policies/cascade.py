@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -106,6 +106,8 @@ class _CascadeBase(Policy):
         self._speed_model = replace(self._speed_model, range_min_m=lidar.range_min_m, range_max_m=lidar.range_max_m)
         ctrl_cfg = replace(control or ControlConfig(), encoder_counts_per_turn=self.device.encoder.counts_per_turn)
         self._mcu = OnboardController(ctrl_cfg, controller) if self.action_type == "voltage" else None
+        self._settings = {"config": asdict(self.config), "control": asdict(ctrl_cfg), "controller": controller,
+                          "action_type": self.action_type, "device": asdict(self.device)}
         self.codec = ObservationCodec(self.device)
         self._physics_dt = 1e-3
         self.latency_s = {s: [] for s in _STAGES}
@@ -159,6 +161,10 @@ class _CascadeBase(Policy):
         # would move the voltage by ~1e-7 V, enough to part the two modes' trajectories
         return np.array([volts / self.device.motor.supply_v], dtype=np.float64)
 
+    def settings(self) -> dict:
+        """The cascade's, the controller's and the device's configuration (``Policy.settings``)."""
+        return dict(self._settings)
+
     def _timed(self, stage: str, start: float) -> float:
         now = time.perf_counter()
         self.latency_s[stage].append(now - start)
@@ -203,6 +209,11 @@ class CascadePolicy(_CascadeBase):
         if self.config.fixed_speed_deg_s is not None:
             self.name = "fixed-range-matched"
         self.camera_frame_rate_hz = self.config.camera_frame_rate_hz
+
+    def settings(self) -> dict:
+        """The cascade's, the controller's and the device's configuration, and the detector's decoding."""
+        detect = getattr(self.detector, "settings", None)
+        return {**super().settings(), "detector": detect() if callable(detect) else repr(self.detector)}
 
     def weight_files(self) -> list:
         """The detector's and the SDSN's checkpoints (when they were loaded from files)."""

@@ -74,6 +74,10 @@ class FeatureAgent(Policy):
         """The agent's checkpoint and what its features come from (the MTRS's weights, the noise)."""
         return [*self.agent.weight_files(), *self.extractor.weight_files()]
 
+    def settings(self) -> dict:
+        """What the features depend on besides files (the MTRS's decoding); see ``Policy.settings``."""
+        return self.extractor.settings()
+
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         if self._last is None:
             self.reset()

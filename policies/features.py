@@ -126,6 +126,10 @@ class FeatureExtractor:
         """The files the features depend on (weights, measured noise); see ``Policy.weight_files``."""
         return []
 
+    def settings(self) -> dict[str, Any]:
+        """The options the features depend on besides those files; see ``Policy.settings``."""
+        return {}
+
     def targets(self, observation: dict[str, np.ndarray]) -> list[TargetView]:
         raise NotImplementedError
 
@@ -210,6 +214,10 @@ class MtrsFeatures(FeatureExtractor):
 
     def weight_files(self) -> list[Path]:
         return self.cascade.weight_files()
+
+    def settings(self) -> dict[str, Any]:
+        """The cascade's settings (its detector's decoding included): see ``Policy.settings``."""
+        return self.cascade.settings()
 
     def reset(self, seed: int | None = None) -> None:
         self.cascade.reset()

@@ -204,3 +204,20 @@ def test_ray_model_option_reaches_every_episode_and_its_key() -> None:
         assert all(compare.task_key(t).endswith("|rays=analytic") == (rays == "analytic") for t in tasks)
     with pytest.raises(SystemExit):
         parser.parse_args(["--ray-model", "exact"])
+
+
+def test_a_changed_setting_changes_the_episode_key_as_new_weights_do() -> None:
+    """``--resume`` reruns a policy whose configuration or decoding changed (a changed default
+    included), not only one whose weights did; the same settings give the same key."""
+    from policies import load_policy
+    from policies.cascade import CascadeConfig, CascadePolicy
+    from policies.perception import load_detector
+
+    default = compare.weights_digest(load_policy("cascade"))
+    assert default == compare.weights_digest(load_policy("cascade")) and len(default) == 12
+    snapped = compare.weights_digest(CascadePolicy(config=CascadeConfig(edge_snap_px=10.0)))
+    decoded = compare.weights_digest(CascadePolicy(detector=load_detector(nms_iou=0.5)))
+    assert len({default, snapped, decoded}) == 3
+    oracle = load_policy("cascade-oracle")
+    assert oracle.weight_files() == [] and len(compare.weights_digest(oracle)) == 12
+    assert compare.weights_digest(load_policy("fixed-12")) == ""  # its name says all

@@ -192,6 +192,12 @@ class Detector:
         """The detector's architecture."""
         return self.model.config
 
+    def settings(self) -> dict[str, object]:
+        """The decoding options (what changes the detections besides the weights)."""
+        return {"score_threshold": self.score_threshold, "nms_iou": self.nms_iou, "max_candidates": self.max_candidates,
+                "max_detections": self.max_detections, "input_size_px": list(self.input_size_px), "flip": self.flip,
+                "edge_snap_px": self.edge_snap_px}
+
     def detect(self, image: np.ndarray) -> np.ndarray:
         """Detections in one RGB ``uint8 (H, W, 3)`` image.
 
