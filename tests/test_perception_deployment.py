@@ -54,6 +54,23 @@ def test_old_dataset_configs_read_as_random_sweeps_with_clipped_visibility() -> 
         DatasetConfig(visibility="mask")
 
 
+def test_grouped_episodes_put_every_person_in_one_sector_and_the_defaults_draw_as_before() -> None:
+    from training.datasets import random_scenario
+
+    for i in range(20):
+        seq = np.random.SeedSequence([0, 0, i])
+        before = random_scenario(np.random.default_rng(seq))
+        assert random_scenario(np.random.default_rng(seq), grouped_share=0.4, min_people=0) == before
+        crowd = random_scenario(np.random.default_rng(seq), grouped_share=1.0, min_people=2)
+        assert len(crowd.people) >= 2
+        sectors = {p.start_azimuth_deg for p in crowd.people}
+        assert len(sectors) == 1 and np.ptp(next(iter(sectors))) == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="grouped_share"):
+        DatasetConfig(grouped_share=1.5)
+    with pytest.raises(ValueError, match="min_people"):
+        DatasetConfig(min_people=4)
+
+
 def test_fixed_sweep_episodes_sweep_the_whole_range_at_an_episode_speed() -> None:
     limits = SweepLimits()
     cfg = DatasetConfig(sweep_mix=(0.0, 1.0, 0.0))

@@ -179,6 +179,10 @@ class DatasetConfig:
         the projected body's box clipped to the image: a person cut by the frame's edge counts
         as fully visible) or ``full_body`` (over the projected body's whole box: a person half
         out of the frame is 0.5 visible, and under 30 % "difficult").
+    :param grouped_share: share of the episodes with two or more people that put them in one
+        10°-wide sector at different ranges, occluding each other (:func:`random_scenario`).
+    :param min_people: at least this many people an episode (0-3; 2 with ``grouped_share`` 1:
+        every episode a group).
     """
 
     seed: int = 0
@@ -192,6 +196,8 @@ class DatasetConfig:
     box_jitter: float = 0.05
     sweep_mix: tuple[float, float, float] = (1.0, 0.0, 0.0)
     visibility: str = "clipped"
+    grouped_share: float = 0.4
+    min_people: int = 0
 
     def __post_init__(self) -> None:
         v.require(isinstance(self.seed, int) and self.seed >= 0, "seed", f"must be an integer >= 0, got {self.seed!r}")
@@ -213,6 +219,9 @@ class DatasetConfig:
             v.non_negative(f, "sweep_mix")
         v.require(sum(self.sweep_mix) > 0, "sweep_mix", "must not all be 0")
         v.one_of(self.visibility, VISIBILITY, "visibility")
+        v.require(0.0 <= self.grouped_share <= 1.0, "grouped_share", f"must lie in [0, 1], got {self.grouped_share!r}")
+        v.require(isinstance(self.min_people, int) and 0 <= self.min_people <= 3, "min_people",
+                  f"must be an integer in 0-3, got {self.min_people!r}")
 
     @property
     def frames_per_episode(self) -> int:
@@ -270,12 +279,16 @@ def _speed(rng: np.random.Generator, motion: str) -> float:
     return float(rng.uniform(lo, hi))
 
 
-def random_scenario(rng: np.random.Generator, name: str = "dataset") -> ScenarioConfig:
-    """One episode's scene and people, drawn as the module docstring describes."""
+def random_scenario(rng: np.random.Generator, name: str = "dataset", grouped_share: float = 0.4,
+                    min_people: int = 0) -> ScenarioConfig:
+    """One episode's scene and people, drawn as the module docstring describes; ``grouped_share``
+    of the episodes with two or more people put them in one sector, and an episode has at least
+    ``min_people`` (the draws are the same whatever the two, so the defaults give the episodes of
+    before)."""
     scene = str(rng.choice(SCENES, p=[0.55, 0.35, 0.10]))
-    n = int(rng.choice(4, p=[0.06, 0.30, 0.32, 0.32]))
+    n = max(int(rng.choice(4, p=[0.06, 0.30, 0.32, 0.32])), min_people)
     range_m = (1.5, 8.0) if scene == "lab" else (1.5, 18.0)
-    grouped = n >= 2 and rng.random() < 0.4
+    grouped = n >= 2 and rng.random() < grouped_share
     centre_deg = float(rng.uniform(-25.0, 25.0))
     people = []
     for _ in range(n):
@@ -508,7 +521,8 @@ class _SweepDriver:
 def record_episode(cfg: DatasetConfig, split_index: int, episode: int, buf: _SplitBuffers) -> None:
     """Simulate one episode and append its frames and rows to ``buf`` (module docstring)."""
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, split_index, episode]))
-    scenario = random_scenario(rng, name=f"{SPLITS[split_index]}-{episode}")
+    scenario = random_scenario(rng, name=f"{SPLITS[split_index]}-{episode}", grouped_share=cfg.grouped_share,
+                               min_people=cfg.min_people)
     env_seed = int(rng.integers(2**31 - 1))
     env_cfg = EnvConfig(episode_s=cfg.episode_steps * EnvConfig().control_period_s + 1.0)
     with quiet_stdout():
@@ -993,6 +1007,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--visibility", choices=VISIBILITY, default=d.visibility,
                         help="box_visible against the body's box clipped to the image, or whole (full_body: "
                              "a person mostly outside the frame is 'difficult')")
+    parser.add_argument("--grouped-share", type=float, default=d.grouped_share,
+                        help="share of the episodes with 2+ people that put them in one sector (occluding)")
+    parser.add_argument("--min-people", type=int, default=d.min_people, help="at least this many people an episode (0-3)")
     parser.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS, help="which splits to write")
     parser.add_argument("--workers", type=int, default=1,
                         help="processes simulating episodes at once (the data are the same for any number)")
@@ -1017,6 +1034,8 @@ def run(args: argparse.Namespace) -> Path:
         box_jitter=args.box_jitter,
         sweep_mix=tuple(args.sweep_mix),
         visibility=args.visibility,
+        grouped_share=args.grouped_share,
+        min_people=args.min_people,
     )
     print(
         "episodes: " + ", ".join(f"{s} {cfg.episodes(s)}" for s in args.splits)
