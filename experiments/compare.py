@@ -640,7 +640,9 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
     for sc in scenarios:
         md += [f"### {sc}", "", *score_table(sc, summary, policies), ""]
     if figures.get("scores"):
-        md += [f"![scores]({figures['scores']})", ""]
+        md += [f"![scores]({figures['scores']})", "",
+               "Q is drawn as a share of the best policy's mean Q in each scenario (its scale runs from a few "
+               "pts/m² to hundreds between scenarios); the tables above hold the values.", ""]
     md += ["## How the head moved", "",
            "Mean over seeds. Head speed from the encoder (least-squares slope over each step's 1 ms samples); "
            "'in reach' = steps with someone in reach; 'at plan' = the share of those steps whose speed is within "
@@ -738,14 +740,32 @@ def curve_figure(path: Path, curve_csv: Path, summary: dict[str, Any], policies:
     return path, note
 
 
+def relative_scores(summary: dict[str, Any], policies: Sequence[str], scenarios: Sequence[str],
+                    key: str = METRIC) -> dict[str, dict[str, dict[str, float]]]:
+    """``key``'s mean and CI per scenario and policy divided by the best policy's mean in that
+    scenario (``{scenario: {policy: {"mean", "ci95_low", "ci95_high"}}}``; NaN where the best is
+    not above 0): Q's scale differs by two orders of magnitude between scenarios (a few pts/m² on
+    paper-5ms, hundreds on multi-target), so on one axis the small ones read as nothing."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for sc in scenarios:
+        means = [summary["scores"][sc][p][key]["mean"] for p in policies]
+        best = max((m for m in means if m is not None and np.isfinite(m)), default=float("nan"))
+        scale = best if best > 0 else float("nan")
+        out[sc] = {p: {k: summary["scores"][sc][p][key][k] / scale for k in ("mean", "ci95_low", "ci95_high")}
+                   for p in policies}
+    return out
+
+
 def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], scenarios: Sequence[str]) -> Path:
-    """Q, TAP, integrity and density per scenario and policy, with the 95 % CIs as error bars."""
+    """Q as a share of each scenario's best mean (:func:`relative_scores`), TAP, integrity and
+    density per scenario and policy, with the 95 % CIs as error bars."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     keys = (METRIC, "tap", "integrity", "density")
+    rel = relative_scores(summary, policies, scenarios)
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(scenarios))
@@ -753,17 +773,18 @@ def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], 
     colours = plt.get_cmap("tab10" if len(policies) <= 10 else "tab20").colors
     for ax, key in zip(axes, keys, strict=True):
         for i, p in enumerate(policies):
-            st = [summary["scores"][sc][p][key] for sc in scenarios]
-            mean = np.array([s["mean"] for s in st])
-            low = np.array([s["ci95_low"] for s in st])
-            high = np.array([s["ci95_high"] for s in st])
+            st = [rel[sc][p] if key == METRIC else summary["scores"][sc][p][key] for sc in scenarios]
+            mean = np.array([s["mean"] for s in st], dtype=float)
+            low = np.array([s["ci95_low"] for s in st], dtype=float)
+            high = np.array([s["ci95_high"] for s in st], dtype=float)
             err = np.vstack([np.nan_to_num(mean - low), np.nan_to_num(high - mean)])
             ax.bar(x + (i - (len(policies) - 1) / 2) * width, np.nan_to_num(mean), width, yerr=err, capsize=2,
                    label=p, color=colours[i % len(colours)])
         ax.set_xticks(x, scenarios, rotation=20, fontsize=8)
-        ax.set_title(LABELS[key])
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+        ax.set_title(f"{LABELS[key]} / the scenario's best mean" if key == METRIC else LABELS[key])
+    handles, labels = axes[0].get_legend_handles_labels()  # below the panels: inside, it hid bars
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(policies), 11), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -221,3 +221,18 @@ def test_a_changed_setting_changes_the_episode_key_as_new_weights_do() -> None:
     oracle = load_policy("cascade-oracle")
     assert oracle.weight_files() == [] and len(compare.weights_digest(oracle)) == 12
     assert compare.weights_digest(load_policy("fixed-12")) == ""  # its name says all
+
+
+def test_relative_q_puts_each_scenarios_best_at_one() -> None:
+    """The figure's Q panel divides by each scenario's best mean, so a scenario of a few pts/m²
+    is as readable as one of hundreds; a scenario nobody scores in has no scale (NaN)."""
+    def stat(m: float) -> dict[str, float]:
+        return {"mean": m, "ci95_low": m - 1.0, "ci95_high": m + 1.0}
+
+    summary = {"scores": {"small": {"a": {compare.METRIC: stat(4.0)}, "b": {compare.METRIC: stat(2.0)}},
+                          "large": {"a": {compare.METRIC: stat(100.0)}, "b": {compare.METRIC: stat(400.0)}},
+                          "none": {"a": {compare.METRIC: stat(0.0)}, "b": {compare.METRIC: stat(0.0)}}}}
+    rel = compare.relative_scores(summary, ["a", "b"], ["small", "large", "none"])
+    assert rel["small"]["a"] == {"mean": 1.0, "ci95_low": 0.75, "ci95_high": 1.25}
+    assert rel["small"]["b"]["mean"] == 0.5 and rel["large"]["b"]["mean"] == 1.0 and rel["large"]["a"]["mean"] == 0.25
+    assert all(np.isnan(rel["none"][p]["mean"]) for p in ("a", "b"))
