@@ -160,9 +160,14 @@ def ensure_test_split(folder: Path, config: DatasetConfig, what: str, command: s
 def ignore_boxes(split: DetectorSplit, ignored: np.ndarray) -> list[np.ndarray]:
     """Per frame, the usual difficult flags plus ``ignored`` (one flag per box of ``split.arrays``):
     the AP of the boxes left, detections on the ignored ones neither hits nor false positives."""
+    return [split.difficult[i] | ignored[rows] for i, rows in enumerate(frame_rows(split))]
+
+
+def frame_rows(split: DetectorSplit) -> list[np.ndarray]:
+    """Per frame, the indices of its boxes in ``split.arrays`` (in the order of ``split.boxes[i]``)."""
     order = np.argsort(split.arrays["box_frame"], kind="stable")
     cuts = np.searchsorted(split.arrays["box_frame"][order], np.arange(len(split) + 1))
-    return [split.difficult[i] | ignored[order[cuts[i] : cuts[i + 1]]] for i in range(len(split))]
+    return [order[cuts[i] : cuts[i + 1]] for i in range(len(split))]
 
 
 def band_difficult(split: DetectorSplit, lo_m: float, hi_m: float) -> list[np.ndarray]:
@@ -221,12 +226,9 @@ def split_overlapped(split: DetectorSplit) -> np.ndarray:
     shared area)? People who occlude each other, or stand close behind one another."""
     from policies.perception.boxes import box_iou_np
 
-    frame, boxes = split.arrays["box_frame"], split.arrays["boxes"][:, :4]
-    out = np.zeros(len(frame), dtype=bool)
-    order = np.argsort(frame, kind="stable")
-    cuts = np.searchsorted(frame[order], np.arange(len(split) + 1))
-    for i in range(len(split)):
-        rows = order[cuts[i] : cuts[i + 1]]
+    boxes = split.arrays["boxes"][:, :4]
+    out = np.zeros(len(boxes), dtype=bool)
+    for rows in frame_rows(split):
         if len(rows) > 1:
             iou = box_iou_np(boxes[rows], boxes[rows])
             np.fill_diagonal(iou, 0.0)

@@ -31,7 +31,7 @@ import torch.nn.functional as F
 
 from lidar_pitch_device import validate as v
 from policies.perception.boxes import box_iou
-from policies.perception.yolo import ANCHOR_MASKS, HEAD_STRIDES, MAX_LOG_WH, YoloConfig, decode_head, head_view
+from policies.perception.yolo import ANCHOR_MASKS, HEAD_STRIDES, YoloConfig, decode_head, head_view
 from training.common.losses import focal_bce_with_logits
 
 
@@ -121,6 +121,7 @@ class HeadTargets:
     :param twh: ``log(w / p_w), log(h / p_h)``.
     :param scale: ``2 − w h``.
     :param cls: one-hot class targets.
+    :param box: the ground-truth corner box (input px) at each assigned pair (for ``giou``).
     """
 
     obj: torch.Tensor
@@ -129,6 +130,7 @@ class HeadTargets:
     twh: torch.Tensor
     scale: torch.Tensor
     cls: torch.Tensor
+    box: torch.Tensor
 
 
 def _stack_targets(targets: list[torch.Tensor]) -> torch.Tensor:
@@ -191,6 +193,7 @@ def build_targets(
         twh = torch.zeros((*shape, 2), device=gt.device)
         scale = torch.zeros(shape, device=gt.device)
         tcls = torch.zeros((*shape, config.num_classes), device=gt.device)
+        tbox = torch.zeros((*shape, 4), device=gt.device)
         # ignore rule: predictions overlapping any ground truth above the threshold
         ignore = torch.zeros(shape, dtype=torch.bool, device=gt.device)
         if gt_boxes.shape[1] > 0:
@@ -211,7 +214,8 @@ def build_targets(
             twh[b, a, gj, gi] = torch.log(wh[sel] / anchors[a])
             scale[b, a, gj, gi] = 2.0 - (wh[sel, 0] / config.input_size_px) * (wh[sel, 1] / config.input_size_px)
             tcls[b, a, gj, gi] = F.one_hot(cls[sel], config.num_classes).float()
-        out.append(HeadTargets(obj=obj, noobj=~obj & ~ignore, txy=txy, twh=twh, scale=scale, cls=tcls))
+            tbox[b, a, gj, gi] = box[sel]
+        out.append(HeadTargets(obj=obj, noobj=~obj & ~ignore, txy=txy, twh=twh, scale=scale, cls=tcls, box=tbox))
     return out
 
 
@@ -257,16 +261,10 @@ def yolo_loss(
         po, s = p[t.obj], t.scale[t.obj]
         n_targets += int(t.obj.sum())
         if lc.box_loss == "giou":
-            # λ_box Σ I_obj (1 − GIoU(b, b̂)) (2 − w h), both boxes in cell units
-            _, a, gj, gi = torch.nonzero(t.obj, as_tuple=True)
-            cell = torch.stack([gi, gj], dim=1).to(po)
-            anchors = torch.tensor(model_config.anchors, dtype=po.dtype, device=po.device)[list(mask)][a] / stride
-            centre = torch.sigmoid(po[:, 0:2]) + cell
-            size = torch.exp(po[:, 2:4].clamp(max=MAX_LOG_WH)) * anchors
-            true_centre, true_size = t.txy[t.obj] + cell, torch.exp(t.twh[t.obj]) * anchors
-            pred = torch.cat([centre - size / 2, centre + size / 2], dim=1)
-            true = torch.cat([true_centre - true_size / 2, true_centre + true_size / 2], dim=1)
-            xy = xy + ((1.0 - generalized_iou(pred, true)) * s).sum()
+            # λ_box Σ I_obj (1 − GIoU(b, b̂)) (2 − w h): the boxes as the model decodes them, in input px
+            anchors = torch.tensor(model_config.anchors, dtype=p.dtype, device=p.device)[list(mask)]
+            pred = decode_head(p, anchors, stride)[t.obj]
+            xy = xy + ((1.0 - generalized_iou(pred, t.box[t.obj])) * s).sum()
         else:
             # λ_coord Σ I_obj [MSE(t_xy) + MSE(t_wh)] (2 − w h)
             xy = xy + (((torch.sigmoid(po[:, 0:2]) - t.txy[t.obj]) ** 2).sum(1) * s).sum()
