@@ -31,13 +31,14 @@ from typing import Any
 
 import numpy as np
 
+from lidar_pitch_device import validate as v
 from lidar_pitch_device.actions import decode_sweep, encode_sweep
 from lidar_pitch_device.calibration import beam_angles_rad, lidar_to_pixel
 from lidar_pitch_device.config import DeviceConfig
 from lidar_pitch_device.control import ControlConfig, OnboardController
 from lidar_pitch_device.observation import ObservationCodec
 from policies.base import Policy
-from policies.lmcs import RangeModel, SpeedModel, bionic_range, matching_speed
+from policies.lmcs import PassTracker, RangeModel, SpeedModel, bionic_range, matching_speed, pass_speed
 from policies.perception.boxes import box_iou_np, snap_to_edges
 from policies.tracking import TargetTracker
 
@@ -64,6 +65,13 @@ class CascadeConfig:
         moved onto it before the boxes are used (:func:`~policies.perception.boxes.snap_to_edges`;
         ``python -m experiments.edge_snap`` chose 10 px on a tuning set); 0: the detector's boxes
         as they are.
+    :param finish_partial_passes: the partial-pass rule (ours, not the paper's; docs/models.md
+        §3.6, :func:`~policies.lmcs.pass_speed`): while a target is planned for, a pass that began
+        inside the commanded range, or a transit into it, runs at the speed model's top speed, so
+        the frames it cannot complete last as little as they can. Off by default (the paper's
+        cascade); ``cascade-pass`` and ``cascade-oracle-pass`` turn it on.
+    :param partial_pass_tol_deg: how far inside an end a pass may begin and still count as
+        covering the range.
     """
 
     range_model: RangeModel = field(default_factory=RangeModel)
@@ -75,6 +83,11 @@ class CascadeConfig:
     fixed_speed_deg_s: float | None = None
     camera_frame_rate_hz: float = 10.0
     edge_snap_px: float = 0.0
+    finish_partial_passes: bool = False
+    partial_pass_tol_deg: float = 1.0
+
+    def __post_init__(self) -> None:
+        v.non_negative(self.partial_pass_tol_deg, "partial_pass_tol_deg")
 
 
 @dataclass
@@ -117,12 +130,16 @@ class _CascadeBase(Policy):
     def reset(self) -> None:
         self._t_s = 0.0
         self._steps = 0
-        self._last_target: tuple[float, float] | None = None  # (d_lo, v_hi)
+        self._last_target: tuple[float, float, float] | None = None  # (d_lo, v_hi, d_far_lo)
         self._last_target_s = -math.inf
+        self._pass = PassTracker()
 
     # -- plan -------------------------------------------------------------------------------
-    def plan(self, target: tuple[float, float] | None) -> np.ndarray:
-        """The sweep action for a target ``(d_lo, v_hi)`` or for nobody (``None``)."""
+    def plan(self, target: tuple[float, ...] | None) -> np.ndarray:
+        """The sweep action for a target ``(d_lo, v_hi, d_far_lo)`` or for nobody (``None``):
+        ``d_lo`` the nearest target's distance class's lower bound, ``v_hi`` the fastest speed
+        class's upper bound, ``d_far_lo`` the farthest target's distance class's lower bound (the
+        partial-pass rule's inner band; optional, ``d_lo`` when left out)."""
         if target is not None:
             self._last_target, self._last_target_s = target, self._t_s
         elif self._t_s - self._last_target_s <= self.config.memory_s:
@@ -131,13 +148,18 @@ class _CascadeBase(Policy):
             lo, hi = self._full
             speed = math.radians(self.config.search_speed_deg_s)
         else:
-            d_lo, v_hi = target
+            d_lo, v_hi = target[:2]
             lo, hi = bionic_range(d_lo, self._h_lidar, self._limits, self._full, self.config.range_model)
             if self.config.fixed_speed_deg_s is not None:
                 speed = math.radians(self.config.fixed_speed_deg_s)
             else:
                 speed = matching_speed((lo, hi), v_hi, d_lo, self._h_lidar,
                                        self.config.range_model.person_height_max_m, self._speed_model)
+            if self.config.finish_partial_passes:
+                d_far = target[2] if len(target) > 2 else d_lo
+                cover = bionic_range(d_far, self._h_lidar, self._limits, self._full, self.config.range_model)
+                speed = pass_speed((lo, hi), speed, self._pass, math.radians(self.config.partial_pass_tol_deg),
+                                   self._speed_model.speed_max_rad_s, cover)
         self.last_command_deg = (math.degrees(lo), math.degrees(hi), math.degrees(speed))
         return encode_sweep(*self.last_command_deg, self.sweep)
 
@@ -172,6 +194,8 @@ class _CascadeBase(Policy):
 
     def act(self, observation) -> np.ndarray:
         start = time.perf_counter()
+        if self.config.finish_partial_passes:
+            self._pass.update(self.codec.encoder_rad(observation))
         target = self.perceive(observation, start)
         t = time.perf_counter()
         sweep = self.plan(target)
@@ -313,7 +337,9 @@ class CascadePolicy(_CascadeBase):
         self._timed("classify", t)
         d_lo = self.sdsn.distance_bounds(d_cls)[0]
         v_hi = self.sdsn.speed_bounds(s_cls)[1]
-        return max(d_lo, self.device.lidar.range_min_m), v_hi
+        d_far = self.sdsn.distance_bounds(int(pred.distance_class.max()))[0]
+        r_min = self.device.lidar.range_min_m
+        return max(d_lo, r_min), v_hi, max(d_far, r_min)
 
     @property
     def detections(self) -> np.ndarray:
@@ -367,7 +393,8 @@ class CascadeOracle(_CascadeBase):
             return None
         d_lo = self._d_edges.bounds(min(d_classes))[0]
         v_hi = self._s_edges.bounds(max(s_classes))[1]
-        return max(d_lo, lidar.range_min_m), v_hi
+        d_far = self._d_edges.bounds(max(d_classes))[0]
+        return max(d_lo, lidar.range_min_m), v_hi, max(d_far, lidar.range_min_m)
 
 
 def range_matched(speed_deg_s: float = 12.0, **kwargs) -> CascadePolicy:
@@ -384,4 +411,22 @@ def range_matched_oracle(speed_deg_s: float = 12.0, **kwargs) -> CascadeOracle:
     """
     oracle = CascadeOracle(config=CascadeConfig(fixed_speed_deg_s=float(speed_deg_s)), **kwargs)
     oracle.name = "fixed-range-matched-oracle"
+    return oracle
+
+
+def _with_passes(config: CascadeConfig | None) -> CascadeConfig:
+    return replace(config or CascadeConfig(), finish_partial_passes=True)
+
+
+def cascade_pass(config: CascadeConfig | None = None, **kwargs) -> CascadePolicy:
+    """``cascade-pass``: the cascade with the partial-pass rule (``CascadeConfig.finish_partial_passes``)."""
+    policy = CascadePolicy(config=_with_passes(config), **kwargs)
+    policy.name = "cascade-pass"
+    return policy
+
+
+def cascade_oracle_pass(config: CascadeConfig | None = None, **kwargs) -> CascadeOracle:
+    """``cascade-oracle-pass``: ``cascade-oracle`` with the partial-pass rule."""
+    oracle = CascadeOracle(config=_with_passes(config), **kwargs)
+    oracle.name = "cascade-oracle-pass"
     return oracle

@@ -5,6 +5,9 @@
   in docs/models.md §3: the paper's own formula was lost with its equations).
 * :func:`brute_force_speed`: the same need found by marching the target and the swept plane in
   time, the check that the closed form is conservative (never slower than needed).
+* :class:`PassTracker` and :func:`pass_speed`: the partial-pass rule, an extension of ours (not
+  the paper's): a pass that cannot cover the commanded range is finished at the top speed
+  (docs/models.md §3.6).
 
 Angles in radians, distances in metres, speeds in m/s and rad/s.
 """
@@ -12,6 +15,7 @@ Angles in radians, distances in metres, speeds in m/s and rad/s.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from lidar_pitch_device import validate as v
@@ -208,3 +212,81 @@ def brute_force_speed(range_rad: tuple[float, float], target_speed_m_s: float, d
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if enough(mid) else (mid, hi)
     return hi
+
+
+class PassTracker:
+    """The pass of the measured pitch in progress: its direction and the angle it began at.
+
+    A pass is a monotonic run of the encoder angle, as the scores cut sweeps (docs/models.md §8).
+    A reversal is taken once the angle has come back ``hysteresis_rad`` from its extreme, so one
+    encoder count or the gear's backlash does not make one; the new pass begins at that extreme.
+    Until the head has moved ``hysteresis_rad`` from where it was first seen, the direction is 0.
+
+    >>> import math
+    >>> t = PassTracker()
+    >>> t.update([math.radians(a) for a in (0.0, 1.0, 5.0, 9.0, 8.0, 6.0)])
+    >>> t.direction, round(math.degrees(t.start_rad), 1), round(math.degrees(t.angle_rad), 1)
+    (-1, 9.0, 6.0)
+
+    :param hysteresis_rad: how far back from its extreme the angle must come to be a reversal.
+    """
+
+    def __init__(self, hysteresis_rad: float = math.radians(0.3)) -> None:
+        v.positive(hysteresis_rad, "hysteresis_rad")
+        self.hysteresis_rad = float(hysteresis_rad)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the head: no angle seen yet."""
+        self.direction = 0
+        self.start_rad: float | None = None
+        self.angle_rad: float | None = None
+        self._lo = self._hi = self._extreme = math.nan
+
+    def update(self, samples_rad: Iterable[float]) -> None:
+        """Follow the encoder's samples in time order (e.g. the 1 ms samples of a step)."""
+        h = self.hysteresis_rad
+        for a in samples_rad:
+            a = float(a)
+            v.finite(a, "samples_rad")
+            if self.angle_rad is None:
+                self.start_rad, self._lo, self._hi = a, a, a
+            elif self.direction == 0:
+                self._lo, self._hi = min(self._lo, a), max(self._hi, a)
+                if a - self._lo > h:
+                    self.direction, self.start_rad, self._extreme = 1, self._lo, a
+                elif self._hi - a > h:
+                    self.direction, self.start_rad, self._extreme = -1, self._hi, a
+            elif (a - self._extreme) * self.direction > 0:
+                self._extreme = a
+            elif (self._extreme - a) * self.direction > h:
+                self.direction, self.start_rad, self._extreme = -self.direction, self._extreme, a
+            self.angle_rad = a
+
+
+def pass_speed(range_rad: tuple[float, float], speed_rad_s: float, tracker: PassTracker, tol_rad: float,
+               top_speed_rad_s: float, cover_rad: tuple[float, float] | None = None) -> float:
+    """The partial-pass rule: the speed to command for the pass in progress.
+
+    A pass completes a target's frame only if it began at or beyond the end of the target's band
+    it leaves from. One that began inside (a new plan arrived mid-pass, or the first pass of an
+    episode) cannot: every second it lasts is in-reach time without a usable frame. So it is
+    finished at ``top_speed_rad_s``, as is the transit of a head outside the commanded range
+    ``range_rad`` towards it; the pass after the turn-around runs at the planned ``speed_rad_s``.
+    ``cover_rad`` is the band a pass must cover to be worth its planned speed: with several
+    targets, the farthest one's (the bands of people on the ground nest, the farthest innermost),
+    so that a pass that still completes a far target is not hurried; ``None``: the range itself.
+    ``tol_rad`` is how far inside an end a pass may begin and still count as covering (the
+    turn-arounds stop short of the ends by a fraction of a degree). Returns ``speed_rad_s`` while
+    the tracker has no direction yet.
+    """
+    if tracker.direction == 0 or tracker.angle_rad is None or tracker.start_rad is None:
+        return speed_rad_s
+    lo, hi = range_rad
+    c_lo, c_hi = cover_rad if cover_rad is not None else range_rad
+    a, s = tracker.angle_rad, tracker.start_rad
+    if tracker.direction > 0:
+        fast = a < lo or s > c_lo + tol_rad
+    else:
+        fast = a > hi or s < c_hi - tol_rad
+    return max(speed_rad_s, top_speed_rad_s) if fast else speed_rad_s

@@ -24,6 +24,8 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "fixed-range-matched-oracle": ("policies.cascade:range_matched_oracle", {}),
     "cascade": ("policies.cascade:CascadePolicy", {}),
     "cascade-oracle": ("policies.cascade:CascadeOracle", {}),
+    "cascade-pass": ("policies.cascade:cascade_pass", {}),
+    "cascade-oracle-pass": ("policies.cascade:cascade_oracle_pass", {}),
     "sb3": ("policies.sb3_agent:Sb3Agent", {}),
     "sb3-mtrs": ("policies.feature_agent:FeatureAgent", {"features": "mtrs"}),
     "sb3-oracle": ("policies.feature_agent:FeatureAgent", {"features": "oracle"}),

@@ -123,3 +123,53 @@ def test_an_unseen_live_track_gets_the_training_windows_zero_rows():
     assert not track.acl.sequence()[-8:].any()
     run_episode(policy, "paper-1ms", 0, episode_s=2.0)  # 40 decisions: forgotten after memory_s
     assert policy.tracks == ()
+
+
+def _partial_reach_s(policy, scenario: str, seed: int) -> tuple[float, float]:
+    """In-reach time in frames that are not complete (the tail left out), and all of it."""
+    from experiments.episodes import run_episode
+
+    res = run_episode(policy, scenario, seed, episode_s=10.0, keep_env=True)
+    sweeps = res.env.unwrapped.scorer.sweeps
+    res.env.close()
+    partial = sum(t for s in sweeps[:-1] for t, c in zip(s.reach_s, s.complete, strict=True) if t > 0 and not c)
+    return partial, sum(t for s in sweeps for t in s.reach_s)
+
+
+def test_partial_pass_rule_is_off_by_default_and_shortens_the_frames_that_cannot_complete():
+    assert not CascadeConfig().finish_partial_passes
+    rule = load_policy("cascade-oracle-pass")
+    assert rule.name == "cascade-oracle-pass" and rule.config.finish_partial_passes and rule.uses_ground_truth
+    assert load_policy("cascade-pass").name == "cascade-pass"
+    with pytest.raises(ValueError, match="partial_pass_tol_deg"):
+        CascadeConfig(partial_pass_tol_deg=-1.0)
+    before = after = 0.0
+    for seed in (100, 101, 102):
+        p0, reach0 = _partial_reach_s(CascadeOracle(), "paper-1ms", seed)
+        p1, reach1 = _partial_reach_s(load_policy("cascade-oracle-pass"), "paper-1ms", seed)
+        assert reach0 == pytest.approx(reach1)  # the same people in reach: the scores' own check
+        before, after = before + p0, after + p1
+    assert after < 0.7 * before, (before, after)
+
+
+def test_partial_pass_rule_runs_a_pass_begun_inside_the_range_at_the_top_speed():
+    truth = {"ground_truth": [{"position_m": np.array([5.0, 0.0, 0.9]),
+                               "velocity_m_s": np.array([1.0, 0.0, 0.0]), "height_m": 1.8}]}
+    from lidar_pitch_device.observation import ObservationCodec, encode_counts
+
+    codec_obs = []
+    policy = load_policy("cascade-oracle-pass")
+    codec = ObservationCodec(policy.device)
+    for start_deg in (0.0, 2.5):  # the head rising from 0 deg, inside the range [-12.3, 24.4]
+        angles = np.radians(np.linspace(start_deg, start_deg + 2.5, 50))
+        codec_obs.append({"scan": np.ones(541, np.float32), "pitch": np.zeros(2, np.float32),
+                          "encoder": encode_counts(angles, codec.quantum_rad)})
+    policy.observe_info(truth)
+    policy.predict(codec_obs[0], episode_start=np.array([True]))
+    policy.predict(codec_obs[1])
+    plain = CascadeOracle()
+    plain.observe_info(truth)
+    plain.predict(codec_obs[0], episode_start=np.array([True]))
+    assert policy.last_command_deg[:2] == pytest.approx(plain.last_command_deg[:2])
+    assert plain.last_command_deg[2] < 20.0
+    assert policy.last_command_deg[2] == pytest.approx(60.0)  # the speed model's top speed

@@ -79,3 +79,56 @@ def test_closed_form_is_never_slower_than_brute_force(v, d, heading_deg):
     # the capture need is exact in the closed form; the march's 2 ms step rounds the brute-force finish
     # up by at most one step of a dwell of >= 0.4 s here, so the two may differ by up to 0.5 %
     assert closed >= brute * (1 - 5e-3)
+
+
+# -- the partial-pass rule (ours: docs/models.md §3.6) ---------------------------------------------
+def _deg(*angles):
+    return [math.radians(a) for a in angles]
+
+
+def test_pass_tracker_follows_reversals_with_hysteresis():
+    from policies.lmcs import PassTracker
+
+    t = PassTracker(hysteresis_rad=math.radians(0.3))
+    t.update(_deg(2.0, 2.1, 2.0, 2.2))  # jitter under the hysteresis: no direction yet
+    assert t.direction == 0 and t.start_rad == pytest.approx(math.radians(2.0))
+    t.update(_deg(3.0, 6.0, 10.0))
+    assert t.direction == 1 and t.start_rad == pytest.approx(math.radians(2.0))  # from the lowest angle seen
+    t.update(_deg(9.9, 9.8))  # a count or two of backlash back: still the same pass
+    assert t.direction == 1
+    t.update(_deg(9.5, 7.0))
+    assert t.direction == -1 and t.start_rad == pytest.approx(math.radians(10.0))  # the extreme
+    assert t.angle_rad == pytest.approx(math.radians(7.0))
+    t.reset()
+    assert t.direction == 0 and t.angle_rad is None
+    with pytest.raises(ValueError, match="samples_rad"):
+        t.update([float("nan")])
+
+
+def test_pass_speed_finishes_only_the_passes_that_cannot_cover_the_range():
+    from policies.lmcs import PassTracker, pass_speed
+
+    lo_hi, planned, top, tol = tuple(_deg(-10.0, 20.0)), math.radians(12.0), math.radians(60.0), math.radians(1.0)
+
+    def speed(samples):
+        t = PassTracker()
+        t.update(_deg(*samples))
+        return pass_speed(lo_hi, planned, t, tol, top)
+
+    assert speed([0.0]) == planned  # no direction yet
+    assert speed([-10.0, -5.0, 0.0]) == planned  # began at the low end, going up: it covers the range
+    assert speed([-9.5, -5.0, 0.0]) == planned  # within the tolerance of the end
+    assert speed([0.0, 5.0, 10.0]) == top  # began inside the range: finished at the top speed
+    assert speed([20.0, 10.0, 0.0]) == planned  # began at the high end, going down
+    assert speed([5.0, 2.0, 0.0]) == top
+    assert speed([-20.0, -17.0, -14.0]) == top  # outside, heading in: transit
+    assert speed([30.0, 27.0, 24.0]) == top
+    up_from_0 = PassTracker()
+    up_from_0.update(_deg(0.0, 5.0, 10.0))
+    assert pass_speed(lo_hi, math.radians(70.0), up_from_0, tol, top) == math.radians(70.0)  # never slower
+    # a far target's band [-3, 8]: the pass from 0 deg cannot complete it either, one from -5 can
+    assert pass_speed(lo_hi, planned, up_from_0, tol, top, cover_rad=tuple(_deg(-3.0, 8.0))) == top
+    up_from_m5 = PassTracker()
+    up_from_m5.update(_deg(-5.0, 0.0, 5.0))
+    assert speed([-5.0, 0.0, 5.0]) == top  # not the whole range...
+    assert pass_speed(lo_hi, planned, up_from_m5, tol, top, cover_rad=tuple(_deg(-3.0, 8.0))) == planned  # ...but the far band
