@@ -65,6 +65,8 @@ CASCADE = "cascade"
 ORACLE = "cascade-oracle"  # the cascade on ground-truth perception: the cascade's upper bound
 RANGE_MATCHED = "fixed-range-matched"  # the cascade's range model at a fixed speed: a fixed sweep too
 RANGE_MATCHED_ORACLE = "fixed-range-matched-oracle"  # the same on the true distance: the range model's worth alone
+PASS = "cascade-pass"  # the cascade with the partial-pass rule (ours, docs/models.md §3.6)
+ORACLE_PASS = "cascade-oracle-pass"  # its oracle
 QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24"), "scenarios": ("paper-3ms", "multi-target"),
          "seeds": (1000,), "episode_seconds": 3.0}
 LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
@@ -380,9 +382,11 @@ def fixed_best_rows(rows: Sequence[dict[str, Any]], grid: Sequence[str], scenari
 def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
                      fixed_sweeps: Sequence[str]) -> list[tuple[str, str, str]]:
     """(A, B, role): the cascade against every fixed sweep (``fixed-range-matched`` included),
-    ``fixed-best``, its oracle, every agent and ``fixed-range-matched-oracle``; the oracle against
-    the scan-only agent, the agent on the truth's features and ``fixed-range-matched-oracle`` (what
-    the speed model adds on the truth) (as available)."""
+    ``fixed-best``, its oracle, every agent and ``fixed-range-matched-oracle``; ``cascade-pass``
+    (the partial-pass rule) against the cascade, every fixed sweep and ``fixed-best``, and its
+    oracle against ``cascade-oracle``; the oracle against the scan-only agent, the agent on the
+    truth's features and ``fixed-range-matched-oracle`` (what the speed model adds on the truth)
+    (as available)."""
     fixed = [p for p in fixed_sweeps if p in policies]
     if RANGE_MATCHED in policies and RANGE_MATCHED not in fixed:
         fixed.append(RANGE_MATCHED)
@@ -397,6 +401,14 @@ def comparison_pairs(policies: Sequence[str], scenario_scores: dict[str, Any],
         pairs += [(CASCADE, p, "cascade vs agent") for p in agents]
         if RANGE_MATCHED_ORACLE in policies:
             pairs.append((CASCADE, RANGE_MATCHED_ORACLE, "cascade vs oracle range model"))
+    if PASS in policies:  # the partial-pass rule: against the cascade without it, and against the fixed sweeps
+        if CASCADE in policies:
+            pairs.append((PASS, CASCADE, "partial-pass cascade vs cascade"))
+        pairs += [(PASS, p, "partial-pass cascade vs fixed sweep") for p in fixed]
+        if FIXED_BEST in policies:
+            pairs.append((PASS, FIXED_BEST, "partial-pass cascade vs fixed-best"))
+    if ORACLE_PASS in policies and ORACLE in policies:
+        pairs.append((ORACLE_PASS, ORACLE, "partial-pass oracle vs oracle cascade"))
     if ORACLE in policies:
         pairs += [(ORACLE, p, "oracle cascade vs agent") for p in agents if p in (LEARNED, ORACLE_AGENT)]
         if RANGE_MATCHED_ORACLE in policies:  # on the truth, what the speed model adds to the range model

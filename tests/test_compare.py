@@ -156,6 +156,16 @@ def test_the_cascade_is_paired_with_every_fixed_sweep_and_agent() -> None:
     # without the cascade, the oracle's pairs only
     assert comparison_pairs(["cascade-oracle", "sb3", "fixed-12"], {}, ["fixed-12"]) == [
         ("cascade-oracle", "sb3", "oracle cascade vs agent")]
+    assert not any("partial-pass" in role for role in pairs.values())
+    # the partial-pass rule: against the cascade, every fixed sweep and fixed-best; its oracle against the oracle
+    rule = {(a, b): role for a, b, role in comparison_pairs([*policies, "cascade-pass", "cascade-oracle-pass"], {},
+                                                            ["fixed-5", "fixed-12"])}
+    assert rule[("cascade-pass", "cascade")] == "partial-pass cascade vs cascade"
+    for b in ("fixed-5", "fixed-12", "fixed-range-matched"):
+        assert rule[("cascade-pass", b)] == "partial-pass cascade vs fixed sweep"
+    assert rule[("cascade-pass", "fixed-best")] == "partial-pass cascade vs fixed-best"
+    assert rule[("cascade-oracle-pass", "cascade-oracle")] == "partial-pass oracle vs oracle cascade"
+    assert all(pairs[k] == rule[k] for k in pairs)  # the other pairs unchanged
 
 
 def test_the_episode_key_follows_the_policys_weights(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
