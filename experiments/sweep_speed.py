@@ -141,7 +141,7 @@ def deskew_effect(cloud, records, dt_s: float) -> tuple[float, float]:
 
 
 def _omega_star_samples(v: float, seeds, seconds: float) -> list[tuple[float, float]]:
-    """The (range, v_hi, d_lo) the cascade-oracle plans with in ``paper-<v>ms``, sampled over its episodes."""
+    """The targets ``(d_lo, v_hi)`` the cascade-oracle plans for in ``paper-<v>ms``, sampled over its episodes."""
     from experiments.episodes import run_episode
     from policies.cascade import CascadeOracle
 
@@ -153,7 +153,7 @@ def _omega_star_samples(v: float, seeds, seconds: float) -> list[tuple[float, fl
 
         def recording(target, plan=plan, record=record):
             if target is not None:
-                record.append(target)
+                record.append(tuple(target[:2]))  # (d_lo, v_hi)
             return plan(target)
 
         policy.plan = recording
