@@ -67,11 +67,12 @@ class CascadeConfig:
         as they are.
     :param finish_partial_passes: the partial-pass rule (ours, not the paper's; docs/models.md
         §3.6, :func:`~policies.lmcs.pass_speed`): while a target is planned for, a pass that began
-        inside the commanded range, or a transit into it, runs at the speed model's top speed, so
-        the frames it cannot complete last as little as they can. Off by default (the paper's
-        cascade); ``cascade-pass`` and ``cascade-oracle-pass`` turn it on.
-    :param partial_pass_tol_deg: how far inside an end a pass may begin and still count as
-        covering the range.
+        inside the farthest target's band (so it can complete no target's frame), or a transit into
+        the commanded range, runs at the speed model's top speed, so the frames it cannot complete
+        last as little as they can. Off by default (the paper's cascade); ``cascade-pass`` and
+        ``cascade-oracle-pass`` turn it on.
+    :param partial_pass_tol_deg: how far inside an end of that band a pass may begin and still
+        count as covering it.
     """
 
     range_model: RangeModel = field(default_factory=RangeModel)
