@@ -26,7 +26,7 @@ import numpy as np
 
 from lidar_pitch_device import validate as v
 from policies.base import Policy
-from policies.features import layout, make_extractor
+from policies.features import make_extractor, pass_state_of
 from policies.sb3_agent import Sb3Agent
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -51,9 +51,10 @@ class FeatureAgent(Policy):
         cfg = self.agent.config
         v.require(cfg.get("features") in ("mtrs", "oracle"), "path",
                   f"{self.agent.path} was not trained on perception features (features={cfg.get('features')!r})")
-        v.require(cfg.get("feature_layout") == layout(), "path",
-                  f"{self.agent.path}: its feature layout differs from policies.features'")
-        self.extractor = make_extractor(features, noise=feature_noise if features == "oracle" else None, seed=seed)
+        pass_state = pass_state_of(cfg.get("feature_layout"))
+        v.require(pass_state is not None, "path", f"{self.agent.path}: its feature layout differs from policies.features'")
+        self.extractor = make_extractor(features, noise=feature_noise if features == "oracle" else None, seed=seed,
+                                        pass_state=pass_state)
         self.features_kind = features
         self._seed = int(seed)
         self.name = "sb3-mtrs" if features == "mtrs" else "sb3-oracle"

@@ -11,7 +11,10 @@ extractors here turn each step's observation into the same three arrays:
   points its box selects (:data:`SCAN_FIELDS`, the SDSN's step summary, scaled);
 * ``mask``: ``float32 (K,)``, 1 where a row holds a target;
 * ``head``: :data:`HEAD_FIELDS`, the encoder angle, the scan's mid-time pitch, and the last
-  commanded sweep (the action, in the action's own ``[-1, 1]`` units).
+  commanded sweep (the action, in the action's own ``[-1, 1]`` units); with ``pass_state=True``
+  also :data:`PASS_FIELDS`, the pass of the measured pitch in progress (its direction and the
+  angle it began at, from the encoder's 1 ms samples by :class:`~policies.lmcs.PassTracker`):
+  what the partial-pass rule (``cascade-pass``, docs/models.md §3.6) decides on.
 
 Every value is scaled into ``[-1, 1]``; absent rows are zeros.
 
@@ -59,6 +62,8 @@ TARGET_FIELDS: tuple[str, ...] = (
     "classified", "age", "staleness", *SCAN_FIELDS,
 )
 HEAD_FIELDS: tuple[str, ...] = ("encoder", "scan_pitch", "command_low", "command_high", "command_speed")
+#: The head's pass in progress (``pass_state=True``): direction (-1, 0, +1) and start angle / (pi/2).
+PASS_FIELDS: tuple[str, ...] = ("pass_direction", "pass_start")
 FEATURE_KINDS = ("mtrs", "oracle")
 AGE_SCALE_S = 4.0  # track age / this, clipped at 1
 DEFAULT_NOISE = Path(__file__).resolve().parent.parent / "models" / "mtrs_noise.json"
@@ -68,19 +73,34 @@ _SCAN_SCALE = np.array([1.0, math.log1p(541.0), 20.0, 20.0, 20.0, 2.0, 0.75 * ma
 _D_CENTRES = np.array([np.mean(DISTANCE_EDGES.bounds(k)) for k in range(DISTANCE_EDGES.num_classes)])
 
 
-def feature_space() -> gym.spaces.Dict:
+def head_fields(pass_state: bool = False) -> tuple[str, ...]:
+    """The ``head`` array's fields: :data:`HEAD_FIELDS`, then :data:`PASS_FIELDS` with ``pass_state``."""
+    return HEAD_FIELDS + (PASS_FIELDS if pass_state else ())
+
+
+def feature_space(pass_state: bool = False) -> gym.spaces.Dict:
     """The observation space every extractor fills."""
     box = gym.spaces.Box
     return gym.spaces.Dict({
         "targets": box(-1.0, 1.0, (MAX_TARGETS * len(TARGET_FIELDS),), np.float32),
         "mask": box(0.0, 1.0, (MAX_TARGETS,), np.float32),
-        "head": box(-1.0, 1.0, (len(HEAD_FIELDS),), np.float32),
+        "head": box(-1.0, 1.0, (len(head_fields(pass_state)),), np.float32),
     })
 
 
-def layout() -> dict[str, Any]:
+def layout(pass_state: bool = False) -> dict[str, Any]:
     """The feature layout as JSON (saved with a trained agent; a mismatch is refused at load)."""
-    return {"max_targets": MAX_TARGETS, "target_fields": list(TARGET_FIELDS), "head_fields": list(HEAD_FIELDS)}
+    return {"max_targets": MAX_TARGETS, "target_fields": list(TARGET_FIELDS),
+            "head_fields": list(head_fields(pass_state))}
+
+
+def pass_state_of(saved_layout: Any) -> bool | None:
+    """Which layout a saved agent was trained on: ``False`` / ``True`` (with :data:`PASS_FIELDS`),
+    ``None`` for neither."""
+    for flag in (False, True):
+        if saved_layout == layout(flag):
+            return flag
+    return None
 
 
 @dataclass
@@ -99,25 +119,32 @@ class FeatureExtractor:
     """The shared part: rows from :class:`TargetView` s, the head's state, packing and ordering.
 
     :param device: the scanner (camera size and field, lidar, head), default :class:`DeviceConfig`.
+    :param pass_state: add :data:`PASS_FIELDS` to ``head`` (the pass in progress).
     """
 
     kind = "base"
     requires_camera = False
     uses_ground_truth = False
 
-    def __init__(self, device: DeviceConfig | None = None, dt_s: float = 0.05, memory_s: float = 1.0) -> None:
+    def __init__(self, device: DeviceConfig | None = None, dt_s: float = 0.05, memory_s: float = 1.0,
+                 pass_state: bool = False) -> None:
+        from policies.lmcs import PassTracker
+
         self.device = device or DeviceConfig()
+        self.pass_state = bool(pass_state)
+        self._pass = PassTracker()
         self.dt_s = float(dt_s)
         self.memory_s = float(memory_s)
         cam = self.device.camera
         self._size = (cam.width_px, cam.height_px)
         self._half_fov = math.radians(cam.horizontal_fov_deg) / 2.0
         self._focal = (cam.width_px / 2.0) / math.tan(self._half_fov)
-        self.observation_space = feature_space()
+        self.observation_space = feature_space(self.pass_state)
         self.codec = ObservationCodec(self.device)
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the episode (``seed``: of the extractor's own noise, where it has some)."""
+        self._pass.reset()
 
     def observe_info(self, info: dict[str, Any]) -> None:
         """The oracle reads ``info["ground_truth"]`` here; the MTRS ignores it."""
@@ -154,7 +181,12 @@ class FeatureExtractor:
     def head(self, observation: dict[str, np.ndarray], last_action: np.ndarray | None) -> np.ndarray:
         a = np.zeros(3) if last_action is None else np.clip(np.asarray(last_action, dtype=np.float64).reshape(-1), -1, 1)
         p = np.asarray(observation["pitch"], dtype=np.float64)
-        return np.clip(np.concatenate([p[:2], a[:3]]), -1.0, 1.0).astype(np.float32)
+        parts = [p[:2], a[:3]]
+        if self.pass_state:
+            self._pass.update(self.codec.encoder_rad(observation))
+            start = self._pass.start_rad
+            parts.append([float(self._pass.direction), 0.0 if start is None else start / (math.pi / 2.0)])
+        return np.clip(np.concatenate(parts), -1.0, 1.0).astype(np.float32)
 
     @staticmethod
     def _order_key(t: TargetView) -> tuple[float, float]:
@@ -165,7 +197,9 @@ class FeatureExtractor:
         return (float(p @ _D_CENTRES / p.sum()), -area)
 
     def features(self, observation: dict[str, np.ndarray], last_action: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """The step's ``{"targets", "mask", "head"}``; ``last_action``: the sweep action that was just run."""
+        """The step's ``{"targets", "mask", "head"}``; ``last_action``: the sweep action that was just run.
+
+        Call it once per step, in order: with ``pass_state`` it follows the encoder's samples."""
         views = sorted(self.targets(observation), key=self._order_key)[:MAX_TARGETS]
         f = len(TARGET_FIELDS)
         targets = np.zeros((MAX_TARGETS, f), dtype=np.float32)
@@ -220,6 +254,7 @@ class MtrsFeatures(FeatureExtractor):
         return self.cascade.settings()
 
     def reset(self, seed: int | None = None) -> None:
+        self._pass.reset()
         self.cascade.reset()
         self._steps = 0
         self._born: dict[int, tuple[Any, float]] = {}
@@ -343,6 +378,7 @@ class OracleFeatures(FeatureExtractor):
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        self._pass.reset()
         self._steps = 0
         self._tracks: dict[int, _OracleTrack] = {}
         self._seen_now: dict[int, bool] = {}
@@ -484,5 +520,6 @@ class PerceptionFeatures(gym.Wrapper):
         return self.extractor.features(obs, self._last), reward, terminated, truncated, info
 
 
-__all__ = ["FEATURE_KINDS", "HEAD_FIELDS", "MAX_TARGETS", "TARGET_FIELDS", "FeatureExtractor", "MtrsFeatures",
-           "MtrsNoise", "OracleFeatures", "PerceptionFeatures", "feature_space", "layout", "make_extractor"]
+__all__ = ["FEATURE_KINDS", "HEAD_FIELDS", "MAX_TARGETS", "PASS_FIELDS", "TARGET_FIELDS", "FeatureExtractor",
+           "MtrsFeatures", "MtrsNoise", "OracleFeatures", "PerceptionFeatures", "feature_space", "head_fields", "layout",
+           "make_extractor", "pass_state_of"]

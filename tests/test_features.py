@@ -19,12 +19,16 @@ from lidar_pitch_env.config import PersonConfig, ScenarioConfig
 from policies import load_policy
 from policies.features import (
     DISTANCE_EDGES,
+    HEAD_FIELDS,
     MAX_TARGETS,
+    PASS_FIELDS,
     TARGET_FIELDS,
     MtrsNoise,
     PerceptionFeatures,
     feature_space,
+    layout,
     make_extractor,
+    pass_state_of,
 )
 
 REPO = Path(__file__).resolve().parent.parent
@@ -116,6 +120,42 @@ def test_same_layout(staged) -> None:
             assert f_m[k].shape == f_o[k].shape == space[k].shape and f_m[k].dtype == f_o[k].dtype == np.float32
         assert space.contains(f_m) and space.contains(f_o)
     assert make_extractor("mtrs").observation_space == make_extractor("oracle").observation_space
+
+
+def test_pass_state_follows_the_sweep() -> None:
+    """With ``pass_state`` the head ends in the pass's direction and start angle: under a fixed sweep
+    over -10..10 deg the direction is the sign of the encoder's motion and, after a turn-around, the
+    start is the end the head turned at; the first ``len(HEAD_FIELDS)`` fields are the plain head's."""
+    from lidar_pitch_device.actions import encode_sweep
+    from lidar_pitch_device.config import SweepLimits
+
+    action = encode_sweep(-10.0, 10.0, 30.0, SweepLimits())
+    env = make_env(STAGED, 4.0)
+    plain, with_pass = make_extractor("oracle"), make_extractor("oracle", pass_state=True)
+    assert with_pass.observation_space["head"].shape == (len(HEAD_FIELDS) + len(PASS_FIELDS),)
+    starts, dirs = [], []
+    try:
+        obs, info = env.reset(seed=1)
+        for extractor in (plain, with_pass):
+            extractor.reset(1)
+        prev = None
+        for _ in range(70):
+            obs, _, _, _, info = env.step(action)
+            h0, h1 = plain.features(obs, action)["head"], with_pass.features(obs, action)["head"]
+            np.testing.assert_array_equal(h1[:len(HEAD_FIELDS)], h0)
+            enc = math.degrees(float(obs["pitch"][0]) * math.pi / 2)
+            if prev is not None and abs(enc - prev) > 0.5:  # moving: the direction is the motion's
+                assert h1[len(HEAD_FIELDS)] == np.sign(enc - prev)
+                dirs.append(h1[len(HEAD_FIELDS)])
+                starts.append(math.degrees(float(h1[len(HEAD_FIELDS) + 1]) * math.pi / 2))
+            prev = enc
+    finally:
+        env.close()
+    assert {-1.0, 1.0} <= set(dirs)  # it turned at both ends
+    late = [s for s in starts[len(starts) // 2:]]
+    assert all(abs(abs(s) - 10.0) < 1.5 for s in late), late  # each pass began at an end of the range
+    assert pass_state_of(layout(True)) is True and pass_state_of(layout()) is False
+    assert pass_state_of({"head_fields": ["encoder"]}) is None
 
 
 def _noise() -> MtrsNoise:

@@ -97,6 +97,9 @@ class AgentArgs:
     cascade's MTRS in the loop: camera, slow); see policies.features"""
     feature_noise: str = "none"
     """oracle features' errors: none, measured (models/mtrs_noise.json) or a noise JSON's path"""
+    pass_features: bool = False
+    """add the head's pass in progress (direction, start angle) to the features' head state: what
+    the partial-pass rule decides on (a teacher like cascade-oracle-pass); --features oracle/mtrs"""
     net_arch: str = "256,256"
     """hidden layer sizes of the actor and of the critic, comma-separated"""
     activation: str = "Tanh"
@@ -195,6 +198,7 @@ class AgentArgs:
         v.require(self.features == "oracle" or self.feature_noise == "none", "feature_noise",
                   "only the oracle features take noise")
         v.require(not (self.camera and self.features != "scan"), "camera", "the image goes with --features scan only")
+        v.require(not self.pass_features or self.features != "scan", "pass_features", "needs --features oracle or mtrs")
         v.one_of(self.start_method, ("forkserver", "spawn", "fork"), "start_method")
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_freq", "checkpoint_freq",
                      "buffer_size", "train_freq", "gradient_steps", "torch_threads"):
@@ -349,10 +353,12 @@ def args_from_namespace(ns: argparse.Namespace) -> AgentArgs:
 
 
 def make_training_env(scenarios: list[str], episode_s: float, camera: bool, features: str = "scan",
-                      feature_noise: str = "none", inner: Callable[[gym.Env], gym.Env] | None = None) -> Any:
+                      feature_noise: str = "none", inner: Callable[[gym.Env], gym.Env] | None = None,
+                      pass_state: bool = False) -> Any:
     """One ``LidarPitch-v0`` (a mix when several scenarios), with ``features`` other than ``scan``
-    under :class:`policies.features.PerceptionFeatures`; ``inner`` wraps the env under the features
-    (behaviour cloning taps the raw observation there for its teacher)."""
+    under :class:`policies.features.PerceptionFeatures` (``pass_state``: with the head's pass in
+    progress); ``inner`` wraps the env under the features (behaviour cloning taps the raw
+    observation there for its teacher)."""
     from experiments.episodes import make_env
 
     kwargs: dict[str, Any] = {}
@@ -371,16 +377,18 @@ def make_training_env(scenarios: list[str], episode_s: float, camera: bool, feat
     if features != "scan":
         from policies.features import PerceptionFeatures, make_extractor
 
-        env = PerceptionFeatures(env, make_extractor(features, noise=feature_noise if features == "oracle" else None))
+        env = PerceptionFeatures(env, make_extractor(features, noise=feature_noise if features == "oracle" else None,
+                                                     pass_state=pass_state))
     return env
 
 
 def make_monitored_env(scenarios: list[str], episode_s: float, camera: bool, monitor_file: str | None,
-                       append: bool, features: str = "scan", feature_noise: str = "none") -> Any:
+                       append: bool, features: str = "scan", feature_noise: str = "none",
+                       pass_state: bool = False) -> Any:
     """:func:`make_training_env` in a ``Monitor`` that logs its final scores."""
     from stable_baselines3.common.monitor import Monitor
 
-    env = make_training_env(scenarios, episode_s, camera, features, feature_noise)
+    env = make_training_env(scenarios, episode_s, camera, features, feature_noise, pass_state=pass_state)
     return Monitor(EpisodeSeed(env), filename=monitor_file, info_keywords=SCORE_KEYS, override_existing=not append)
 
 
@@ -441,14 +449,15 @@ def build_vec_envs(args: AgentArgs, run: Path, append: bool) -> tuple[Any, Any, 
 
     (run / "monitor").mkdir(parents=True, exist_ok=True)
     train_fns = [partial(make_monitored_env, args.scenario_list, args.episode_seconds, args.camera,
-                         str(run / "monitor" / f"train_{i}"), append, args.features, args.feature_noise)
+                         str(run / "monitor" / f"train_{i}"), append, args.features, args.feature_noise,
+                         args.pass_features)
                  for i in range(args.n_envs)]
     if args.n_envs > 1:
         base = SubprocVecEnv(train_fns, start_method=args.start_method)
     else:
         base = DummyVecEnv(train_fns)
     eval_fns = [partial(make_monitored_env, [s], args.episode_seconds, args.camera, None, False, args.features,
-                        args.feature_noise) for s in args.eval_scenario_list]
+                        args.feature_noise, args.pass_features) for s in args.eval_scenario_list]
     eval_base = DummyVecEnv(eval_fns)
     return base, eval_base, base.observation_space
 
@@ -604,7 +613,7 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
     from policies.features import layout
     from policies.sb3_agent import describe_space
 
-    feature_layout = layout()
+    feature_layout = layout(args.pass_features)
     transpose = [k for k, s in frame_space.spaces.items() if is_image_space(s)] if args.camera else []
     cfg = EnvConfig()
     return {
@@ -849,8 +858,10 @@ def train(args: AgentArgs, argv: list[str] | None = None,
     wall_offset_s = float(config.get("wall_s", 0.0)) if resume_from else 0.0
     if resume_from:
         old = config["args"]
-        for key in ("algo", "frame_stack", "camera", "net_arch", "activation", "episode_seconds", "features"):
-            v.require(old.get(key, "scan" if key == "features" else None) == getattr(args, key), key,
+        defaults = {"features": "scan", "pass_features": False}  # of runs saved before the key existed
+        for key in ("algo", "frame_stack", "camera", "net_arch", "activation", "episode_seconds", "features",
+                    "pass_features"):
+            v.require(old.get(key, defaults.get(key)) == getattr(args, key), key,
                       f"the run was trained with {old.get(key)!r}, not {getattr(args, key)!r}")
         config["resumes"].append({"from_timesteps": resume_from[2], "to_timesteps": args.timesteps,
                                   "command": command, "at": time.strftime("%Y-%m-%d %H:%M:%S")})

@@ -116,7 +116,7 @@ def _tapped_env(args: Any, scenario: str, tap: _RawTap) -> Any:
             return out
 
     return make_training_env([scenario], args.episode_seconds, args.camera, args.features, args.feature_noise,
-                             inner=Tap)
+                             inner=Tap, pass_state=getattr(args, "pass_features", False))
 
 
 def collect(args: Any, teacher_name: str, episodes: int, progress: bool = True, student: StudentActor | None = None,
