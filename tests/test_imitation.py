@@ -111,6 +111,7 @@ def test_fit_clones_a_teacher_that_depends_on_the_observation() -> None:
     ({"bc_teacher": "cascade-oracle", "bc_anchor_steps": -1}, "bc_anchor_steps"),
     ({"bc_teacher": "cascade-orcale"}, "unknown policy"),  # a typo is refused before any episode
     ({"bc_teacher": "cascade-oracle,lidar"}, "not key=value"),
+    ({"pass_features": True}, "pass_features"),  # the scan has no feature head to add the pass to
 ])
 def test_bad_cloning_options(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -189,9 +190,9 @@ def test_priming_gives_the_student_the_chain_s_normalised_inputs() -> None:
 
 @pytest.mark.slow
 def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
-    """``--bc-teacher fixed-24`` on the oracle features, with a DAgger round: the run writes
-    bc_agent.pt and its record, evaluates the clone first, and the clone commands fixed-24's
-    sweep on a fresh episode."""
+    """``--bc-teacher fixed-24`` on the oracle features with the pass state, with a DAgger round:
+    the run writes bc_agent.pt and its record (the longer feature layout), evaluates the clone
+    first, and the clone, loaded as ``sb3-oracle``, commands fixed-24's sweep on a fresh episode."""
     from experiments.episodes import make_env
     from policies import load_policy
 
@@ -200,7 +201,7 @@ def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
            "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-freq", "64", "--checkpoint-freq", "64",
            "--episode-seconds", "2", "--scenarios", "paper-1ms,paper-3ms", "--eval-scenarios", "paper-3ms",
            "--net-arch", "32,32", "--no-progress-bar", "--log-std-init", "-2",
-           "--bc-dagger-rounds", "1", "--bc-dagger-episodes", "2"]
+           "--bc-dagger-rounds", "1", "--bc-dagger-episodes", "2", "--pass-features"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = tmp_path / "LidarPitch-v0__ppo__1"
@@ -214,7 +215,9 @@ def test_a_cloned_agent_starts_at_its_teacher(tmp_path: Path) -> None:
     assert len(curve) >= 3 and curve[1].startswith("1.0,")  # the clone's evaluation, then PPO's
     payload = torch.load(run / "bc_agent.pt", weights_only=True)
     assert payload["config"]["timesteps"] == 0 and payload["config"]["bc_teacher"] == "fixed-24"
+    assert payload["config"]["feature_layout"]["head_fields"][-2:] == ["pass_direction", "pass_start"]
     clone = load_policy("sb3-oracle", path=run / "bc_agent.pt")
+    assert clone.extractor.pass_state
     env = make_env("paper-1ms", 1.0)
     obs, info = env.reset(seed=150)
     clone.reset()
