@@ -129,7 +129,10 @@ def trace(policy_name: str, scenario: str, seed: int, episode_s: float) -> dict[
 
 def traces(policies: list[str], scenarios: list[str], seed: int, episode_s: float, out: Path) -> None:
     fig, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.5), sharex=True, squeeze=False)
-    colours = {"sb3-oracle": "tab:red", "cascade-oracle": "tab:blue"}
+    colours = {"sb3-oracle": "tab:red", "cascade-oracle": "tab:blue", "cascade-oracle-pass": "tab:green"}
+    spare = iter(["tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan"])
+    for name in policies:  # any other policy a colour of its own (matplotlib's cycle would repeat one)
+        colours.setdefault(name, next(spare, "tab:gray"))
     rows = []
     for j, sc in enumerate(scenarios):
         ax_r, ax_s = axes[0, j], axes[1, j]
