@@ -88,8 +88,13 @@ def unit_directions(n: int) -> np.ndarray:
 def test_angles_and_the_mask_lookup_equal_numpy():
     d = unit_directions(5000)
     az, el = direction_angles(d)
-    np.testing.assert_array_equal(az, np.arctan2(d[:, 1], d[:, 0]))
-    np.testing.assert_array_equal(el, np.arcsin(np.clip(d[:, 2], -1.0, 1.0)))
+    # The compiled loop calls the C library's atan2 / asin. NumPy dispatches its own SIMD versions
+    # where the CPU has them (AVX-512 here: numpy.show_runtime()), which round differently in the
+    # last place for a few % of inputs. So these two are held to 1 ulp, not bit for bit. The
+    # arithmetic kernels below stay exact; an episode is still the same bit for bit on one machine.
+    np.testing.assert_array_max_ulp(az, np.arctan2(d[:, 1], d[:, 0]), maxulp=1)
+    np.testing.assert_array_max_ulp(el, np.arcsin(np.clip(d[:, 2], -1.0, 1.0)), maxulp=1)
+    np.testing.assert_array_equal(az[:5], [0.0, 0.0, math.pi, -math.pi, 0.0])  # the poles and az = +-pi exactly
     mask = AngularMask(np.array([0.0, 0.0, 1.0]))
     mask.add_box(np.array([2.0, -1.0, 0.0]), np.array([3.0, 1.5, 2.0]))
     mask.add_box(np.array([-4.0, -0.5, 0.0]), np.array([-3.0, 0.5, 3.0]))  # across az = +-pi
