@@ -254,7 +254,7 @@ class MtrsFeatures(FeatureExtractor):
         return self.cascade.settings()
 
     def reset(self, seed: int | None = None) -> None:
-        self._pass.reset()
+        super().reset(seed)
         self.cascade.reset()
         self._steps = 0
         self._born: dict[int, tuple[Any, float]] = {}
@@ -378,7 +378,7 @@ class OracleFeatures(FeatureExtractor):
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        self._pass.reset()
+        super().reset(seed)
         self._steps = 0
         self._tracks: dict[int, _OracleTrack] = {}
         self._seen_now: dict[int, bool] = {}
