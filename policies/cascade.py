@@ -86,6 +86,7 @@ class CascadeConfig:
     edge_snap_px: float = 0.0
     finish_partial_passes: bool = False
     partial_pass_tol_deg: float = 1.0
+    clip_to_command: bool = False
 
     def __post_init__(self) -> None:
         v.non_negative(self.partial_pass_tol_deg, "partial_pass_tol_deg")
@@ -151,6 +152,8 @@ class _CascadeBase(Policy):
         else:
             d_lo, v_hi = target[:2]
             lo, hi = bionic_range(d_lo, self._h_lidar, self._limits, self._full, self.config.range_model)
+            if self.config.clip_to_command:
+                lo, hi = max(lo, self._full[0]), min(hi, self._full[1])
             if self.config.fixed_speed_deg_s is not None:
                 speed = math.radians(self.config.fixed_speed_deg_s)
             else:

@@ -71,6 +71,7 @@ class SpeedModel:
     :param range_max_m: ``R_max`` of the lidar.
     :param speed_min_rad_s: ``omega_min``.
     :param speed_max_rad_s: ``omega_max``.
+    :param exit_min_m: the least exit length ``L_exit`` the capture need is worked out with.
     """
 
     k: float = 0.25
@@ -79,9 +80,11 @@ class SpeedModel:
     range_max_m: float = 20.0
     speed_min_rad_s: float = math.radians(6.0)
     speed_max_rad_s: float = math.radians(60.0)
+    exit_min_m: float = 0.01
 
     def __post_init__(self) -> None:
         v.positive(self.k, "k")
+        v.positive(self.exit_min_m, "exit_min_m")
         v.positive(self.delta_max_m, "delta_max_m")
         v.ordered(self.range_min_m, self.range_max_m, "range_min_m/range_max_m")
         v.ordered(self.speed_min_rad_s, self.speed_max_rad_s, "speed_min_rad_s/speed_max_rad_s")
@@ -119,8 +122,8 @@ def bionic_range(distance_lo_m: float | None, lidar_height_m: float, limits_rad:
 
 
 def exit_length(distance_m: float, model: SpeedModel) -> float:
-    """``L_exit = min(R_max - d, d - R_min)``: the shortest way out of reach (floored at 1 cm)."""
-    return max(min(model.range_max_m - distance_m, distance_m - model.range_min_m), 0.01)
+    """``L_exit = min(R_max - d, d - R_min)``: the shortest way out of reach (floored at ``model.exit_min_m``)."""
+    return max(min(model.range_max_m - distance_m, distance_m - model.range_min_m), model.exit_min_m)
 
 
 def speed_needs(range_rad: tuple[float, float], target_speed_m_s: float, distance_m: float,

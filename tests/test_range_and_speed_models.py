@@ -132,3 +132,35 @@ def test_pass_speed_finishes_only_the_passes_that_cannot_cover_the_range():
     up_from_m5.update(_deg(-5.0, 0.0, 5.0))
     assert speed([-5.0, 0.0, 5.0]) == top  # not the whole range...
     assert pass_speed(lo_hi, planned, up_from_m5, tol, top, cover_rad=tuple(_deg(-3.0, 8.0))) == planned  # ...but the far band
+
+
+def test_the_exit_floor_and_the_commandable_range_change_only_the_nearest_class():
+    """Session 20's two options (docs/runs/l13-s20-near-rule.md, not adopted): the nearest distance
+    class (lower bound 0.5 m = R_min) asks for the 60 deg/s ceiling by default, because its way out of
+    reach is 0 and its band is taken to the end stops; with both options its speed is the deformation
+    need on the 50 deg the action can command. Every other class plans as before."""
+    from policies import load_policy
+    from policies.cascade import CascadeConfig
+    from policies.lmcs import exit_length, speed_needs
+
+    with pytest.raises(ValueError, match="exit_min_m"):
+        SpeedModel(exit_min_m=0.0)
+    assert exit_length(0.5, SpeedModel()) == pytest.approx(0.01)
+    assert exit_length(0.5, SpeedModel(exit_min_m=2.5)) == pytest.approx(2.5)
+    assert exit_length(6.0, SpeedModel(exit_min_m=2.5)) == pytest.approx(5.5)
+    base = load_policy("cascade-oracle")
+    both = load_policy("cascade-oracle", config=CascadeConfig(clip_to_command=True,
+                                                              speed_model=SpeedModel(exit_min_m=2.5)))
+    base.plan((0.5, 2.0))
+    assert base.last_command_deg[2] == pytest.approx(60.0)
+    both.plan((0.5, 2.0))
+    lo, hi, speed = both.last_command_deg
+    assert (lo, hi) == pytest.approx((-20.0, 30.0))
+    model = replace(SpeedModel(exit_min_m=2.5), range_min_m=0.5, range_max_m=20.0)
+    need = max(speed_needs((math.radians(lo), math.radians(hi)), 2.0, 0.5, model))
+    assert speed == pytest.approx(math.degrees(need))
+    assert 20.0 < speed < 25.0  # 2 m/s over 50 deg with delta_max 4.44 m
+    for target in ((3.0, 2.0), (6.0, 4.0), (15.0, 0.5)):
+        base.plan(target)
+        both.plan(target)
+        assert both.last_command_deg == pytest.approx(base.last_command_deg)

@@ -1,0 +1,179 @@
+"""How much of a policy's scan quality comes from frames assembled while the person was near the scanner.
+
+    python -m experiments.near_frames --policies cascade cascade-oracle fixed-12 fixed-range-matched \\
+        --scenario paper-random --seeds 1000-1059 --out docs/runs/l13-s20-near-frames.csv
+
+A scored frame (sweep s, person j) is *complete* when its returns span 90 % of j's height
+(``docs/models.md`` §8). The span is taken over the whole pass, so a slow pass during which a
+walker comes up to the scanner and goes away again can join feet caught at one distance to a head
+caught at another. Below ``near_m`` the head's pitch range cannot see a person whole in one look
+(with the lidar 0.6 m up and the range's top at 30 deg, a 1.75 m person's head is out of view under
+2.0 m), yet the returns there are many (density grows as 1/d^2). This study calls a complete frame
+*near* when more than half of its returns on j were taken while j stood within ``near_m`` of the
+pivot, and reports for each episode Q, the part of Q's numerator those frames give, and
+``Q_far``: Q with the near frames counted as not complete (their in-reach time stays in the
+denominator). It reads the evaluator's records after the episode; no policy sees them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_POLICIES = ("cascade", "cascade-oracle", "fixed-12", "fixed-range-matched")
+
+
+def near_share(person: Any, pivot_xy: Sequence[float], times_s: np.ndarray, near_m: float) -> float:
+    """The share of ``times_s`` (a frame's return times) at which ``person`` stood within ``near_m``
+    of ``pivot_xy`` on the ground."""
+    if len(times_s) == 0:
+        return 0.0
+    px, py = float(pivot_xy[0]), float(pivot_xy[1])
+    d = np.array([math.hypot(x - px, y - py) for x, y in (person.ground_position(float(t)) for t in times_s)])
+    return float(np.mean(d < near_m))
+
+
+def frame_split(scorer: Any, near_m: float = 2.0) -> dict[str, float]:
+    """From a finished episode's :class:`~lidar_pitch_env.scores.ScanScorer`: Q, the share of its
+    numerator from near frames, Q with them dropped, and how many complete frames were near."""
+    records = {(r["person"], r["mid_s"]): r for r in scorer.deformation_records}
+    pivot = scorer.pivot_m[:2]
+    total = near = 0.0
+    reach = 0.0
+    n_complete = n_near = 0
+    for s in scorer.sweeps:
+        mid = 0.5 * (s.start_s + s.end_s)
+        for k, t in enumerate(s.reach_s):
+            if t <= 0.0:
+                continue
+            reach += t
+            if not s.complete[k]:
+                continue
+            n_complete += 1
+            share = near_share(scorer.people[k], pivot, records[(k, mid)]["times_s"], near_m)
+            total += t * s.quality[k]
+            if share > 0.5:
+                n_near += 1
+                near += t * s.quality[k]
+    nan = math.nan
+    return {"scan_quality": total / reach if reach > 0 else nan,
+            "q_far": (total - near) / reach if reach > 0 else nan,
+            "near_q_share": near / total if total > 0 else nan,
+            "complete_frames": float(n_complete), "near_frames": float(n_near)}
+
+
+def _episode(task: tuple[str, str, int, float]) -> dict[str, Any]:
+    from experiments.episodes import run_episode
+    from policies import load_policy
+    from policies.registry import parse_policy_spec
+
+    spec, scenario, seed, near_m = task
+    name, options = parse_policy_spec(spec)
+    res = run_episode(load_policy(name, **options), scenario, seed, keep_env=True)
+    try:
+        split = frame_split(res.env.unwrapped.scorer, near_m)
+    finally:
+        res.env.close()
+    # the env's own Q and this split's must agree: the split re-adds the same terms
+    if not (math.isnan(split["scan_quality"]) and math.isnan(res.scores["scan_quality"])):
+        assert math.isclose(split["scan_quality"], res.scores["scan_quality"], rel_tol=1e-9, abs_tol=1e-12)
+    return {"policy": spec, "scenario": scenario, "seed": seed, **split}
+
+
+def run_study(policies: Sequence[str], scenario: str, seeds: Sequence[int], near_m: float = 2.0,
+              workers: int = 1) -> list[dict[str, Any]]:
+    """Every policy on every seed (``workers`` processes), one row per episode."""
+    from tqdm import tqdm
+
+    tasks = [(p, scenario, s, near_m) for p in policies for s in seeds]
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    rows = []
+    if workers <= 1:
+        for t in tasks:
+            rows.append(_episode(t))
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for row in pool.imap(_episode, tasks):
+                rows.append(row)
+                bar.update()
+    bar.close()
+    return rows
+
+
+def summary_lines(rows: Sequence[dict[str, Any]], reference: str) -> list[str]:
+    """A markdown table: per policy Q and Q_far (means), the near frames' share of Q, and the
+    reference's paired difference against each on both (mean [95 % CI], seeds it wins)."""
+    from experiments.stats import paired
+
+    by = {}
+    for r in rows:
+        by.setdefault(r["policy"], {})[r["seed"]] = r
+    seeds = sorted(by[reference])
+    out = ["| policy | Q | Q_far | near frames' share of Q | complete / near frames | "
+           f"{reference} − policy, Q | {reference} − policy, Q_far |", "|---|---|---|---|---|---|---|"]
+    for p, per in by.items():
+        common = [s for s in seeds if s in per]
+        q = [per[s]["scan_quality"] for s in common]
+        qf = [per[s]["q_far"] for s in common]
+        share = float(np.nansum([per[s]["near_q_share"] * per[s]["scan_quality"] for s in common])
+                      / max(np.nansum(q), 1e-12))
+        cells = [p, f"{np.nanmean(q):.1f}", f"{np.nanmean(qf):.1f}", f"{100 * share:.0f} %",
+                 f"{sum(per[s]['complete_frames'] for s in common):.0f} / {sum(per[s]['near_frames'] for s in common):.0f}"]
+        for key in ("scan_quality", "q_far"):
+            if p == reference:
+                cells.append("")
+                continue
+            d = paired([by[reference][s][key] for s in common], [per[s][key] for s in common])
+            cells.append(f"{d['mean_diff']:+.1f} [{d['diff_ci95_low']:+.1f}, {d['diff_ci95_high']:+.1f}], "
+                         f"{d['wins']}/{d['n_pairs']}")
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from experiments.compare import parse_seeds
+    from policies.registry import is_policy_name, parse_policy_spec
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.near_frames", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES),
+                    help="registered policies, each NAME or NAME,KEY=VALUE,... (the first is the reference)")
+    ap.add_argument("--scenario", default="paper-random")
+    ap.add_argument("--seeds", default="1000-1019")
+    ap.add_argument("--near-m", type=float, default=2.0, help="the distance under which a frame's return is near")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=None, help="CSV of the episodes")
+    args = ap.parse_args(argv)
+    policies = list(args.policies)
+    try:
+        for p in policies:
+            name, _ = parse_policy_spec(p)
+            if not is_policy_name(name):
+                raise ValueError(f"unknown policy {name!r}")
+        if not args.near_m > 0:
+            raise ValueError("--near-m must be > 0")
+        seeds = parse_seeds(args.seeds)
+    except ValueError as err:  # bad input: one line, before any episode runs
+        raise SystemExit(f"near_frames: error: {err}") from None
+    rows = run_study(policies, args.scenario, seeds, args.near_m, args.workers)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with args.out.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    print("\n".join(summary_lines(rows, policies[0])))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
