@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -88,26 +87,16 @@ def _episode(task: tuple[str, str, int, float]) -> dict[str, Any]:
 
 
 def run_study(policies: Sequence[str], scenario: str, seeds: Sequence[int], near_m: float = 2.0,
-              workers: int = 1) -> list[dict[str, Any]]:
-    """Every policy on every seed (``workers`` processes), one row per episode."""
-    from tqdm import tqdm
+              workers: int = 1, log: Path | None = None, resume: bool = False) -> list[dict[str, Any]]:
+    """Every policy on every seed, one row per episode, on the project's runner (``workers``
+    processes of one math thread each, a progress bar, and an episode log that ``resume`` goes on from)."""
+    from experiments import runner
 
     tasks = [(p, scenario, s, near_m) for p in policies for s in seeds]
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    rows = []
-    if workers <= 1:
-        for t in tasks:
-            rows.append(_episode(t))
-            bar.update()
-    else:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for row in pool.imap(_episode, tasks):
-                rows.append(row)
-                bar.update()
-    bar.close()
-    return rows
+    outcome = runner.run_tasks(_episode, tasks, runner.RunnerOptions(workers=workers, desc="episodes"),
+                               log=log, resume=resume)
+    outcome.check("episodes")
+    return outcome.ok()
 
 
 def summary_lines(rows: Sequence[dict[str, Any]], reference: str) -> list[str]:
@@ -152,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--near-m", type=float, default=2.0, help="the distance under which a frame's return is near")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="CSV of the episodes")
+    ap.add_argument("--log", type=Path, default=None, help="episode log (JSON lines), appended to as episodes finish")
+    ap.add_argument("--resume", action="store_true", help="take the episodes already in --log and run the rest")
     args = ap.parse_args(argv)
     policies = list(args.policies)
     try:
@@ -164,7 +155,9 @@ def main(argv: list[str] | None = None) -> int:
         seeds = parse_seeds(args.seeds)
     except ValueError as err:  # bad input: one line, before any episode runs
         raise SystemExit(f"near_frames: error: {err}") from None
-    rows = run_study(policies, args.scenario, seeds, args.near_m, args.workers)
+    if args.resume and args.log is None:
+        raise SystemExit("near_frames: error: --resume needs --log")
+    rows = run_study(policies, args.scenario, seeds, args.near_m, args.workers, args.log, args.resume)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         with args.out.open("w", newline="") as fh:
