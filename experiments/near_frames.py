@@ -2,6 +2,8 @@
 
     python -m experiments.near_frames --policies cascade cascade-oracle fixed-12 fixed-range-matched \\
         --scenario paper-random --seeds 1000-1059 --out docs/runs/l13-s20-near-frames.csv
+    python -m experiments.near_frames --policies fixed-12 cascade-oracle --seeds 1039 \\
+        --figure docs/figures/near-frames.png
 
 A scored frame (sweep s, person j) is *complete* when its returns span 90 % of j's height
 (``docs/models.md`` §8). The span is taken over the whole pass, so a slow pass during which a
@@ -129,6 +131,63 @@ def summary_lines(rows: Sequence[dict[str, Any]], reference: str) -> list[str]:
     return out
 
 
+def episode_frames(spec: str, scenario: str, seed: int, near_m: float = 2.0) -> dict[str, Any]:
+    """One episode's scored frames of its first person: ``(start, end, q, complete, near)`` each,
+    the person's distance over time, and the split (for :func:`frames_figure`)."""
+    from experiments.episodes import run_episode
+    from policies import load_policy
+    from policies.registry import parse_policy_spec
+
+    name, options = parse_policy_spec(spec)
+    res = run_episode(load_policy(name, **options), scenario, seed, keep_env=True)
+    try:
+        sc = res.env.unwrapped.scorer
+        records = {(r["person"], r["mid_s"]): r for r in sc.deformation_records}
+        person, pivot = sc.people[0], sc.pivot_m[:2]
+        frames = []
+        for s in sc.sweeps:
+            if s.reach_s[0] <= 0.0:
+                continue
+            mid = 0.5 * (s.start_s + s.end_s)
+            near = bool(s.complete[0]) and near_share(person, pivot, records[(0, mid)]["times_s"], near_m) > 0.5
+            frames.append((s.start_s, s.end_s, float(s.quality[0]), bool(s.complete[0]), near))
+        t = np.linspace(0.0, sc.elapsed_s, 401)
+        dist = np.array([math.hypot(*(np.asarray(person.ground_position(float(x))) - pivot)) for x in t])
+        split = frame_split(sc, near_m)
+    finally:
+        res.env.close()
+    return {"policy": spec, "frames": frames, "t": t, "distance_m": dist, **split}
+
+
+def frames_figure(episodes: Sequence[dict[str, Any]], path: Path, title: str, near_m: float = 2.0) -> Path:
+    """The person's distance over time, then for each episode its frames as bars of q over their
+    span: near (orange), other complete (green), not complete (grey, q = 0)."""
+    from experiments.plots import plt
+
+    fig, axes = plt.subplots(1 + len(episodes), 1, figsize=(10, 2.0 + 1.8 * len(episodes)), sharex=True)
+    ax = axes[0]
+    ax.plot(episodes[0]["t"], episodes[0]["distance_m"], color="k")
+    ax.axhline(near_m, color="tab:orange", ls="--", lw=1)
+    ax.set_ylabel("distance (m)")
+    ax.set_title(title, fontsize=10)
+    top = max(max((f[2] for f in e["frames"]), default=1.0) for e in episodes)
+    for ax, e in zip(axes[1:], episodes):
+        for start, end, q, complete, near in e["frames"]:
+            colour = "tab:orange" if near else ("tab:green" if complete else "0.8")
+            ax.bar(start, q if complete else 0.02 * top, width=end - start, align="edge", color=colour,
+                   edgecolor="k", lw=0.4)
+        ax.set_ylim(0, 1.05 * top)
+        ax.set_ylabel("q (pts/m²)")
+        ax.set_title(f"{e['policy']}: Q {e['scan_quality']:.1f}, Q_far {e['q_far']:.1f} "
+                     f"(near frames orange, other complete green, not complete grey)", fontsize=9)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     from experiments.compare import parse_seeds
     from policies.registry import is_policy_name, parse_policy_spec
@@ -143,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="CSV of the episodes")
     ap.add_argument("--log", type=Path, default=None, help="episode log (JSON lines), appended to as episodes finish")
     ap.add_argument("--resume", action="store_true", help="take the episodes already in --log and run the rest")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="instead of the study: draw the policies' frames on the first seed to this PNG")
     args = ap.parse_args(argv)
     policies = list(args.policies)
     try:
@@ -155,6 +216,10 @@ def main(argv: list[str] | None = None) -> int:
         seeds = parse_seeds(args.seeds)
     except ValueError as err:  # bad input: one line, before any episode runs
         raise SystemExit(f"near_frames: error: {err}") from None
+    if args.figure is not None:
+        eps = [episode_frames(p, args.scenario, seeds[0], args.near_m) for p in policies]
+        print(frames_figure(eps, args.figure, f"{args.scenario}, seed {seeds[0]}: the first person's distance", args.near_m))
+        return 0
     if args.resume and args.log is None:
         raise SystemExit("near_frames: error: --resume needs --log")
     rows = run_study(policies, args.scenario, seeds, args.near_m, args.workers, args.log, args.resume)

@@ -57,3 +57,15 @@ def test_the_command_refuses_an_unknown_policy_before_running(capsys):
         main(["--policies", "nope", "--seeds", "1000"])
     with pytest.raises(SystemExit, match="near-m"):
         main(["--policies", "fixed-12", "--near-m", "0"])
+
+
+def test_the_figure_marks_the_near_frame(tmp_path):
+    from experiments.near_frames import episode_frames, frames_figure
+
+    ep = episode_frames("fixed-12", "paper-random", 1039)
+    near = [f for f in ep["frames"] if f[4]]
+    assert len(near) == 1 and near[0][3]  # one complete frame, and it is near
+    assert near[0][2] == max(f[2] for f in ep["frames"])  # the episode's best frame
+    assert ep["distance_m"].min() < 2.0
+    out = frames_figure([ep], tmp_path / "near.png", "seed 1039")
+    assert out.stat().st_size > 10_000
