@@ -53,8 +53,11 @@ DEFAULT_CURVE = Path(__file__).resolve().parent.parent / "models" / "agent_learn
 SCORES = ("tap", "integrity", "usable_frames_per_s", "density", "deformation", "useful_ratio")
 METRIC = "scan_quality"
 MOTION = ("pitch_speed_in_reach_deg_s", "command_speed_in_reach_deg_s", "at_plan_share", "search_share")
-SUMMARY_KEYS = (*SCORES, METRIC, "reward", "pitch_speed_deg_s", "pitch_span_deg", *MOTION)
-COLUMNS = ("policy", "scenario", "seed", METRIC, *SCORES, "density_per_s", "sweeps", "in_reach", "in_reach_s",
+#: Q without the complete frames assembled near the scanner (experiments.near_frames, docs/models.md §8.9):
+#: a diagnostic beside the headline, not a score any policy is trained or tuned on
+NEAR = "q_far"
+SUMMARY_KEYS = (*SCORES, METRIC, NEAR, "reward", "pitch_speed_deg_s", "pitch_span_deg", *MOTION)
+COLUMNS = ("policy", "scenario", "seed", METRIC, NEAR, "near_frames", *SCORES, "density_per_s", "sweeps", "in_reach", "in_reach_s",
            "reward", "pitch_speed_deg_s", "pitch_span_deg", *MOTION, "steps", "wall_s")
 FIXED_BEST = "fixed-best"  # the reference row: per scenario, the grid's best fixed speed in hindsight
 DEFAULT_FIXED_GRID = (5.0, 8.0, 12.0, 16.0, 24.0, 36.0, 60.0)
@@ -71,7 +74,7 @@ QUICK = {"policies": (LEARNED, "fixed-12"), "fallback": ("fixed-12", "fixed-24")
          "seeds": (1000,), "episode_seconds": 3.0}
 LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)", "useful_ratio": "useful ratio",
           "deformation": "deformation (mm)", "usable_frames_per_s": "usable frames/s", METRIC: "Q (pts/m²)",
-          "reward": "reward"}
+          NEAR: "Q_far (pts/m²)", "reward": "reward"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -259,25 +262,29 @@ def run_task(task: Task) -> dict[str, Any]:
     policy = _POLICIES[task.policy]
     start = time.perf_counter()
     result = run_episode(policy, task.scenario, task.seed, task.episode_s, camera=task.camera,
-                         keep_env=task.cloud_path is not None, config=EnvConfig(ray_model=task.ray_model))
+                         keep_env=True, config=EnvConfig(ray_model=task.ray_model))
     wall = time.perf_counter() - start
-    if result.env is not None:
-        try:
+    try:
+        from experiments.near_frames import frame_split
+
+        env = result.env.unwrapped
+        near = frame_split(env.scorer)  # the evaluator's records, after the episode
+        if task.cloud_path is not None:
             from experiments.plots import cloud_figure
 
-            env = result.env.unwrapped
             cloud_figure(env.cloud.xyz, env.cloud.owner, Path(task.cloud_path),
                          f"{task.policy} on {task.scenario}, seed {task.seed}")
             from experiments.html_report import save_cloud_sample  # for report.html's 3D view
 
             save_cloud_sample(env, Path(task.cloud_path).with_suffix(".npz"))
-        finally:
-            result.env.close()
+    finally:
+        result.env.close()
     s = result.scores
     pitch = np.asarray(result.pitch_deg, dtype=float)
     dt = task.episode_s / max(result.steps, 1)
     row = {"policy": task.policy, "scenario": task.scenario, "seed": task.seed}
     row[METRIC] = s[METRIC]
+    row[NEAR], row["near_frames"] = near["q_far"], near["near_frames"]
     row.update({k: s[k] for k in SCORES})
     row.update(density_per_s=s["density_per_s"], sweeps=s["sweeps"], in_reach=s["in_reach"], in_reach_s=s["in_reach_s"],
                reward=result.total_reward,
@@ -320,7 +327,7 @@ def run_tasks(tasks: Sequence[Task], workers: int, options: Any = None, log: Pat
 
 def _values(rows: Sequence[dict[str, Any]], policy: str, scenario: str, key: str, seeds: Sequence[int]) -> list[float]:
     """``key`` of ``policy`` on ``scenario`` in seed order (NaN where missing)."""
-    by_seed = {r["seed"]: r[key] for r in rows if r["policy"] == policy and r["scenario"] == scenario}
+    by_seed = {r["seed"]: r.get(key, math.nan) for r in rows if r["policy"] == policy and r["scenario"] == scenario}
     return [float(by_seed.get(s, math.nan)) for s in seeds]
 
 
@@ -338,7 +345,7 @@ def summarise(rows: Sequence[dict[str, Any]], policies: Sequence[str], scenarios
             item = {"a": a, "b": b, "role": role, "metric": METRIC,
                     **paired(_values(rows, a, sc, METRIC, seeds), _values(rows, b, sc, METRIC, seeds)),
                     "scores": {k: paired(_values(rows, a, sc, k, seeds), _values(rows, b, sc, k, seeds))
-                               for k in (METRIC, *SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
+                               for k in (METRIC, NEAR, *SCORES, "pitch_speed_deg_s", "pitch_span_deg")}}
             comparisons[sc].append(item)
     return {"scores": scores, "paired": comparisons, "reward_vs_q": reward_vs_q(rows, scenarios)}
 
@@ -541,7 +548,7 @@ def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: 
 
 
 def score_table(sc: str, summary: dict[str, Any], policies: Sequence[str]) -> list[str]:
-    keys = (METRIC, *SCORES, "reward")
+    keys = (METRIC, NEAR, *SCORES, "reward")
     lines = ["| policy | " + " | ".join(LABELS[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for p in policies:
         cells = [_cell(summary["scores"][sc][p][k], k) for k in keys]
@@ -602,7 +609,7 @@ def differences_table(summary: dict[str, Any], scenarios: Sequence[str]) -> list
     """Each comparison's paired difference A − B of every score, * where its CI excludes 0."""
     from experiments.stats import verdict
 
-    keys = (METRIC, *SCORES, "pitch_speed_deg_s")
+    keys = (METRIC, NEAR, *SCORES, "pitch_speed_deg_s")
     labels = {**LABELS, "pitch_speed_deg_s": "head speed (deg/s)"}
     lines = ["| scenario | A vs B | " + " | ".join(labels[k] for k in keys) + " |", "|---" * (len(keys) + 2) + "|"]
     for sc in scenarios:
@@ -648,7 +655,11 @@ def write_report(out: Path, meta: dict[str, Any], summary: dict[str, Any], rows:
            + ".", ""]
     md += ["", "## Scores per scenario", "",
            "Mean [95 % bootstrap CI] over seeds; (n=k) when only k episodes define the score "
-           "(e.g. deformation needs a complete sweep).", ""]
+           "(e.g. deformation needs a complete sweep). Q_far is a diagnostic, not a score: Q with the complete "
+           "frames most of whose returns were taken within 2 m of the scanner counted as not complete. There no "
+           "look of the pitch range sees a person whole, yet a slow pass that joins feet caught at one distance "
+           "to a head caught at another counts as complete and is the episode's densest frame "
+           "(`docs/models.md` §8.9, `python -m experiments.near_frames`).", ""]
     for sc in scenarios:
         md += [f"### {sc}", "", *score_table(sc, summary, policies), ""]
     if figures.get("scores"):
