@@ -246,3 +246,34 @@ def test_relative_q_puts_each_scenarios_best_at_one() -> None:
     assert rel["small"]["a"] == {"mean": 1.0, "ci95_low": 0.75, "ci95_high": 1.25}
     assert rel["small"]["b"]["mean"] == 0.5 and rel["large"]["b"]["mean"] == 1.0 and rel["large"]["a"]["mean"] == 0.25
     assert all(np.isnan(rel["none"][p]["mean"]) for p in ("a", "b"))
+
+
+def test_the_committed_comparison_log_holds_every_episode_of_todays_default_job() -> None:
+    """docs/reports/compare/episodes.jsonl (the README's comparison) is keyed as today's code keys the
+    default job: each key holds the policy's weights and settings, so a changed default or new
+    weights without a re-run (``evaluate.py --out docs/reports/compare --resume``) fails here."""
+    parser = argparse.ArgumentParser()
+    compare.add_arguments(parser)
+    meta = compare.resolve(parser.parse_args([]))
+    wanted = {compare.task_key(t) for t in compare.job_tasks(meta)}
+    lines = (REPO / "docs" / "reports" / "compare" / "episodes.jsonl").read_text().splitlines()
+    logged = {}
+    for line in lines:
+        entry = json.loads(line)
+        logged[entry["key"]] = entry["result"]
+    missing = sorted(wanted - set(logged))
+    assert not missing, f"{len(missing)} episodes of the default job are not in the log, e.g. {missing[:3]}"
+    csv_rows = {(r["policy"], r["scenario"], r["seed"]): r for r in _rows(REPO / "docs" / "reports" / "compare" / "results.csv")}
+    for key in wanted:
+        row = logged[key]
+        assert row["q_far"] <= row["scan_quality"] + 1e-12 or math.isnan(row["scan_quality"])
+        assert float(csv_rows[(row["policy"], row["scenario"], str(row["seed"]))]["scan_quality"]) == pytest.approx(
+            row["scan_quality"], rel=1e-12, nan_ok=True)
+
+
+def test_an_episodes_row_splits_off_the_frames_past_the_scanner() -> None:
+    task = compare.Task("fixed-12", "paper-random", 1039, 20.0, False, None, "", "analytic")
+    row = compare.run_task(task)
+    assert row["near_frames"] >= 1 and row["q_far"] < 0.5 * row["scan_quality"]
+    row = compare.run_task(compare.Task("fixed-12", "paper-1ms", 1000, 20.0, False, None, "", "analytic"))
+    assert row["near_frames"] == 0 and row["q_far"] == row["scan_quality"]
