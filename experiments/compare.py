@@ -515,6 +515,9 @@ def findings(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequen
         if t["tie"]:
             parts.append(f"no difference the seeds support on {', '.join(t['tie'])}")
         overall.append(f"**{role}** (Q, paired 95 % CI): " + "; ".join(parts) + ".")
+    near = near_line(summary, scenarios, policies)
+    if near:
+        overall.append(near)
     if LEARNED in policies and len(policies) > 1:
         overall.append(objective_line(summary, scenarios, policies))
     if CASCADE not in policies:
@@ -523,6 +526,27 @@ def findings(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequen
     if LEARNED not in policies:
         overall.append(f"The learned agent ({LEARNED!r}) is not in this run (not asked for, or skipped).")
     return overall + lines
+
+
+def near_line(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str],
+              least: float = 0.05) -> str | None:
+    """The policies whose mean Q owes at least ``least`` of itself to frames assembled past the scanner
+    (1 - mean Q_far / mean Q; docs/models.md §8.9), per scenario; ``None`` when none does."""
+    parts = []
+    for sc in scenarios:
+        owed = []
+        for p in policies:
+            st = summary["scores"][sc][p]
+            q, far = st[METRIC]["mean"], st.get(NEAR, {}).get("mean", math.nan)
+            if math.isfinite(q) and math.isfinite(far) and q > 0 and 1.0 - far / q >= least:
+                owed.append(f"{p} {100 * (1.0 - far / q):.0f} %")
+        if owed:
+            parts.append(f"{sc}: {', '.join(owed)}")
+    if not parts:
+        return None
+    return ("**Frames past the scanner** (the share of mean Q that Q_far leaves out: complete frames most of "
+            "whose returns were taken within 2 m, where no look of the range sees a person whole; "
+            "docs/models.md §8.9): " + "; ".join(parts) + ".")
 
 
 def objective_line(summary: dict[str, Any], scenarios: Sequence[str], policies: Sequence[str]) -> str:

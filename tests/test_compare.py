@@ -277,3 +277,18 @@ def test_an_episodes_row_splits_off_the_frames_past_the_scanner() -> None:
     assert row["near_frames"] >= 1 and row["q_far"] < 0.5 * row["scan_quality"]
     row = compare.run_task(compare.Task("fixed-12", "paper-1ms", 1000, 20.0, False, None, "", "analytic"))
     assert row["near_frames"] == 0 and row["q_far"] == row["scan_quality"]
+
+
+def test_the_findings_name_the_policies_whose_q_owes_to_frames_past_the_scanner() -> None:
+    def stat(mean: float) -> dict[str, float]:
+        return {"mean": mean}
+
+    summary = {"scores": {"paper-random": {"fixed-12": {compare.METRIC: stat(40.0), compare.NEAR: stat(36.0)},
+                                           "cascade": {compare.METRIC: stat(39.0), compare.NEAR: stat(38.9)}},
+                          "paper-1ms": {"fixed-12": {compare.METRIC: stat(20.0), compare.NEAR: stat(20.0)},
+                                        "cascade": {compare.METRIC: stat(0.0), compare.NEAR: stat(0.0)}}}}
+    line = compare.near_line(summary, ["paper-1ms", "paper-random"], ["cascade", "fixed-12"])
+    assert line is not None and "paper-random: fixed-12 10 %" in line
+    assert "cascade" not in line.split("§8.9): ")[1] and "paper-1ms" not in line
+    summary["scores"]["paper-random"]["fixed-12"][compare.NEAR] = stat(39.0)
+    assert compare.near_line(summary, ["paper-1ms", "paper-random"], ["cascade", "fixed-12"]) is None
