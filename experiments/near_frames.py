@@ -195,10 +195,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.near_frames", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES),
                     help="registered policies, each NAME or NAME,KEY=VALUE,... (the first is the reference)")
-    ap.add_argument("--scenario", default="paper-random")
-    ap.add_argument("--seeds", default="1000-1019")
+    ap.add_argument("--scenario", default="paper-random", help="a registered scenario (default: paper-random)")
+    ap.add_argument("--seeds", default="1000-1019", help="seeds: a list and/or ranges, e.g. 1000-1059")
     ap.add_argument("--near-m", type=float, default=2.0, help="the distance under which a frame's return is near")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=1, help="episodes in parallel processes (default: 1)")
     ap.add_argument("--out", type=Path, default=None, help="CSV of the episodes")
     ap.add_argument("--log", type=Path, default=None, help="episode log (JSON lines), appended to as episodes finish")
     ap.add_argument("--resume", action="store_true", help="take the episodes already in --log and run the rest")
@@ -214,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
         if not args.near_m > 0:
             raise ValueError("--near-m must be > 0")
         seeds = parse_seeds(args.seeds)
+        from lidar_pitch_env.scenarios import get_scenario
+
+        get_scenario(args.scenario)  # raises ValueError listing the valid names
     except ValueError as err:  # bad input: one line, before any episode runs
         raise SystemExit(f"near_frames: error: {err}") from None
     if args.figure is not None:

@@ -57,6 +57,10 @@ def test_the_command_refuses_an_unknown_policy_before_running(capsys):
         main(["--policies", "nope", "--seeds", "1000"])
     with pytest.raises(SystemExit, match="near-m"):
         main(["--policies", "fixed-12", "--near-m", "0"])
+    with pytest.raises(SystemExit, match="unknown scenario 'nope'"):
+        main(["--policies", "fixed-12", "--scenario", "nope"])
+    with pytest.raises(SystemExit, match="seeds"):
+        main(["--policies", "fixed-12", "--seeds", "abc"])
 
 
 def test_the_figure_marks_the_near_frame(tmp_path):
