@@ -41,50 +41,60 @@ def near_share(person: Any, pivot_xy: Sequence[float], times_s: np.ndarray, near
     return float(np.mean(d < near_m))
 
 
-def frame_split(scorer: Any, near_m: float = 2.0) -> dict[str, float]:
-    """From a finished episode's :class:`~lidar_pitch_env.scores.ScanScorer`: Q, the share of its
-    numerator from near frames, Q with them dropped, and how many complete frames were near."""
+def scored_frames(scorer: Any, near_m: float = 2.0) -> list[tuple[int, float, float, float, float, bool, bool]]:
+    """From a finished episode's :class:`~lidar_pitch_env.scores.ScanScorer`: every scored pair
+    (T_sj > 0) as ``(person, start_s, end_s, T_sj, q_sj, complete, near)``, in the sweeps' order."""
     records = {(r["person"], r["mid_s"]): r for r in scorer.deformation_records}
     pivot = scorer.pivot_m[:2]
-    total = near = 0.0
-    reach = 0.0
-    n_complete = n_near = 0
+    frames = []
     for s in scorer.sweeps:
         mid = 0.5 * (s.start_s + s.end_s)
         for k, t in enumerate(s.reach_s):
             if t <= 0.0:
                 continue
-            reach += t
-            if not s.complete[k]:
-                continue
-            n_complete += 1
-            share = near_share(scorer.people[k], pivot, records[(k, mid)]["times_s"], near_m)
-            total += t * s.quality[k]
-            if share > 0.5:
-                n_near += 1
-                near += t * s.quality[k]
+            complete = bool(s.complete[k])
+            near = complete and near_share(scorer.people[k], pivot, records[(k, mid)]["times_s"], near_m) > 0.5
+            frames.append((k, s.start_s, s.end_s, t, float(s.quality[k]), complete, near))
+    return frames
+
+
+def _split(frames: Sequence[tuple[int, float, float, float, float, bool, bool]]) -> dict[str, float]:
+    reach = sum(f[3] for f in frames)
+    total = sum(f[3] * f[4] for f in frames if f[5])
+    near = sum(f[3] * f[4] for f in frames if f[6])
     nan = math.nan
     return {"scan_quality": total / reach if reach > 0 else nan,
             "q_far": (total - near) / reach if reach > 0 else nan,
             "near_q_share": near / total if total > 0 else nan,
-            "complete_frames": float(n_complete), "near_frames": float(n_near)}
+            "complete_frames": float(sum(f[5] for f in frames)), "near_frames": float(sum(f[6] for f in frames))}
 
 
-def _episode(task: tuple[str, str, int, float]) -> dict[str, Any]:
+def frame_split(scorer: Any, near_m: float = 2.0) -> dict[str, float]:
+    """From a finished episode's scorer: Q, the share of its numerator from near frames, Q with them
+    dropped (Q_far), and how many complete frames there were and how many of them near."""
+    return _split(scored_frames(scorer, near_m))
+
+
+def _run(spec: str, scenario: str, seed: int, read: Any) -> tuple[Any, dict[str, float]]:
+    """``read(env)`` after one episode of the policy ``spec`` (``NAME`` or ``NAME,KEY=VALUE,...``), and its scores."""
     from experiments.episodes import run_episode
     from policies import load_policy
     from policies.registry import parse_policy_spec
 
-    spec, scenario, seed, near_m = task
     name, options = parse_policy_spec(spec)
     res = run_episode(load_policy(name, **options), scenario, seed, keep_env=True)
     try:
-        split = frame_split(res.env.unwrapped.scorer, near_m)
+        return read(res.env.unwrapped), res.scores
     finally:
         res.env.close()
+
+
+def _episode(task: tuple[str, str, int, float]) -> dict[str, Any]:
+    spec, scenario, seed, near_m = task
+    split, scores = _run(spec, scenario, seed, lambda env: frame_split(env.scorer, near_m))
     # the env's own Q and this split's must agree: the split re-adds the same terms
-    if not (math.isnan(split["scan_quality"]) and math.isnan(res.scores["scan_quality"])):
-        assert math.isclose(split["scan_quality"], res.scores["scan_quality"], rel_tol=1e-9, abs_tol=1e-12)
+    if not (math.isnan(split["scan_quality"]) and math.isnan(scores["scan_quality"])):
+        assert math.isclose(split["scan_quality"], scores["scan_quality"], rel_tol=1e-9, abs_tol=1e-12)
     return {"policy": spec, "scenario": scenario, "seed": seed, **split}
 
 
@@ -134,29 +144,16 @@ def summary_lines(rows: Sequence[dict[str, Any]], reference: str) -> list[str]:
 def episode_frames(spec: str, scenario: str, seed: int, near_m: float = 2.0) -> dict[str, Any]:
     """One episode's scored frames of its first person: ``(start, end, q, complete, near)`` each,
     the person's distance over time, and the split (for :func:`frames_figure`)."""
-    from experiments.episodes import run_episode
-    from policies import load_policy
-    from policies.registry import parse_policy_spec
-
-    name, options = parse_policy_spec(spec)
-    res = run_episode(load_policy(name, **options), scenario, seed, keep_env=True)
-    try:
-        sc = res.env.unwrapped.scorer
-        records = {(r["person"], r["mid_s"]): r for r in sc.deformation_records}
+    def read(env: Any) -> tuple[list, np.ndarray, np.ndarray]:
+        sc = env.scorer
         person, pivot = sc.people[0], sc.pivot_m[:2]
-        frames = []
-        for s in sc.sweeps:
-            if s.reach_s[0] <= 0.0:
-                continue
-            mid = 0.5 * (s.start_s + s.end_s)
-            near = bool(s.complete[0]) and near_share(person, pivot, records[(0, mid)]["times_s"], near_m) > 0.5
-            frames.append((s.start_s, s.end_s, float(s.quality[0]), bool(s.complete[0]), near))
         t = np.linspace(0.0, sc.elapsed_s, 401)
         dist = np.array([math.hypot(*(np.asarray(person.ground_position(float(x))) - pivot)) for x in t])
-        split = frame_split(sc, near_m)
-    finally:
-        res.env.close()
-    return {"policy": spec, "frames": frames, "t": t, "distance_m": dist, **split}
+        return scored_frames(sc, near_m), t, dist
+
+    (frames, t, dist), _ = _run(spec, scenario, seed, read)
+    first = [(start, end, q, complete, near) for k, start, end, _, q, complete, near in frames if k == 0]
+    return {"policy": spec, "frames": first, "t": t, "distance_m": dist, **_split(frames)}
 
 
 def frames_figure(episodes: Sequence[dict[str, Any]], path: Path, title: str, near_m: float = 2.0) -> Path:
