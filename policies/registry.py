@@ -29,6 +29,7 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "sb3": ("policies.sb3_agent:Sb3Agent", {}),
     "sb3-mtrs": ("policies.feature_agent:FeatureAgent", {"features": "mtrs"}),
     "sb3-oracle": ("policies.feature_agent:FeatureAgent", {"features": "oracle"}),
+    "speed-switch-oracle": ("policies.switch:SpeedSwitchOracle", {}),
 }
 
 _USER: dict[str, Callable[..., Policy]] = {}

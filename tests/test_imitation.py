@@ -334,3 +334,55 @@ def test_dagger_records_the_teacher_s_labels_on_the_student_s_states() -> None:
         imitation.demo_seeds(3, 10, first=995)
     both = imitation.join(own, led)
     assert both.episodes == 2 and both.starts.sum() == 2 and len(both.actions) == 60
+
+
+def test_a_student_can_start_from_a_trained_agent_of_the_same_chain(tmp_path: Path) -> None:
+    """``--bc-init``: the start's weights and observation statistics are loaded into the new model,
+    priming then leaves those statistics alone, and a checkpoint of another chain (another frame
+    stack) is refused naming the difference, before any episode."""
+    from policies.sb3_agent import save_checkpoint
+    from training.agent import agent_config, build_vec_envs, make_model, wrap_chain
+
+    def chain(seed: int, frame_stack: int = 0):
+        args = AgentArgs(net_arch="16,16", n_envs=1, scenarios="paper-1ms", eval_scenarios="paper-1ms",
+                         episode_seconds=1.0, seed=seed, frame_stack=frame_stack, log_std_init=-1.5)
+        base, eval_base, frame_space = build_vec_envs(args, tmp_path / f"run{seed}-{frame_stack}", append=False)
+        eval_base.close()
+        env, norm = wrap_chain(base, args, training=True)
+        model = make_model(args, env, tmp_path / "tb")
+        return args, model, norm, agent_config(args, model, frame_space, 0), env
+
+    _, donor, donor_norm, donor_cfg, donor_env = chain(seed=2)
+    rng = np.random.default_rng(0)
+    for key in donor_norm.norm_obs_keys:
+        rms = donor_norm.obs_rms[key]
+        rms.mean = rng.normal(size=rms.mean.shape)
+        rms.var = rng.uniform(0.5, 2.0, size=rms.var.shape)
+        rms.count = 123.0
+    path = save_checkpoint(tmp_path / "donor.pt", donor.policy, donor_cfg, donor_norm)
+    args, model, norm, cfg, env = chain(seed=1)
+    assert not torch.equal(model.policy.action_net.weight, donor.policy.action_net.weight)
+    record = imitation.load_start(str(path), model.policy, norm, cfg)
+    for (name, mine), theirs in zip(model.policy.state_dict().items(), donor.policy.state_dict().values()):
+        assert torch.equal(mine, theirs), name
+    for key in norm.norm_obs_keys:
+        np.testing.assert_array_equal(norm.obs_rms[key].mean, donor_norm.obs_rms[key].mean)
+        np.testing.assert_array_equal(norm.obs_rms[key].var, donor_norm.obs_rms[key].var)
+    assert record["path"] == str(path) and len(record["sha256"]) == 64
+    frames = {k: rng.uniform(0, 1, (10, *s.shape)).astype(np.float32) for k, s in norm.observation_space.spaces.items()}
+    starts = np.zeros(10, dtype=bool)
+    starts[0] = True
+    demos = imitation.Demonstrations(frames, np.zeros((10, 3), np.float32), np.ones(10), starts, 1, 0.0, [])
+    imitation.prime_normalisation(norm, demos, 0.99, observations=False)
+    for key in norm.norm_obs_keys:  # the start's statistics stay; the returns' are the demonstrations'
+        np.testing.assert_array_equal(norm.obs_rms[key].mean, donor_norm.obs_rms[key].mean)
+    assert norm.ret_rms.count > 1
+    _, other, other_norm, other_cfg, other_env = chain(seed=3, frame_stack=2)
+    with pytest.raises(ValueError, match="frame_stack"):
+        imitation.load_start(str(path), other.policy, other_norm, other_cfg)
+    for e in (donor_env, env, other_env):
+        e.close()
+    with pytest.raises(ValueError, match="bc_init"):
+        AgentArgs(bc_init=str(path)).validate()  # without a teacher
+    with pytest.raises(ValueError, match="bc_init"):
+        AgentArgs(bc_teacher="fixed-12", bc_init=str(tmp_path / "missing.pt")).validate()

@@ -138,6 +138,10 @@ class AgentArgs:
     """behaviour cloning first: a registered sweep policy whose demonstrations the new agent is fitted
     to before PPO (e.g. cascade-oracle; training.imitation), with options as NAME,KEY=VALUE,...
     (e.g. cascade-oracle,view=lidar); empty: none"""
+    bc_init: str = ""
+    """with --bc-teacher: start the student from this agent checkpoint (an agent.pt of this observation,
+    frame stack and network) and its observation statistics instead of a new network, so that the
+    clone keeps what that agent does wherever the teacher agrees with it (empty: a new network)"""
     bc_episodes: int = 120
     """with --bc-teacher: demonstration episodes (the training mix in turn; seeds 100000 + 1000 * seed + i)"""
     bc_epochs: int = 30
@@ -242,6 +246,8 @@ class AgentArgs:
                   f"at most {EPISODES_PER_SEED} demonstration episodes a training seed with the DAgger rounds, "
                   f"got {total}")
         v.require(not self.bc_anchor_steps or self.bc_teacher, "bc_anchor_steps", "needs --bc-teacher")
+        v.require(not self.bc_init or self.bc_teacher, "bc_init", "needs --bc-teacher")
+        v.require(not self.bc_init or Path(self.bc_init).is_file(), "bc_init", f"no checkpoint at {self.bc_init}")
         self.initial_action()
 
     def initial_action(self) -> np.ndarray | None:
@@ -539,10 +545,14 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
     from policies.sb3_agent import save_checkpoint
     from training import imitation
 
+    start = None
+    if args.bc_init:  # before any episode: a checkpoint that does not fit stops here
+        start = imitation.load_start(args.bc_init, model.policy, norm, agent_config(args, model, frame_space, 0))
     demos = imitation.collect(args, args.bc_teacher, args.bc_episodes, progress=args.progress_bar)
     q = np.array(demos.teacher_q, dtype=float)
     teacher_q = float(np.nanmean(q)) if np.isfinite(q).any() else None
-    imitation.prime_normalisation(norm, demos, args.gamma)  # statistics from the teacher's episodes only
+    # statistics from the teacher's episodes only (with --bc-init: its returns; the start's observations)
+    imitation.prime_normalisation(norm, demos, args.gamma, observations=start is None)
     t0 = time.time()
     rounds = []
     for r in range(args.bc_dagger_rounds + 1):
@@ -569,7 +579,8 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
     summary = {"teacher": args.bc_teacher, "episodes": demos.episodes, "steps": int(len(demos.actions)),
                "seeds": [imitation.demo_seeds(args.seed, demos.episodes)[i] for i in (0, -1)],
                "collect_s": demos.wall_s, "fit_s": time.time() - t0 - sum(x["collect_s"] for x in rounds),
-               "epochs": args.bc_epochs, "teacher_mean_q": teacher_q, "dagger_rounds": rounds, **losses}
+               "epochs": args.bc_epochs, "teacher_mean_q": teacher_q, "dagger_rounds": rounds,
+               "init": start, **losses}
     print(f"behaviour cloning: {summary['steps']} steps of {args.bc_teacher} in {summary['collect_s']:.0f} s; "
           f"action MSE {losses['action_mse']:.4f} (predicting the mean: {losses['action_mse_of_mean']:.4f})")
     return summary, demos
@@ -640,6 +651,7 @@ def agent_config(args: AgentArgs, model: Any, frame_space: Any, timesteps: int) 
         "reward": asdict(cfg.reward),
         "seed": args.seed,
         "bc_teacher": args.bc_teacher or None,  # started as a clone of this policy (training.imitation)
+        "bc_init": args.bc_init or None,  # the clone's start: this agent's weights and statistics
         "timesteps": int(timesteps),
         "total_timesteps": args.timesteps,
         "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__},

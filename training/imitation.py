@@ -217,10 +217,45 @@ def discounted_returns(rewards: np.ndarray, starts: np.ndarray, gamma: float) ->
     return out
 
 
-def prime_normalisation(norm: Any, demos: Demonstrations, gamma: float) -> np.ndarray:
-    """Set ``VecNormalize``'s observation statistics (its keys) and return statistics from the
-    demonstrations, as if it had watched them; return the normalised rewards."""
+def load_start(path: str, policy: Any, norm: Any, config: dict[str, Any]) -> dict[str, Any]:
+    """``--bc-init``: load an ``agent.pt``'s weights into the new ``policy`` and its observation
+    statistics into ``norm``, after checking that it was trained on the same chain as ``config``
+    (this training's: features, frame stack, wrapper order, normalised keys, network, spaces).
+    Returns what the run's config records of it (path, SHA-256, its own teacher and timesteps)."""
+    import hashlib
+
+    from policies.sb3_agent import load_checkpoint
+
+    payload = load_checkpoint(path)
+    theirs = payload["config"]
+    for key in ("algo", "features", "frame_stack", "wrapper_order", "norm_obs_keys", "policy_kwargs",
+                "observation_space", "frame_observation_space", "action_space", "camera"):
+        mine = json_like(config.get(key))
+        if json_like(theirs.get(key)) != mine:
+            raise ValueError(f"bc_init: {path} was trained with {key} = {theirs.get(key)!r}, this training has {mine!r}")
+    policy.load_state_dict(payload["policy_state_dict"], strict=True)
     for key in norm.norm_obs_keys or []:
+        rms, saved = norm.obs_rms[key], payload["obs_rms"][key]
+        rms.mean = saved["mean"].numpy().astype(np.float64).copy()
+        rms.var = saved["var"].numpy().astype(np.float64).copy()
+        rms.count = float(saved["count"])
+    norm.clip_obs, norm.epsilon = float(payload["clip_obs"]), float(payload["epsilon"])
+    return {"path": str(path), "sha256": hashlib.sha256(open(path, "rb").read()).hexdigest(),
+            "bc_teacher": theirs.get("bc_teacher"), "timesteps": theirs.get("timesteps"), "seed": theirs.get("seed")}
+
+
+def json_like(value: Any) -> Any:
+    """``value`` as JSON would give it back (tuples as lists), for comparing configurations."""
+    import json
+
+    return json.loads(json.dumps(value))
+
+
+def prime_normalisation(norm: Any, demos: Demonstrations, gamma: float, observations: bool = True) -> np.ndarray:
+    """Set ``VecNormalize``'s observation statistics (its keys; not with ``observations=False``,
+    a start's own statistics kept) and return statistics from the demonstrations, as if it had
+    watched them; return the normalised rewards."""
+    for key in (norm.norm_obs_keys or []) if observations else []:
         norm.obs_rms[key].update(demos.frames[key])
     running = np.zeros(len(demos.rewards))  # VecNormalize's running return: returns * gamma + reward
     acc = 0.0
@@ -304,4 +339,4 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
 
 
 __all__ = ["DEMO_SEED_BASE", "EPISODES_PER_SEED", "Demonstrations", "StudentActor", "action_error", "action_loss", "collect", "demo_seeds",
-           "discounted_returns", "fit", "join", "prime_normalisation", "stack_frames", "student_inputs"]
+           "discounted_returns", "fit", "join", "json_like", "load_start", "prime_normalisation", "stack_frames", "student_inputs"]
