@@ -386,3 +386,45 @@ def test_a_student_can_start_from_a_trained_agent_of_the_same_chain(tmp_path: Pa
         AgentArgs(bc_init=str(path)).validate()  # without a teacher
     with pytest.raises(ValueError, match="bc_init"):
         AgentArgs(bc_teacher="fixed-12", bc_init=str(tmp_path / "missing.pt")).validate()
+
+
+def test_the_changed_weight_marks_where_the_teacher_leaves_its_start_and_the_fit_follows_it() -> None:
+    """``--bc-changed-weight``: rows where the teacher's action differs from the frozen start's get the
+    weight, the others 1; the weighted loss is the weighted mean; and a fit that must trade two
+    conflicting sets of rows fits the weighted set closer."""
+    import copy
+
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    space = gym.spaces.Dict({"x": gym.spaces.Box(-1.0, 1.0, (1,), np.float32)})
+    policy = MultiInputActorCriticPolicy(space, gym.spaces.Box(-1.0, 1.0, (3,), np.float32), lambda _: 1e-3,
+                                         net_arch={"pi": [], "vf": []})  # a linear policy: it cannot fit both
+    start = copy.deepcopy(policy)
+    inputs = {"x": np.ones((40, 1), np.float32)}  # one input, two answers
+    with torch.no_grad():
+        mine = start.get_distribution({"x": torch.ones(40, 1)}).distribution.mean.numpy()
+    actions = mine.copy()
+    actions[:10] += np.array([0.5, 0.0, 0.0], np.float32)  # the teacher changes a quarter of the rows
+    actions[10:12] += 0.01  # under the 0.05 tolerance: not a change
+    w = imitation.changed_weights(start, inputs, actions, 10.0)
+    np.testing.assert_array_equal(w, np.r_[np.full(10, 10.0), np.ones(30)])
+    batch = {"x": torch.ones(40, 1)}
+    err = ((torch.as_tensor(mine) - torch.as_tensor(actions)) ** 2).mean(dim=1)
+    wt = torch.as_tensor(w, dtype=torch.float32)
+    with torch.no_grad():
+        weighted_loss = float(imitation.action_loss(start, batch, torch.as_tensor(actions), wt))
+        plain_loss = float(imitation.action_loss(start, batch, torch.as_tensor(actions)))
+    assert weighted_loss == pytest.approx(float((wt * err).sum() / wt.sum()), rel=1e-5)
+    assert plain_loss == pytest.approx(float(err.mean()), rel=1e-5)
+    values = np.zeros(40)
+    plain, weighted = copy.deepcopy(policy), copy.deepcopy(policy)
+    imitation.fit(plain, inputs, actions, values, epochs=200, batch_size=40, lr=1e-2, progress=False)
+    imitation.fit(weighted, inputs, actions, values, epochs=200, batch_size=40, lr=1e-2, progress=False, weights=w)
+    with torch.no_grad():
+        got_plain = plain.get_distribution(batch).distribution.mean[0, 0].item()
+        got_weighted = weighted.get_distribution(batch).distribution.mean[0, 0].item()
+    # the mean of the two answers, 1 : 3 unweighted and 10 : 3 weighted
+    assert got_plain == pytest.approx(mine[0, 0] + 0.5 * 10 / 40, abs=0.02)
+    assert got_weighted == pytest.approx(mine[0, 0] + 0.5 * 100 / 130, abs=0.02)
+    with pytest.raises(ValueError, match="bc_changed_weight"):
+        AgentArgs(bc_teacher="fixed-12", bc_changed_weight=3.0).validate()  # needs a start to differ from

@@ -142,6 +142,9 @@ class AgentArgs:
     """with --bc-teacher: start the student from this agent checkpoint (an agent.pt of this observation,
     frame stack and network) and its observation statistics instead of a new network, so that the
     clone keeps what that agent does wherever the teacher agrees with it (empty: a new network)"""
+    bc_changed_weight: float = 1.0
+    """with --bc-init: the weight in the clone's loss of the steps where the teacher's action differs from
+    the start's (by more than 0.05 in some dimension); the others weigh 1 (1: no weighting)"""
     bc_episodes: int = 120
     """with --bc-teacher: demonstration episodes (the training mix in turn; seeds 100000 + 1000 * seed + i)"""
     bc_epochs: int = 30
@@ -247,6 +250,8 @@ class AgentArgs:
                   f"got {total}")
         v.require(not self.bc_anchor_steps or self.bc_teacher, "bc_anchor_steps", "needs --bc-teacher")
         v.require(not self.bc_init or self.bc_teacher, "bc_init", "needs --bc-teacher")
+        v.require(self.bc_changed_weight >= 1.0, "bc_changed_weight", f"must be >= 1, got {self.bc_changed_weight!r}")
+        v.require(self.bc_changed_weight == 1.0 or self.bc_init, "bc_changed_weight", "needs --bc-init")
         v.require(not self.bc_init or Path(self.bc_init).is_file(), "bc_init", f"no checkpoint at {self.bc_init}")
         self.initial_action()
 
@@ -545,9 +550,12 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
     from policies.sb3_agent import save_checkpoint
     from training import imitation
 
-    start = None
+    start, start_policy = None, None
     if args.bc_init:  # before any episode: a checkpoint that does not fit stops here
+        import copy
+
         start = imitation.load_start(args.bc_init, model.policy, norm, agent_config(args, model, frame_space, 0))
+        start_policy = copy.deepcopy(model.policy)  # frozen: what the start does (--bc-changed-weight)
     demos = imitation.collect(args, args.bc_teacher, args.bc_episodes, progress=args.progress_bar)
     q = np.array(demos.teacher_q, dtype=float)
     teacher_q = float(np.nanmean(q)) if np.isfinite(q).any() else None
@@ -571,9 +579,16 @@ def clone_teacher(args: AgentArgs, model: Any, norm: Any, run: Path, frame_space
         rewards = norm.normalize_reward(demos.rewards)
         inputs = imitation.student_inputs(norm, demos, args.n_stack)
         targets = imitation.discounted_returns(rewards, demos.starts, args.gamma)
+        weights = None
+        if start_policy is not None and args.bc_changed_weight != 1.0:
+            weights = imitation.changed_weights(start_policy, inputs, demos.actions, args.bc_changed_weight)
+            changed_share = float(np.mean(weights != 1.0))
+            print(f"behaviour cloning: the teacher differs from the start on {100 * changed_share:.1f} % of the steps")
         losses = imitation.fit(model.policy, inputs, demos.actions, targets, args.bc_epochs,
                                batch_size=args.batch_size, lr=args.bc_lr, seed=args.seed + r,
-                               progress=args.progress_bar)
+                               progress=args.progress_bar, weights=weights)
+        if weights is not None:
+            losses["changed_share"] = changed_share
         del inputs
     save_checkpoint(run / "bc_agent.pt", model.policy, agent_config(args, model, frame_space, 0), norm)
     summary = {"teacher": args.bc_teacher, "episodes": demos.episodes, "steps": int(len(demos.actions)),

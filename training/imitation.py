@@ -272,10 +272,32 @@ def student_inputs(norm: Any, demos: Demonstrations, n_stack: int) -> dict[str, 
     return stack_frames(norm.normalize_obs(demos.frames), demos.starts, n_stack)
 
 
-def action_loss(policy: Any, batch: dict[str, Any], actions: Any) -> Any:
+def action_loss(policy: Any, batch: dict[str, Any], actions: Any, weights: Any = None) -> Any:
     """The squared error (mean over the batch and the action's dimensions, a torch scalar) of the
-    policy's mean action to ``actions``: the clone's loss, in :func:`fit` and in PPO's anchor."""
-    return ((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean()
+    policy's mean action to ``actions``: the clone's loss, in :func:`fit` and in PPO's anchor.
+    ``weights`` (one per row): the weighted mean over the batch instead."""
+    err = ((policy.get_distribution(batch).distribution.mean - actions) ** 2).mean(dim=-1)
+    if weights is None:
+        return err.mean()
+    return (weights * err).sum() / weights.sum()
+
+
+def changed_weights(start_policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, weight: float,
+                    tolerance: float = 0.05, batch_size: int = 4096) -> np.ndarray:
+    """``--bc-changed-weight``: per row, ``weight`` where the teacher's action differs from what the
+    start (``--bc-init``'s agent, frozen) does on the same input by more than ``tolerance`` in some
+    dimension, else 1: the fit then spends its effort where the teacher asks for something new and
+    keeps the start where the two agree."""
+    import torch
+
+    out = np.ones(len(actions))
+    with torch.no_grad():
+        for a in range(0, len(actions), batch_size):
+            batch = {k: torch.as_tensor(x[a:a + batch_size], dtype=torch.float32) for k, x in inputs.items()}
+            mine = start_policy.get_distribution(batch).distribution.mean.numpy()
+            changed = np.abs(mine - actions[a:a + batch_size]).max(axis=1) > tolerance
+            out[a:a + batch_size][changed] = float(weight)
+    return out
 
 
 def action_error(policy: Any, norm: Any, demos: Demonstrations, n_stack: int, batch_size: int = 4096) -> float:
@@ -295,9 +317,10 @@ def action_error(policy: Any, norm: Any, demos: Demonstrations, n_stack: int, ba
 
 def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_targets: np.ndarray,
         epochs: int, batch_size: int = 256, lr: float = 1e-3, value_weight: float = 0.5, seed: int = 0,
-        progress: bool = True) -> dict[str, float]:
-    """Fit the policy's mean action to ``actions`` and its value to ``value_targets`` (MSE);
-    returns the final losses on the whole set and, per action dimension, the mean squared error."""
+        progress: bool = True, weights: np.ndarray | None = None) -> dict[str, float]:
+    """Fit the policy's mean action to ``actions`` and its value to ``value_targets`` (MSE; the
+    action's weighted by ``weights``, one per row, when given); returns the final losses on the
+    whole set and, per action dimension, the mean squared error (unweighted)."""
     import torch
 
     rng = np.random.default_rng(seed)
@@ -307,6 +330,7 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
     obs_t = {k: torch.as_tensor(x, dtype=torch.float32) for k, x in inputs.items()}
     act_t = torch.as_tensor(actions, dtype=torch.float32)
     val_t = torch.as_tensor(value_targets, dtype=torch.float32)
+    w_t = None if weights is None else torch.as_tensor(weights, dtype=torch.float32)
     policy.set_training_mode(True)
     bar = None
     if progress:
@@ -319,7 +343,8 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
             idx = torch.as_tensor(order[a:a + batch_size])
             batch = {k: x[idx] for k, x in obs_t.items()}
             value = policy.predict_values(batch).reshape(-1)
-            loss = action_loss(policy, batch, act_t[idx]) + value_weight * ((value - val_t[idx]) ** 2).mean()
+            w = None if w_t is None else w_t[idx]
+            loss = action_loss(policy, batch, act_t[idx], w) + value_weight * ((value - val_t[idx]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -338,5 +363,5 @@ def fit(policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, value_t
             "value_var": float(val_t.var()) if n > 1 else math.nan}
 
 
-__all__ = ["DEMO_SEED_BASE", "EPISODES_PER_SEED", "Demonstrations", "StudentActor", "action_error", "action_loss", "collect", "demo_seeds",
+__all__ = ["DEMO_SEED_BASE", "EPISODES_PER_SEED", "Demonstrations", "StudentActor", "action_error", "action_loss", "changed_weights", "collect", "demo_seeds",
            "discounted_returns", "fit", "join", "json_like", "load_start", "prime_normalisation", "stack_frames", "student_inputs"]
