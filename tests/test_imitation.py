@@ -399,17 +399,20 @@ def test_the_changed_weight_marks_where_the_teacher_leaves_its_start_and_the_fit
     space = gym.spaces.Dict({"x": gym.spaces.Box(-1.0, 1.0, (1,), np.float32)})
     policy = MultiInputActorCriticPolicy(space, gym.spaces.Box(-1.0, 1.0, (3,), np.float32), lambda _: 1e-3,
                                          net_arch={"pi": [], "vf": []})  # a linear policy: it cannot fit both
+    with torch.no_grad():
+        policy.action_net.bias[1] = 1.5  # a mean past the action space's edge: it commands +1
     start = copy.deepcopy(policy)
     inputs = {"x": np.ones((40, 1), np.float32)}  # one input, two answers
     with torch.no_grad():
         mine = start.get_distribution({"x": torch.ones(40, 1)}).distribution.mean.numpy()
-    actions = mine.copy()
+    assert mine[0, 1] > 1.05
+    actions = np.clip(mine, -1.0, 1.0)  # the teacher's actions are clipped: +1 is the start's command
     actions[:10] += np.array([0.5, 0.0, 0.0], np.float32)  # the teacher changes a quarter of the rows
     actions[10:12] += 0.01  # under the 0.05 tolerance: not a change
     w = imitation.changed_weights(start, inputs, actions, 10.0)
     np.testing.assert_array_equal(w, np.r_[np.full(10, 10.0), np.ones(30)])
     batch = {"x": torch.ones(40, 1)}
-    err = ((torch.as_tensor(mine) - torch.as_tensor(actions)) ** 2).mean(dim=1)
+    err = ((torch.as_tensor(mine) - torch.as_tensor(actions)) ** 2).mean(dim=1)  # the loss sees the mean, unclipped
     wt = torch.as_tensor(w, dtype=torch.float32)
     with torch.no_grad():
         weighted_loss = float(imitation.action_loss(start, batch, torch.as_tensor(actions), wt))

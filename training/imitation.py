@@ -285,8 +285,8 @@ def action_loss(policy: Any, batch: dict[str, Any], actions: Any, weights: Any =
 def changed_weights(start_policy: Any, inputs: dict[str, np.ndarray], actions: np.ndarray, weight: float,
                     tolerance: float = 0.05, batch_size: int = 4096) -> np.ndarray:
     """``--bc-changed-weight``: per row, ``weight`` where the teacher's action differs from what the
-    start (``--bc-init``'s agent, frozen) does on the same input by more than ``tolerance`` in some
-    dimension, else 1: the fit then spends its effort where the teacher asks for something new and
+    start (``--bc-init``'s agent, frozen) commands on the same input (its mean action clipped to
+    [-1, 1], as the teacher's are) by more than ``tolerance`` in some dimension, else 1: the fit then spends its effort where the teacher asks for something new and
     keeps the start where the two agree."""
     import torch
 
@@ -294,7 +294,8 @@ def changed_weights(start_policy: Any, inputs: dict[str, np.ndarray], actions: n
     with torch.no_grad():
         for a in range(0, len(actions), batch_size):
             batch = {k: torch.as_tensor(x[a:a + batch_size], dtype=torch.float32) for k, x in inputs.items()}
-            mine = start_policy.get_distribution(batch).distribution.mean.numpy()
+            # what the start commands: its mean clipped to the action space, as the teacher's actions are
+            mine = np.clip(start_policy.get_distribution(batch).distribution.mean.numpy(), -1.0, 1.0)
             changed = np.abs(mine - actions[a:a + batch_size]).max(axis=1) > tolerance
             out[a:a + batch_size][changed] = float(weight)
     return out
