@@ -79,7 +79,8 @@ LABELS = {"tap": "TAP", "integrity": "integrity", "density": "density (pts/m²)"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policies", default=None,
-                        help="comma-separated policy names (default: every registered policy that can be built)")
+                        help="comma-separated policy names (default: every registered policy that can be built, "
+                             "but the ones made of other policies: speed-switch-oracle, disagreement-gate)")
     parser.add_argument("--scenarios", default=None,
                         help=f"comma-separated scenarios (default: {','.join(DEFAULT_SCENARIOS)})")
     parser.add_argument("--seeds", default=None,
@@ -843,7 +844,7 @@ def scores_figure(path: Path, summary: dict[str, Any], policies: Sequence[str], 
 def resolve(args: argparse.Namespace) -> dict[str, Any]:
     """Policies, scenarios, seeds and episode length from the options (``--quick`` fills the unset ones)."""
     from lidar_pitch_env.scenarios import get_scenario
-    from policies import policy_names
+    from policies.registry import report_policy_names
 
     quick = bool(args.quick)
     scenarios = _names(args.scenarios) or list(QUICK["scenarios"] if quick else DEFAULT_SCENARIOS)
@@ -858,7 +859,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"workers: must be >= 1, got {args.workers!r}")
     wanted = _names(args.policies)
     if wanted is None:
-        wanted = list(QUICK["policies"]) if quick else report_order(policy_names())
+        wanted = list(QUICK["policies"]) if quick else report_order(report_policy_names())
     policies, skipped, camera, fixed, weights = check_policies(wanted)
     if skipped and not getattr(args, "skip_missing", False):
         name, reason = next(iter(skipped.items()))

@@ -172,7 +172,7 @@ def traces(policies: list[str], scenarios: list[str], seed: int, episode_s: floa
 
 def score_runs(specs: list[tuple[str, str, dict]], scenarios: list[str], seeds: list[int], episode_s: float,
                out: Path | None) -> list[dict]:
-    """Each ``(label, policy name, options)`` on every scenario x seed: TAP x density and reward per episode
+    """Each ``(label, policy name, options)`` on every scenario x seed: Q, the paper indices and the reward per episode
     (CSV at ``out``), and the per-scenario means printed."""
     from tqdm import tqdm
 

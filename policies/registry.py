@@ -30,6 +30,7 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "sb3-mtrs": ("policies.feature_agent:FeatureAgent", {"features": "mtrs"}),
     "sb3-oracle": ("policies.feature_agent:FeatureAgent", {"features": "oracle"}),
     "speed-switch-oracle": ("policies.switch:SpeedSwitchOracle", {}),
+    "disagreement-gate": ("policies.switch:DisagreementGate", {}),
 }
 
 _USER: dict[str, Callable[..., Policy]] = {}
@@ -44,6 +45,16 @@ def register_policy(name: str, builder: Callable[..., Policy]) -> None:
 
 def policy_names() -> list[str]:
     return sorted({*BUILTIN, *_USER})
+
+
+#: policies made of other named policies (a training teacher, a gate): not rows of the default
+#: comparison, which holds their parts; ``evaluate.py --policies`` runs them when named
+COMPOSITE = frozenset({"speed-switch-oracle", "disagreement-gate"})
+
+
+def report_policy_names() -> list[str]:
+    """The policies of the default comparison: every named policy but the :data:`COMPOSITE` ones."""
+    return [name for name in policy_names() if name not in COMPOSITE]
 
 
 def _fixed_speed(name: str) -> float | None:

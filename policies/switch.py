@@ -1,4 +1,5 @@
-"""``speed-switch-oracle``: two sweep policies, the true speed of the people in reach choosing between them.
+"""Policies made of two policies: ``speed-switch-oracle`` (the true speed of the people in reach chooses
+between them) and ``disagreement-gate`` (one kept wherever the other agrees with it).
 
 A privileged teacher for a scan-only student (``train.py agent --bc-teacher speed-switch-oracle``).
 The shipped scan agent (``sb3``) sweeps about 41 deg at 11 deg/s in every scene: above fixed-12
@@ -111,3 +112,63 @@ class SpeedSwitchOracle(Policy):
     def settings(self) -> dict[str, Any]:
         return {"slow": self.slow_spec, "slow_settings": self.slow.settings(), "fast": self.fast_spec,
                 "fast_settings": self.fast.settings(), "threshold_m_s": self.threshold_m_s, "hold_s": self.hold_s}
+
+
+class DisagreementGate(Policy):
+    """``base``'s command unless ``other``'s differs from it by more than ``delta`` in some component.
+
+    A way to keep a trained agent exactly where a fine-tuned copy of it agrees with it, and take the
+    copy's command only where it departs from its start (``docs/learned-planner.md``, session 22).
+    Both policies act on every step; both commands are compared as sent, clipped to [-1, 1]. The gate
+    sees what its two policies see and nothing more; an oracle (a policy that reads the ground truth)
+    is refused as either.
+
+    :param base: registry spec of the policy kept by default (``;`` between its options).
+    :param other: registry spec of the policy taken where it disagrees.
+    :param delta: the largest difference in any action component that still counts as agreement (> 0).
+    """
+
+    name = "disagreement-gate"
+
+    def __init__(self, base: str = "sb3", other: str = "sb3", delta: float | str = 0.2, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.delta = float(delta)
+        v.positive(self.delta, "delta")
+        self.base_spec, self.other_spec = str(base), str(other)
+        self.base, self.other = _build(base, "base"), _build(other, "other")
+        for what, policy in (("base", self.base), ("other", self.other)):
+            if policy.uses_ground_truth:
+                raise ValueError(f"{what}: {policy.name!r} reads the ground truth; the gate's name says it does not")
+        self.requires_camera = self.base.requires_camera or self.other.requires_camera
+        rates = {p.camera_frame_rate_hz for p in (self.base, self.other) if p.camera_frame_rate_hz is not None}
+        if len(rates) > 1:
+            raise ValueError(f"base and other: run at different camera rates {sorted(rates)}")
+        self.camera_frame_rate_hz = rates.pop() if rates else None
+        self.steps = 0  #: steps since the last reset
+        self.other_steps = 0  #: of those, the steps that sent ``other``'s command
+
+    def reset(self) -> None:
+        self.base.reset()
+        self.other.reset()
+        self.steps = self.other_steps = 0
+
+    def observe_info(self, info: dict[str, Any]) -> None:
+        self.base.observe_info(info)
+        self.other.observe_info(info)
+
+    def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        base, _ = self.base.predict(observation, deterministic=True)
+        other, _ = self.other.predict(observation, deterministic=True)
+        base, other = np.asarray(base, dtype=np.float32), np.asarray(other, dtype=np.float32)
+        self.steps += 1
+        if float(np.max(np.abs(np.clip(other, -1, 1) - np.clip(base, -1, 1)))) > self.delta:
+            self.other_steps += 1
+            return other
+        return base
+
+    def weight_files(self) -> list[Path]:
+        return [*self.base.weight_files(), *self.other.weight_files()]
+
+    def settings(self) -> dict[str, Any]:
+        return {"base": self.base_spec, "base_settings": self.base.settings(), "other": self.other_spec,
+                "other_settings": self.other.settings(), "delta": self.delta}

@@ -24,3 +24,11 @@ def test_policy_spec_parses_options_and_refuses_a_bare_word():
         "fixed-range-matched-oracle", {"view": "lidar", "speed_deg_s": "16"})
     with pytest.raises(ValueError, match="not key=value"):
         parse_policy_spec("cascade-oracle,lidar")
+
+
+def test_the_default_comparison_leaves_out_the_policies_made_of_others_and_nothing_else():
+    from policies.registry import COMPOSITE, report_policy_names
+
+    assert COMPOSITE <= set(policy_names())  # a renamed composite would otherwise slip back into the report
+    assert set(report_policy_names()) == set(policy_names()) - COMPOSITE
+    assert {"cascade", "sb3", "fixed-12"} <= set(report_policy_names())

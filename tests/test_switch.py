@@ -1,6 +1,9 @@
-"""``speed-switch-oracle`` (:mod:`policies.switch`): the true speed of the people in the lidar's reach
-chooses whose command is sent, the fast policy holds the head for ``hold_s`` after the last fast
-step, and both policies see every step."""
+"""The two-policy policies of :mod:`policies.switch`.
+
+``speed-switch-oracle``: the true speed of the people in the lidar's reach chooses whose command is
+sent, the fast policy holds the head for ``hold_s`` after the last fast step, and both policies see
+every step. ``disagreement-gate``: the base policy's command unless the other's, clipped as sent,
+differs from it by more than ``delta``."""
 
 from __future__ import annotations
 
@@ -8,6 +11,8 @@ import numpy as np
 import pytest
 
 from policies import load_policy
+from policies.base import Policy
+from policies.registry import register_policy
 from policies.switch import SpeedSwitchOracle
 
 
@@ -84,3 +89,57 @@ def test_options_of_the_policies_and_bad_input() -> None:
         _switch(hold_s=-1)
     with pytest.raises(ValueError, match="not key=value"):
         load_policy("speed-switch-oracle", slow="fixed-12;fast")
+
+
+class _Constant(Policy):
+    """A sweep policy that always sends ``action``."""
+
+    name = "constant"
+
+    def __init__(self, action, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def act(self, observation):
+        return self.action
+
+
+def _constant(name: str, action) -> None:
+    register_policy(name, lambda **kw: _Constant(action, **kw))
+
+
+def test_the_gate_keeps_base_where_other_agrees_within_delta_and_counts_the_steps_it_took_other() -> None:
+    _constant("test-gate-base", [0.2, -0.4, 0.5])
+    _constant("test-gate-near", [0.3, -0.4, 0.5])  # 0.1 away in one component
+    _constant("test-gate-far", [0.2, 0.4, 0.5])  # 0.8 away
+    near = load_policy("disagreement-gate", base="test-gate-base", other="test-gate-near", delta="0.15")
+    far = load_policy("disagreement-gate", base="test-gate-base", other="test-gate-far", delta=0.15)
+    near.reset()
+    far.reset()
+    for _ in range(3):
+        np.testing.assert_array_equal(near.act(OBS), np.float32([0.2, -0.4, 0.5]))
+        np.testing.assert_array_equal(far.act(OBS), np.float32([0.2, 0.4, 0.5]))
+    assert (near.steps, near.other_steps) == (3, 0)
+    assert (far.steps, far.other_steps) == (3, 3)
+    far.reset()
+    assert (far.steps, far.other_steps) == (0, 0)
+    tight = load_policy("disagreement-gate", base="test-gate-base", other="test-gate-near", delta=0.05)
+    np.testing.assert_array_equal(tight.act(OBS), np.float32([0.3, -0.4, 0.5]))
+
+
+def test_the_gate_compares_the_commands_as_sent_clipped_to_the_action_range() -> None:
+    _constant("test-gate-edge", [1.0, 0.0, 0.0])
+    _constant("test-gate-past", [1.6, 0.0, 0.0])  # the same command once clipped
+    gate = load_policy("disagreement-gate", base="test-gate-edge", other="test-gate-past", delta=0.05)
+    np.testing.assert_array_equal(gate.act(OBS), np.float32([1.0, 0.0, 0.0]))
+    assert gate.other_steps == 0
+
+
+def test_the_gate_refuses_an_oracle_and_a_delta_that_is_not_positive() -> None:
+    with pytest.raises(ValueError, match="ground truth"):
+        load_policy("disagreement-gate", base="fixed-12", other="cascade-oracle")
+    with pytest.raises(ValueError, match="delta"):
+        load_policy("disagreement-gate", base="fixed-12", other="fixed-24", delta=0)
+    gate = load_policy("disagreement-gate", base="fixed-12", other="fixed-24", delta=0.2)
+    assert not gate.uses_ground_truth
+    assert gate.settings()["delta"] == 0.2 and gate.settings()["other"] == "fixed-24"
