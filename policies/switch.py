@@ -44,6 +44,20 @@ def _build(spec: str, what: str) -> Policy:
     return policy
 
 
+def fast_in_reach(truth: list[dict], device: DeviceConfig, threshold_m_s: float) -> bool:
+    """Whether a person of ``truth`` (``info["ground_truth"]``) in the lidar's reach (its range and
+    field of view) moves at ``threshold_m_s`` or more, horizontally."""
+    lidar = device.lidar
+    half_fov = math.radians(lidar.field_of_view_deg) / 2
+    for person in truth:
+        x, y = float(person["position_m"][0]), float(person["position_m"][1])
+        if not (lidar.range_min_m <= math.hypot(x, y) <= lidar.range_max_m) or abs(math.atan2(y, x)) > half_fov:
+            continue
+        if float(np.linalg.norm(np.asarray(person["velocity_m_s"], dtype=float)[:2])) >= threshold_m_s:
+            return True
+    return False
+
+
 class SpeedSwitchOracle(Policy):
     """``slow`` unless someone in the lidar's reach moves at ``threshold_m_s`` or more (the truth), then ``fast``.
 
@@ -71,7 +85,6 @@ class SpeedSwitchOracle(Policy):
             raise ValueError(f"slow and fast: run at different camera rates {sorted(rates)}")
         self.camera_frame_rate_hz = rates.pop() if rates else None
         self.device = device or DeviceConfig()
-        self._half_fov = math.radians(self.device.lidar.field_of_view_deg) / 2
         self._truth: list[dict] = []
         self._since_fast = math.inf
         self.in_charge = "slow"  #: whose command the last step sent
@@ -90,14 +103,7 @@ class SpeedSwitchOracle(Policy):
 
     def fast_in_reach(self) -> bool:
         """Whether a person in the lidar's reach (range and field) moves at the threshold or more."""
-        lidar = self.device.lidar
-        for person in self._truth:
-            x, y = float(person["position_m"][0]), float(person["position_m"][1])
-            if not (lidar.range_min_m <= math.hypot(x, y) <= lidar.range_max_m) or abs(math.atan2(y, x)) > self._half_fov:
-                continue
-            if float(np.linalg.norm(np.asarray(person["velocity_m_s"], dtype=float)[:2])) >= self.threshold_m_s:
-                return True
-        return False
+        return fast_in_reach(self._truth, self.device, self.threshold_m_s)
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         slow, _ = self.slow.predict(observation, deterministic=True)
