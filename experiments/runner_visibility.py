@@ -119,8 +119,9 @@ def history_matrix(frames: np.ndarray, step: np.ndarray, lags: list[int]) -> np.
 
 
 def fit_and_score(data: dict[str, np.ndarray], lags: list[int], test_from: int, fast_scenario: int | None,
-                  epochs: int = 6, seed: int = 0, n_scenarios: int | None = None) -> dict[str, Any]:
-    """Train the MLP on seeds below ``test_from`` with the history ``lags``; score it on the rest."""
+                  epochs: int = 6, seed: int = 0, n_scenarios: int | None = None, dt_s: float = 0.05) -> dict[str, Any]:
+    """Train the MLP on seeds below ``test_from`` with the history ``lags`` (steps of ``dt_s``); score it
+    on the rest."""
     import torch
 
     torch.manual_seed(seed)
@@ -160,7 +161,7 @@ def fit_and_score(data: dict[str, np.ndarray], lags: list[int], test_from: int, 
     threshold = float(np.quantile(score[train & ~y], 0.99))
     scen = data["scenario"]
     n_scen = n_scenarios if n_scenarios is not None else int(scen.max()) + 1
-    out = {"lags": lags, "history_s": None, "auc_train": auc(score[train], y[train]), "auc_test": auc(score[test], y[test]),
+    out = {"lags": lags, "history_s": (lags[-1] + 1) * dt_s, "auc_train": auc(score[train], y[train]), "auc_test": auc(score[test], y[test]),
            "fast_steps_flagged_test": float((score[test & y] > threshold).mean()) if (test & y).any() else math.nan,
            "false_flags_test": [float((score[test & ~y & (scen == i)] > threshold).mean())
                                 if (test & ~y & (scen == i)).any() else math.nan for i in range(n_scen)]}
@@ -201,12 +202,10 @@ def main(argv: list[str] | None = None) -> int:
     histories = parse_history(a.history)
     t0 = time.time()
     data = collect(a.policy, scenarios, seeds, a.episode_seconds, a.threshold, progress=not a.no_progress_bar)
-    dt = 0.05
     results = []
     for lags in histories:
         r = fit_and_score(data, lags, a.test_from, scenarios.index(a.fast_scenario), epochs=a.epochs,
                           n_scenarios=len(scenarios))
-        r["history_s"] = (lags[-1] + 1) * dt
         r["false_flags_test"] = dict(zip(scenarios, r["false_flags_test"]))
         results.append(r)
         print(f"{len(lags)} frames over {r['history_s']:.2f} s: AUC {r['auc_test']:.3f} (train {r['auc_train']:.3f}), "

@@ -43,6 +43,7 @@ def test_the_classifier_sees_a_past_signal_only_with_a_history_that_reaches_it()
     assert blind["auc_test"] < 0.65
     assert seen["auc_test"] > 0.9 and seen["auc_test_within_fast_scenario"] == seen["auc_test"]
     assert seen["fast_steps_flagged_test"] > blind["fast_steps_flagged_test"]
+    assert seen["history_s"] == pytest.approx(0.3) and blind["history_s"] == pytest.approx(0.15)
 
 
 def test_the_cli_refuses_the_reports_seeds() -> None:
