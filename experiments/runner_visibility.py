@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from experiments.compare import DEFAULT_SCENARIOS as SCENARIOS  # the comparison's five
+from experiments.compare import parse_seeds
 from experiments.io import write_json
 
-SCENARIOS = ("paper-1ms", "paper-3ms", "paper-5ms", "paper-random", "multi-target")
 FRAME_KEYS = ("encoder", "pitch", "scan")
 
 
@@ -46,16 +47,9 @@ def auc(score: np.ndarray, label: np.ndarray) -> float:
     pos, neg = int(label.sum()), int((~label).sum())
     if pos == 0 or neg == 0:
         return math.nan
-    order = np.argsort(score, kind="mergesort")
-    ranks = np.empty(len(score))
-    sorted_scores = score[order]
-    i = 0
-    while i < len(score):  # average ranks over ties
-        j = i
-        while j + 1 < len(score) and sorted_scores[j + 1] == sorted_scores[i]:
-            j += 1
-        ranks[order[i:j + 1]] = (i + j) / 2 + 1
-        i = j + 1
+    from scipy.stats import rankdata
+
+    ranks = rankdata(score)  # ties get their average rank
     return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
@@ -87,18 +81,20 @@ def collect(policy_name: str, scenarios: list[str], seeds: list[int], episode_s:
     policy = load_policy(policy_name)
     device = DeviceConfig()
     frames, labels, seed_of, scen_of, step_of = [], [], [], [], []
+
+    def on_act(_policy: Any, obs: dict, info: dict) -> None:
+        frames.append(np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in FRAME_KEYS]))
+        labels.append(fast_in_reach(list(info.get("ground_truth", [])), device, threshold_m_s))
+
     bar = tqdm(total=len(scenarios) * len(seeds), desc="episodes", unit="ep", file=sys.stderr, disable=not progress)
     for i, scenario in enumerate(scenarios):
         for seed in seeds:
-            def on_act(_policy: Any, obs: dict, info: dict, seed: int = seed, i: int = i, count: list = [0]) -> None:  # noqa: B006
-                frames.append(np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in FRAME_KEYS]))
-                labels.append(fast_in_reach(list(info.get("ground_truth", [])), device, threshold_m_s))
-                seed_of.append(seed)
-                scen_of.append(i)
-                step_of.append(count[0])
-                count[0] += 1
-
+            first = len(frames)
             run_episode(policy, scenario, seed, episode_s, on_act=on_act)
+            n = len(frames) - first
+            seed_of += [seed] * n
+            scen_of += [i] * n
+            step_of += range(n)
             bar.update()
     bar.close()
     return {"frames": np.stack(frames), "label": np.asarray(labels), "seed": np.asarray(seed_of),
@@ -172,8 +168,6 @@ def fit_and_score(data: dict[str, np.ndarray], lags: list[int], test_from: int, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.compare import parse_seeds
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--policy", default="sb3", help="the policy that moves the head (default: the shipped sb3)")
     p.add_argument("--scenarios", default=",".join(SCENARIOS))

@@ -58,7 +58,53 @@ def fast_in_reach(truth: list[dict], device: DeviceConfig, threshold_m_s: float)
     return False
 
 
-class SpeedSwitchOracle(Policy):
+class PolicyPair(Policy):
+    """Two named sweep policies that both act on every step, one command of the two sent.
+
+    What the two kinds below share: building both from registry specs, the camera they need, their
+    resets and info, their weight files and settings. ``roles`` names the two (their attributes, the
+    keys of :meth:`settings`, the messages); a subclass chooses between their commands in :meth:`act`.
+    """
+
+    roles: tuple[str, str] = ("first", "second")
+
+    def __init__(self, first: str, second: str, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._specs = (str(first), str(second))
+        self._pair = (_build(first, self.roles[0]), _build(second, self.roles[1]))
+        for role, policy in zip(self.roles, self._pair):
+            setattr(self, role, policy)
+        self.requires_camera = any(p.requires_camera for p in self._pair)
+        rates = {p.camera_frame_rate_hz for p in self._pair if p.camera_frame_rate_hz is not None}
+        if len(rates) > 1:
+            raise ValueError(f"{self.roles[0]} and {self.roles[1]}: run at different camera rates {sorted(rates)}")
+        self.camera_frame_rate_hz = rates.pop() if rates else None
+
+    def reset(self) -> None:
+        for policy in self._pair:
+            policy.reset()
+
+    def observe_info(self, info: dict[str, Any]) -> None:
+        for policy in self._pair:
+            policy.observe_info(info)
+
+    def commands(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Both policies' deterministic commands on ``observation`` (each keeps its own history)."""
+        a, b = (np.asarray(p.predict(observation, deterministic=True)[0], dtype=np.float32) for p in self._pair)
+        return a, b
+
+    def weight_files(self) -> list[Path]:
+        return [f for policy in self._pair for f in policy.weight_files()]
+
+    def settings(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for role, spec, policy in zip(self.roles, self._specs, self._pair):
+            out[role] = spec
+            out[f"{role}_settings"] = policy.settings()
+        return out
+
+
+class SpeedSwitchOracle(PolicyPair):
     """``slow`` unless someone in the lidar's reach moves at ``threshold_m_s`` or more (the truth), then ``fast``.
 
     :param slow: registry spec of the policy in charge by default (``;`` between its options).
@@ -69,58 +115,45 @@ class SpeedSwitchOracle(Policy):
 
     name = "speed-switch-oracle"
     uses_ground_truth = True
+    roles = ("slow", "fast")
 
     def __init__(self, slow: str = "sb3", fast: str = "cascade-oracle;view=lidar", threshold_m_s: float | str = 4.0,
                  hold_s: float | str = 1.0, device: DeviceConfig | None = None, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
         self.threshold_m_s = float(threshold_m_s)
         self.hold_s = float(hold_s)
         v.positive(self.threshold_m_s, "threshold_m_s")
         v.non_negative(self.hold_s, "hold_s")
-        self.slow_spec, self.fast_spec = str(slow), str(fast)
-        self.slow, self.fast = _build(slow, "slow"), _build(fast, "fast")
-        self.requires_camera = self.slow.requires_camera or self.fast.requires_camera
-        rates = {p.camera_frame_rate_hz for p in (self.slow, self.fast) if p.camera_frame_rate_hz is not None}
-        if len(rates) > 1:
-            raise ValueError(f"slow and fast: run at different camera rates {sorted(rates)}")
-        self.camera_frame_rate_hz = rates.pop() if rates else None
+        super().__init__(slow, fast, **kwargs)
         self.device = device or DeviceConfig()
         self._truth: list[dict] = []
         self._since_fast = math.inf
         self.in_charge = "slow"  #: whose command the last step sent
 
     def reset(self) -> None:
-        self.slow.reset()
-        self.fast.reset()
+        super().reset()
         self._truth = []
         self._since_fast = math.inf
         self.in_charge = "slow"
 
     def observe_info(self, info: dict[str, Any]) -> None:
         self._truth = list(info.get("ground_truth", []))
-        self.slow.observe_info(info)
-        self.fast.observe_info(info)
+        super().observe_info(info)
 
     def fast_in_reach(self) -> bool:
         """Whether a person in the lidar's reach (range and field) moves at the threshold or more."""
         return fast_in_reach(self._truth, self.device, self.threshold_m_s)
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        slow, _ = self.slow.predict(observation, deterministic=True)
-        fast, _ = self.fast.predict(observation, deterministic=True)
+        slow, fast = self.commands(observation)
         self._since_fast = 0.0 if self.fast_in_reach() else self._since_fast + self.dt_s
         self.in_charge = "fast" if self._since_fast <= self.hold_s else "slow"
-        return np.asarray(fast if self.in_charge == "fast" else slow, dtype=np.float32)
-
-    def weight_files(self) -> list[Path]:
-        return [*self.slow.weight_files(), *self.fast.weight_files()]
+        return fast if self.in_charge == "fast" else slow
 
     def settings(self) -> dict[str, Any]:
-        return {"slow": self.slow_spec, "slow_settings": self.slow.settings(), "fast": self.fast_spec,
-                "fast_settings": self.fast.settings(), "threshold_m_s": self.threshold_m_s, "hold_s": self.hold_s}
+        return {**super().settings(), "threshold_m_s": self.threshold_m_s, "hold_s": self.hold_s}
 
 
-class DisagreementGate(Policy):
+class DisagreementGate(PolicyPair):
     """``base``'s command unless ``other``'s differs from it by more than ``delta`` in some component.
 
     A way to keep a trained agent exactly where a fine-tuned copy of it agrees with it, and take the
@@ -135,46 +168,29 @@ class DisagreementGate(Policy):
     """
 
     name = "disagreement-gate"
+    roles = ("base", "other")
 
     def __init__(self, base: str = "sb3", other: str = "sb3", delta: float | str = 0.2, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
         self.delta = float(delta)
         v.positive(self.delta, "delta")
-        self.base_spec, self.other_spec = str(base), str(other)
-        self.base, self.other = _build(base, "base"), _build(other, "other")
-        for what, policy in (("base", self.base), ("other", self.other)):
+        super().__init__(base, other, **kwargs)
+        for role, policy in zip(self.roles, self._pair):
             if policy.uses_ground_truth:
-                raise ValueError(f"{what}: {policy.name!r} reads the ground truth; the gate's name says it does not")
-        self.requires_camera = self.base.requires_camera or self.other.requires_camera
-        rates = {p.camera_frame_rate_hz for p in (self.base, self.other) if p.camera_frame_rate_hz is not None}
-        if len(rates) > 1:
-            raise ValueError(f"base and other: run at different camera rates {sorted(rates)}")
-        self.camera_frame_rate_hz = rates.pop() if rates else None
+                raise ValueError(f"{role}: {policy.name!r} reads the ground truth; the gate's name says it does not")
         self.steps = 0  #: steps since the last reset
         self.other_steps = 0  #: of those, the steps that sent ``other``'s command
 
     def reset(self) -> None:
-        self.base.reset()
-        self.other.reset()
+        super().reset()
         self.steps = self.other_steps = 0
 
-    def observe_info(self, info: dict[str, Any]) -> None:
-        self.base.observe_info(info)
-        self.other.observe_info(info)
-
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        base, _ = self.base.predict(observation, deterministic=True)
-        other, _ = self.other.predict(observation, deterministic=True)
-        base, other = np.asarray(base, dtype=np.float32), np.asarray(other, dtype=np.float32)
+        base, other = self.commands(observation)
         self.steps += 1
         if float(np.max(np.abs(np.clip(other, -1, 1) - np.clip(base, -1, 1)))) > self.delta:
             self.other_steps += 1
             return other
         return base
 
-    def weight_files(self) -> list[Path]:
-        return [*self.base.weight_files(), *self.other.weight_files()]
-
     def settings(self) -> dict[str, Any]:
-        return {"base": self.base_spec, "base_settings": self.base.settings(), "other": self.other_spec,
-                "other_settings": self.other.settings(), "delta": self.delta}
+        return {**super().settings(), "delta": self.delta}

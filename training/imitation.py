@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -240,7 +241,7 @@ def load_start(path: str, policy: Any, norm: Any, config: dict[str, Any]) -> dic
         rms.var = saved["var"].numpy().astype(np.float64).copy()
         rms.count = float(saved["count"])
     norm.clip_obs, norm.epsilon = float(payload["clip_obs"]), float(payload["epsilon"])
-    return {"path": str(path), "sha256": hashlib.sha256(open(path, "rb").read()).hexdigest(),
+    return {"path": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
             "bc_teacher": theirs.get("bc_teacher"), "timesteps": theirs.get("timesteps"), "seed": theirs.get("seed")}
 
 
@@ -286,15 +287,14 @@ def changed_weights(start_policy: Any, inputs: dict[str, np.ndarray], actions: n
                     tolerance: float = 0.05, batch_size: int = 4096) -> np.ndarray:
     """``--bc-changed-weight``: per row, ``weight`` where the teacher's action differs from what the
     start (``--bc-init``'s agent, frozen) commands on the same input (its mean action clipped to
-    [-1, 1], as the teacher's are) by more than ``tolerance`` in some dimension, else 1: the fit then spends its effort where the teacher asks for something new and
-    keeps the start where the two agree."""
+    [-1, 1], as the teacher's are) by more than ``tolerance`` in some dimension, else 1. The fit then
+    spends its effort where the teacher asks for something new, and keeps the start where the two agree."""
     import torch
 
     out = np.ones(len(actions))
     with torch.no_grad():
         for a in range(0, len(actions), batch_size):
             batch = {k: torch.as_tensor(x[a:a + batch_size], dtype=torch.float32) for k, x in inputs.items()}
-            # what the start commands: its mean clipped to the action space, as the teacher's actions are
             mine = np.clip(start_policy.get_distribution(batch).distribution.mean.numpy(), -1.0, 1.0)
             changed = np.abs(mine - actions[a:a + batch_size]).max(axis=1) > tolerance
             out[a:a + batch_size][changed] = float(weight)
